@@ -1,0 +1,255 @@
+"""The ``cloud2grid`` command line (typer): a thin adapter over the pipeline.
+
+Exit codes: 0 success, 2 usage or configuration error, 3 input error,
+4 output error, 1 anything unexpected. Errors go to stderr in one or two
+lines; ``--debug`` shows the traceback.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+from collections.abc import Callable
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from cloud2grid import __version__
+from cloud2grid.errors import Cloud2GridError
+from cloud2grid.grid import OccupancyGrid
+
+app = typer.Typer(
+    name="cloud2grid",
+    help="Turn 3D point clouds into 2D occupancy grids and Nav2 map files.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+config_app = typer.Typer(help="Method configuration files.", no_args_is_help=True)
+app.add_typer(config_app, name="config")
+
+out = Console()
+err = Console(stderr=True)
+_state = {"debug": False}
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def _handle_errors(fn: F) -> F:
+    """Turn cloud2grid errors into a short message on stderr and the error's exit code."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except Cloud2GridError as exc:
+            if _state["debug"]:
+                raise
+            err.print(f"[bold red]error:[/] {exc}", markup=True, highlight=False, soft_wrap=True)
+            raise typer.Exit(exc.exit_code) from None
+        except KeyboardInterrupt:
+            err.print("interrupted")
+            raise typer.Exit(130) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+def _version(value: bool) -> None:
+    if value:
+        out.print(f"cloud2grid {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit.")
+    ] = False,
+    debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks on errors.")] = False,
+) -> None:
+    _state["debug"] = debug
+
+
+def _summary(grid: OccupancyGrid, written: list[Path], seconds: float | None = None) -> None:
+    c = grid.counts()
+    n = grid.data.size
+    s = grid.spec
+    pct = {k: 100.0 * v / n for k, v in c.items()}
+    out.print(
+        f"{grid.method}: {s.width} x {s.height} cells at {s.resolution:g} m "
+        f"({s.size_m[0]:.1f} x {s.size_m[1]:.1f} m, origin {s.origin_x:.3f}, {s.origin_y:.3f}): "
+        f"{pct['occupied']:.1f}% occupied, {pct['free']:.1f}% free, {pct['unknown']:.1f}% unknown"
+        + (f" in {seconds:.2f} s" if seconds is not None else ""),
+        highlight=False,
+    )
+    for p in written:
+        out.print(f"  wrote {p}", highlight=False)
+
+
+@app.command(
+    context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+    epilog="Method options: any parameter of the method as --name value (e.g. --ground-z -1.9); "
+    "`cloud2grid methods NAME` lists them with units and defaults.",
+)
+@_handle_errors
+def convert(
+    ctx: typer.Context,
+    input: Annotated[Path, typer.Argument(help="Point cloud file (pcd, ply, las/laz, npy/npz, xyz/csv/txt, bin).")],
+    output: Annotated[
+        Path | None, typer.Option("-o", "--output", help="Map YAML to write (image and preview beside it).")
+    ] = None,
+    method: Annotated[str | None, typer.Option("-m", "--method", help="Method name (default height).")] = None,
+    resolution: Annotated[float | None, typer.Option("-r", "--resolution", help="Cell size, m/cell.")] = None,
+    config: Annotated[Path | None, typer.Option("-c", "--config", help="YAML config file of method parameters.")] = None,
+    format: Annotated[str | None, typer.Option("-f", "--format", help="Input format, overriding the suffix.")] = None,
+    png: Annotated[bool, typer.Option("--png/--no-png", help="Write a PNG preview beside the map.")] = True,
+    npz: Annotated[bool, typer.Option("--npz", help="Also write grid, spec and layers as .npz.")] = False,
+    labelled_cloud: Annotated[
+        bool, typer.Option("--labelled-cloud", help="Also write the per-point labels as <map>_labelled.ply.")
+    ] = False,
+) -> None:
+    """Convert a point cloud file into map.yaml + map.pgm (+ map.png)."""
+    from cloud2grid.pipeline import convert_file
+
+    target = output if output is not None else Path(input.stem + ".yaml")
+    res = convert_file(
+        input,
+        target,
+        method=method,
+        config=config,
+        params={"resolution": resolution},
+        option_args=tuple(ctx.args),
+        format=format,
+        png=png,
+        npz=npz,
+        ply=labelled_cloud,
+    )
+    _summary(res.grid, res.written, sum(res.timings_ms.values()) / 1e3)
+
+
+@app.command()
+@_handle_errors
+def info(
+    input: Annotated[Path, typer.Argument(help="Point cloud file.")],
+    format: Annotated[str | None, typer.Option("-f", "--format", help="Input format, overriding the suffix.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+) -> None:
+    """Print point count, fields, organized shape, bounds and non-finite count of a cloud file."""
+    from cloud2grid.io.readers import read_cloud
+
+    cloud = read_cloud(input, format)
+    lo, hi = cloud.bounds()
+    n_valid = cloud.n_valid
+    fields = {"x,y,z": "float32", **{k: str(v.dtype) + (f"x{v.shape[1]}" if v.ndim > 1 else "") for k, v in cloud.fields.items()}}
+    origin = cloud.sensor_origin
+    data = {
+        "file": str(input),
+        "points": len(cloud),
+        "valid_points": n_valid,
+        "non_finite": len(cloud) - n_valid + cloud.dropped_nonfinite,
+        "organized": list(cloud.shape) if cloud.shape is not None else None,
+        "fields": fields,
+        "bounds_min": [round(float(v), 6) for v in lo],
+        "bounds_max": [round(float(v), 6) for v in hi],
+        "frame_id": cloud.frame_id,
+        "sensor_origin": None if origin is None else [round(float(v), 6) for v in origin],
+    }
+    if as_json:
+        print(json.dumps(data, indent=2))
+        return
+    t = Table(show_header=False, box=None, pad_edge=False)
+    t.add_column(style="bold")
+    t.add_column()
+    t.add_row("file", str(input))
+    t.add_row("points", f"{len(cloud):,} ({n_valid:,} finite)")
+    t.add_row("non-finite", f"{data['non_finite']:,}" + (" (dropped)" if cloud.dropped_nonfinite else ""))
+    t.add_row("organized", "no" if cloud.shape is None else f"{cloud.shape[0]} x {cloud.shape[1]} (height x width)")
+    t.add_row("fields", ", ".join(f"{k} ({v})" for k, v in fields.items()))
+    t.add_row("bounds min", "  ".join(f"{v:.3f}" for v in lo))
+    t.add_row("bounds max", "  ".join(f"{v:.3f}" for v in hi))
+    t.add_row("extent", "  ".join(f"{v:.3f}" for v in (hi - lo)))
+    if cloud.frame_id:
+        t.add_row("frame", cloud.frame_id)
+    if origin is not None:
+        t.add_row("sensor origin", "  ".join(f"{v:.3f}" for v in origin))
+    out.print(t, highlight=False)
+
+
+@app.command()
+@_handle_errors
+def demo(
+    output: Annotated[Path, typer.Option("-o", "--output", help="Directory for map.yaml, map.pgm, map.png.")] = Path(
+        "out/demo"
+    ),
+) -> None:
+    """Convert the packaged sample cloud (a PCL room scan) into out/demo/map.{yaml,pgm,png}."""
+    from cloud2grid.pipeline import convert_file
+
+    sample = resources.files("cloud2grid") / "data"
+    with resources.as_file(sample / "room_scan1.pcd") as cloud_path, resources.as_file(
+        sample / "room_scan1.yaml"
+    ) as config_path:
+        res = convert_file(cloud_path, output / "map.yaml", config=config_path)
+    out.print(
+        f"sample: {res.cloud.n_valid:,} points from the PCL room scan (BSD-3-Clause, see data/LICENSE.room_scan1)",
+        highlight=False,
+    )
+    _summary(res.grid, res.written, sum(res.timings_ms.values()) / 1e3)
+
+
+@app.command()
+@_handle_errors
+def methods(name: Annotated[str | None, typer.Argument(help="Show this method's parameters.")] = None) -> None:
+    """List the methods, or one method's parameters with units and defaults."""
+    from cloud2grid.methods import available, get_method
+
+    if name is None:
+        t = Table("method", "what it does")
+        for n in available():
+            t.add_row(n, get_method(n).summary)
+        out.print(t)
+        return
+    m = get_method(name)
+    t = Table("parameter", "default", "meaning", title=f"{m.name}: {m.summary}")
+    defaults = m.params().model_dump(mode="json")
+    for key, info in m.params.model_fields.items():
+        t.add_row("--" + key.replace("_", "-"), json.dumps(defaults[key]), info.description or "")
+    out.print(t)
+
+
+@app.command()
+def formats() -> None:
+    """List the point-cloud formats that can be read."""
+    from cloud2grid.io.readers import READERS, format_for
+
+    format_for(Path("x.pcd"))  # loads the built-in readers
+    t = Table("format", "suffixes", "what")
+    for r in READERS.values():
+        t.add_row(r.name, " ".join(r.suffixes), r.description)
+    out.print(t)
+
+
+@config_app.command("dump")
+@_handle_errors
+def config_dump(
+    method: Annotated[str, typer.Option("-m", "--method", help="Method whose defaults to print.")] = "height",
+) -> None:
+    """Print a method's default parameters as YAML that --config accepts back."""
+    from cloud2grid.config import dump_config
+    from cloud2grid.methods import get_method
+
+    sys.stdout.write(dump_config(get_method(method)))
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()
+
+
+if __name__ == "__main__":
+    main()

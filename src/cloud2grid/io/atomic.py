@@ -1,0 +1,83 @@
+"""Atomic file output: write to temporary files beside the targets, rename when all succeeded."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import BinaryIO
+
+from cloud2grid.errors import OutputError
+
+__all__ = ["AtomicGroup", "atomic_group", "atomic_write_bytes"]
+
+
+class AtomicGroup:
+    """Files written together: all appear (renamed into place) or none does.
+
+    ``open(path)`` returns a binary file object backed by a temporary file in
+    the target's directory. On success the temporaries are flushed, fsynced and
+    renamed over their targets in the order they were opened (so put the file
+    that refers to the others — e.g. map.yaml — last); on any error they are
+    deleted and the targets are left untouched.
+    """
+
+    def __init__(self) -> None:
+        self._pending: list[tuple[Path, Path, BinaryIO]] = []
+
+    def open(self, path: str | Path) -> BinaryIO:
+        target = Path(path)
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+        except OSError as exc:
+            raise OutputError(f"cannot write: {exc.strerror or exc}", target) from exc
+        fh = os.fdopen(fd, "wb")
+        self._pending.append((target, Path(tmp), fh))
+        return fh
+
+    def write_bytes(self, path: str | Path, data: bytes) -> None:
+        self.open(path).write(data)
+
+    def _commit(self) -> None:
+        for target, _tmp, fh in self._pending:
+            try:
+                fh.flush()
+                os.fsync(fh.fileno())
+            except OSError as exc:
+                raise OutputError(f"cannot write: {exc.strerror or exc}", target) from exc
+            finally:
+                fh.close()
+        for target, tmp, _fh in self._pending:
+            try:
+                os.chmod(tmp, 0o644)
+                os.replace(tmp, target)
+            except OSError as exc:
+                raise OutputError(f"cannot write: {exc.strerror or exc}", target) from exc
+        self._pending.clear()
+
+    def _abort(self) -> None:
+        for _target, tmp, fh in self._pending:
+            fh.close()
+            tmp.unlink(missing_ok=True)
+        self._pending.clear()
+
+
+@contextmanager
+def atomic_group() -> Iterator[AtomicGroup]:
+    """Context manager yielding an ``AtomicGroup`` committed on normal exit."""
+    group = AtomicGroup()
+    try:
+        yield group
+        group._commit()
+    except BaseException:
+        group._abort()
+        raise
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write one file atomically."""
+    with atomic_group() as g:
+        g.write_bytes(path, data)

@@ -1,0 +1,138 @@
+"""Point-cloud readers behind one registry keyed by format name and file suffix.
+
+``read_cloud(path)`` picks the reader from the suffix (``format=`` overrides),
+wraps every failure into the typed errors of ``cloud2grid.errors`` naming the
+file, drops non-finite points of unorganized clouds (counting them) and keeps
+them as NaN in organized ones, and rejects empty or all-invalid clouds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cloud2grid.cloud import PointCloud
+from cloud2grid.errors import (
+    Cloud2GridError,
+    CorruptFileError,
+    EmptyCloudError,
+    InputNotFoundError,
+    UnknownFormatError,
+)
+
+__all__ = ["READERS", "ReaderSpec", "format_for", "read_cloud", "register_reader"]
+
+
+@dataclass(frozen=True)
+class ReaderSpec:
+    """One registered reader.
+
+    ``read`` takes the path and returns the cloud as stored (non-finite points
+    included); it raises ``cloud2grid.errors.InputError`` subclasses for
+    problems it recognises. Anything else it raises is reported as corrupt data.
+    """
+
+    name: str
+    suffixes: tuple[str, ...]
+    read: Callable[[Path], PointCloud]
+    description: str
+
+
+READERS: dict[str, ReaderSpec] = {}
+
+
+def register_reader(spec: ReaderSpec) -> ReaderSpec:
+    """Add a reader to the registry (name and suffixes must be new)."""
+    if spec.name in READERS:
+        raise ValueError(f"reader {spec.name!r} already registered")
+    taken = {s for r in READERS.values() for s in r.suffixes}
+    clash = taken.intersection(spec.suffixes)
+    if clash:
+        raise ValueError(f"suffixes {sorted(clash)} already registered")
+    READERS[spec.name] = spec
+    return spec
+
+
+def supported() -> str:
+    """Human-readable list of formats and suffixes."""
+    return ", ".join(f"{r.name} ({' '.join(r.suffixes)})" for r in READERS.values())
+
+
+def format_for(path: Path, format: str | None = None) -> ReaderSpec:
+    """The reader for ``path``: by ``format`` name if given, else by suffix."""
+    _load_builtin()
+    if format is not None:
+        key = format.lower().lstrip(".")
+        if key in READERS:
+            return READERS[key]
+        for r in READERS.values():
+            if f".{key}" in r.suffixes:
+                return r
+        raise UnknownFormatError(f"unknown format {format!r}; supported: {supported()}", path)
+    suffix = path.suffix.lower()
+    for r in READERS.values():
+        if suffix in r.suffixes:
+            return r
+    raise UnknownFormatError(
+        f"cannot tell the format from suffix {suffix or '(none)'!r}; pass --format, supported: {supported()}",
+        path,
+    )
+
+
+def read_cloud(path: str | Path, format: str | None = None) -> PointCloud:
+    """Read a point cloud file into a ``PointCloud``.
+
+    Raises:
+        InputNotFoundError: the path does not exist or is not a file.
+        UnknownFormatError: no reader for the suffix / ``format``.
+        CorruptFileError: truncated or corrupt data, header/data mismatch.
+        UnsupportedDtypeError, MissingFieldsError: unusable coordinate data.
+        EmptyCloudError: no points, or no finite points.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise InputNotFoundError("no such file", p)
+    reader = format_for(p, format)
+    if not (p.is_file() or (p.is_dir() and reader.name in _DIRECTORY_FORMATS)):
+        raise InputNotFoundError("not a regular file", p)
+    try:
+        cloud = reader.read(p)
+    except Cloud2GridError as exc:
+        if exc.path is None:
+            raise type(exc)(exc.problem, p) from exc
+        raise
+    except MemoryError as exc:
+        raise CorruptFileError(f"{reader.name}: data too large to load", p) from exc
+    except Exception as exc:  # any parser failure is a corrupt file, reported with its cause
+        raise CorruptFileError(f"corrupt or truncated {reader.name} data ({type(exc).__name__}: {exc})", p) from exc
+    return _finish(cloud, p)
+
+
+def _finish(cloud: PointCloud, path: Path) -> PointCloud:
+    if len(cloud) == 0:
+        raise EmptyCloudError("the file holds no points", path)
+    finite = cloud.finite_mask()
+    n_valid = int(np.count_nonzero(finite))
+    if n_valid == 0:
+        raise EmptyCloudError(f"all {len(cloud)} points are non-finite", path)
+    if cloud.is_organized or n_valid == len(cloud):
+        return cloud
+    out = cloud.select(finite)
+    out.dropped_nonfinite = cloud.dropped_nonfinite + len(cloud) - n_valid
+    return out
+
+
+_DIRECTORY_FORMATS: set[str] = set()
+_loaded = False
+
+
+def _load_builtin() -> None:
+    """Import the built-in reader modules once (each registers itself)."""
+    global _loaded
+    if _loaded:
+        return
+    _loaded = True
+    from cloud2grid.io.readers import kitti, las, npy, pcd, ply, text  # noqa: F401

@@ -1,0 +1,1 @@
+"""Compiled hot loops (numba, ``cache=True``): numpy arrays in, numpy arrays out."""

@@ -1,0 +1,125 @@
+"""The one interface every grid-making method implements.
+
+A method is a pydantic parameter model (``extra="forbid"``, units in the
+field descriptions) plus a pure function ``run(cloud, params, spec)`` that
+returns an ``OccupancyGrid`` with its evidence layers and per-point labels.
+``spec=None`` fits the grid to the cloud using the grid fields every
+parameter model inherits from ``MethodParams``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Generic, TypeVar
+
+import numpy as np
+import numpy.typing as npt
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from cloud2grid.cloud import PointCloud
+from cloud2grid.errors import ConfigError, EmptyCloudError
+from cloud2grid.grid import DEFAULT_MAX_CELLS, GridSpec, OccupancyGrid
+
+__all__ = ["Method", "MethodParams", "fit_grid", "range_mask", "validate_params"]
+
+
+class MethodParams(BaseModel):
+    """Grid parameters shared by every method."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    resolution: float = Field(0.05, gt=0, description="cell edge length, m/cell")
+    margin: float = Field(0.0, ge=0, description="border added around the cloud's extent when the grid is fitted, m")
+    extent: tuple[float, float, float, float] | None = Field(
+        None, description="fixed grid extent [xmin, ymin, xmax, ymax], m; points outside are ignored (default: fit the cloud)"
+    )
+    max_cells: int = Field(DEFAULT_MAX_CELLS, gt=0, description="refuse grids with more cells than this")
+    min_range: float = Field(
+        0.0, ge=0, description="ignore points closer than this to the sensor (self/mount returns), m"
+    )
+    max_range: float | None = Field(
+        None, gt=0, description="ignore points farther than this from the sensor, m; unset = no limit"
+    )
+
+    @model_validator(mode="after")
+    def _check_extent(self) -> MethodParams:
+        if self.extent is not None:
+            xmin, ymin, xmax, ymax = self.extent
+            if not (xmax > xmin and ymax > ymin):
+                raise ValueError("extent must be [xmin, ymin, xmax, ymax] with xmax > xmin and ymax > ymin")
+        if self.max_range is not None and self.max_range <= self.min_range:
+            raise ValueError("max_range must be greater than min_range")
+        return self
+
+
+P = TypeVar("P", bound=MethodParams)
+
+
+@dataclass(frozen=True)
+class Method(Generic[P]):
+    """A registered method: its name, parameter model and pure run function."""
+
+    name: str
+    params: type[P]
+    run: Callable[[PointCloud, P, GridSpec | None], OccupancyGrid]
+    summary: str
+
+    def make_params(self, values: dict[str, Any] | None = None) -> P:
+        """Validate ``values`` into this method's parameter model (ConfigError on failure)."""
+        return validate_params(self.params, values or {}, self.name)
+
+    def __call__(self, cloud: PointCloud, params: P | None = None, spec: GridSpec | None = None) -> OccupancyGrid:
+        return self.run(cloud, params if params is not None else self.params(), spec)
+
+
+def validate_params(model: type[P], values: dict[str, Any], method: str) -> P:
+    """``model(**values)`` with pydantic's errors turned into one readable ConfigError."""
+    try:
+        return model.model_validate(values)
+    except ValidationError as exc:
+        problems = "; ".join(
+            f"{'.'.join(str(p) for p in err['loc']) or 'params'}: {err['msg']}" for err in exc.errors()
+        )
+        raise ConfigError(f"invalid parameters for method {method!r}: {problems}") from None
+
+
+def range_mask(cloud: PointCloud, params: MethodParams) -> npt.NDArray[np.bool_]:
+    """(N,) True for finite points within [min_range, max_range] of the sensor origin (m).
+
+    The sensor origin is ``cloud.sensor_origin``, or the frame origin when unknown.
+    """
+    finite = cloud.finite_mask()
+    if params.min_range <= 0 and params.max_range is None:
+        return finite
+    origin = cloud.sensor_origin
+    d = cloud.xyz - (np.zeros(3, np.float32) if origin is None else origin.astype(np.float32))
+    with np.errstate(invalid="ignore"):
+        r2 = np.einsum("ij,ij->i", d, d)
+        keep = finite & (r2 >= np.float32(params.min_range) ** 2)
+        if params.max_range is not None:
+            keep &= r2 <= np.float32(params.max_range) ** 2
+    return keep
+
+
+def fit_grid(
+    cloud: PointCloud, params: MethodParams, spec: GridSpec | None, keep: npt.NDArray[np.bool_] | None = None
+) -> GridSpec:
+    """The grid a method works on: ``spec`` if given, else ``params.extent``, else fitted to the
+    cloud's points selected by ``keep`` (all points when None)."""
+    if spec is not None:
+        spec.check_cells(params.max_cells)
+        return spec
+    if params.extent is not None:
+        xmin, ymin, xmax, ymax = params.extent
+        return GridSpec.from_extent(
+            xmin, ymin, xmax, ymax, params.resolution, frame_id=cloud.frame_id, max_cells=params.max_cells
+        )
+    xyz = cloud.xyz if keep is None else cloud.xyz[keep]
+    if keep is not None and len(xyz) == 0:
+        raise EmptyCloudError(
+            f"no points left within the range limits (min_range {params.min_range} m, max_range {params.max_range} m)"
+        )
+    return GridSpec.fit(
+        xyz, params.resolution, margin=params.margin, frame_id=cloud.frame_id, max_cells=params.max_cells
+    )
