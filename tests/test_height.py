@@ -60,7 +60,12 @@ def test_negative_obstacles_and_min_points() -> None:
     plain = convert(cloud, "height", resolution=0.1, extent=(0, 0, 1, 1))
     assert plain.data[3, 3] == FREE and plain.data[7, 7] == OCCUPIED
     strict = convert(
-        cloud, "height", resolution=0.1, extent=(0, 0, 1, 1), negative_obstacle_depth=0.2, min_obstacle_points=2
+        cloud,
+        "height",
+        resolution=0.1,
+        extent=(0, 0, 1, 1),
+        negative_obstacle_depth=0.2,
+        min_obstacle_points=2,
     )
     assert strict.data[3, 3] == OCCUPIED  # 100 pit points deeper than 0.2 m
     assert strict.data[7, 7] == FREE  # one speck is below min_obstacle_points, floor seen

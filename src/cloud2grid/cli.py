@@ -99,14 +99,22 @@ def _summary(grid: OccupancyGrid, written: list[Path], seconds: float | None = N
 @_handle_errors
 def convert(
     ctx: typer.Context,
-    input: Annotated[Path, typer.Argument(help="Point cloud file (pcd, ply, las/laz, npy/npz, xyz/csv/txt, bin).")],
+    input: Annotated[
+        Path, typer.Argument(help="Point cloud file (pcd, ply, las/laz, npy/npz, xyz/csv/txt, bin).")
+    ],
     output: Annotated[
         Path | None, typer.Option("-o", "--output", help="Map YAML to write (image and preview beside it).")
     ] = None,
-    method: Annotated[str | None, typer.Option("-m", "--method", help="Method name (default height).")] = None,
+    method: Annotated[
+        str | None, typer.Option("-m", "--method", help="Method name (default height).")
+    ] = None,
     resolution: Annotated[float | None, typer.Option("-r", "--resolution", help="Cell size, m/cell.")] = None,
-    config: Annotated[Path | None, typer.Option("-c", "--config", help="YAML config file of method parameters.")] = None,
-    format: Annotated[str | None, typer.Option("-f", "--format", help="Input format, overriding the suffix.")] = None,
+    config: Annotated[
+        Path | None, typer.Option("-c", "--config", help="YAML config file of method parameters.")
+    ] = None,
+    format: Annotated[
+        str | None, typer.Option("-f", "--format", help="Input format, overriding the suffix.")
+    ] = None,
     png: Annotated[bool, typer.Option("--png/--no-png", help="Write a PNG preview beside the map.")] = True,
     npz: Annotated[bool, typer.Option("--npz", help="Also write grid, spec and layers as .npz.")] = False,
     labelled_cloud: Annotated[
@@ -136,7 +144,9 @@ def convert(
 @_handle_errors
 def info(
     input: Annotated[Path, typer.Argument(help="Point cloud file.")],
-    format: Annotated[str | None, typer.Option("-f", "--format", help="Input format, overriding the suffix.")] = None,
+    format: Annotated[
+        str | None, typer.Option("-f", "--format", help="Input format, overriding the suffix.")
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
 ) -> None:
     """Print point count, fields, organized shape, bounds and non-finite count of a cloud file."""
@@ -145,7 +155,10 @@ def info(
     cloud = read_cloud(input, format)
     lo, hi = cloud.bounds()
     n_valid = cloud.n_valid
-    fields = {"x,y,z": "float32", **{k: str(v.dtype) + (f"x{v.shape[1]}" if v.ndim > 1 else "") for k, v in cloud.fields.items()}}
+    fields = {
+        "x,y,z": "float32",
+        **{k: str(v.dtype) + (f"x{v.shape[1]}" if v.ndim > 1 else "") for k, v in cloud.fields.items()},
+    }
     origin = cloud.sensor_origin
     data = {
         "file": str(input),
@@ -168,7 +181,9 @@ def info(
     t.add_row("file", str(input))
     t.add_row("points", f"{len(cloud):,} ({n_valid:,} finite)")
     t.add_row("non-finite", f"{data['non_finite']:,}" + (" (dropped)" if cloud.dropped_nonfinite else ""))
-    t.add_row("organized", "no" if cloud.shape is None else f"{cloud.shape[0]} x {cloud.shape[1]} (height x width)")
+    t.add_row(
+        "organized", "no" if cloud.shape is None else f"{cloud.shape[0]} x {cloud.shape[1]} (height x width)"
+    )
     t.add_row("fields", ", ".join(f"{k} ({v})" for k, v in fields.items()))
     t.add_row("bounds min", "  ".join(f"{v:.3f}" for v in lo))
     t.add_row("bounds max", "  ".join(f"{v:.3f}" for v in hi))
@@ -183,17 +198,18 @@ def info(
 @app.command()
 @_handle_errors
 def demo(
-    output: Annotated[Path, typer.Option("-o", "--output", help="Directory for map.yaml, map.pgm, map.png.")] = Path(
-        "out/demo"
-    ),
+    output: Annotated[
+        Path, typer.Option("-o", "--output", help="Directory for map.yaml, map.pgm, map.png.")
+    ] = Path("out/demo"),
 ) -> None:
     """Convert the packaged sample cloud (a PCL room scan) into out/demo/map.{yaml,pgm,png}."""
     from cloud2grid.pipeline import convert_file
 
     sample = resources.files("cloud2grid") / "data"
-    with resources.as_file(sample / "room_scan1.pcd") as cloud_path, resources.as_file(
-        sample / "room_scan1.yaml"
-    ) as config_path:
+    with (
+        resources.as_file(sample / "room_scan1.pcd") as cloud_path,
+        resources.as_file(sample / "room_scan1.yaml") as config_path,
+    ):
         res = convert_file(cloud_path, output / "map.yaml", config=config_path)
     out.print(
         f"sample: {res.cloud.n_valid:,} points from the PCL room scan (BSD-3-Clause, see data/LICENSE.room_scan1)",
@@ -204,7 +220,9 @@ def demo(
 
 @app.command()
 @_handle_errors
-def methods(name: Annotated[str | None, typer.Argument(help="Show this method's parameters.")] = None) -> None:
+def methods(
+    name: Annotated[str | None, typer.Argument(help="Show this method's parameters.")] = None,
+) -> None:
     """List the methods, or one method's parameters with units and defaults."""
     from cloud2grid.methods import available, get_method
 

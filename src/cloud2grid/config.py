@@ -37,7 +37,9 @@ def load_config_file(path: str | Path) -> dict[str, Any]:
     if data is None:
         return {}
     if not isinstance(data, dict):
-        raise ConfigError(f"config must be a mapping of parameter names to values, got {type(data).__name__}", p)
+        raise ConfigError(
+            f"config must be a mapping of parameter names to values, got {type(data).__name__}", p
+        )
     return {str(k): v for k, v in data.items()}
 
 

@@ -8,3 +8,5 @@ min_obstacle_height: 0.15
 max_obstacle_height: 2.0
 # About 20% of the points are self/mount returns within 0.5 m of the scanner.
 min_range: 0.6
+# Beyond ~7 m the scan only holds sparse returns through the doorway and windows.
+max_range: 7.0

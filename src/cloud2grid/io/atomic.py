@@ -29,6 +29,8 @@ class AtomicGroup:
 
     def open(self, path: str | Path) -> BinaryIO:
         target = Path(path)
+        if target.is_dir():
+            raise OutputError("cannot write: the target is a directory", target)
         try:
             target.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
@@ -50,13 +52,41 @@ class AtomicGroup:
                 raise OutputError(f"cannot write: {exc.strerror or exc}", target) from exc
             finally:
                 fh.close()
-        for target, tmp, _fh in self._pending:
-            try:
+        # Move each existing target aside before renaming the new file over it, so a
+        # failure part-way through can put every earlier target back as it was.
+        done: list[tuple[Path, Path | None]] = []
+        try:
+            for target, tmp, _fh in self._pending:
+                backup: Path | None = None
+                if target.exists() or target.is_symlink():
+                    if target.is_dir():
+                        raise OutputError("cannot write: the target is a directory", target)
+                    backup = tmp.with_suffix(".bak")
+                    os.replace(target, backup)
+                done.append((target, backup))
                 os.chmod(tmp, 0o644)
                 os.replace(tmp, target)
-            except OSError as exc:
-                raise OutputError(f"cannot write: {exc.strerror or exc}", target) from exc
+        except OSError as exc:
+            self._rollback(done)
+            failed = done[-1][0] if done else self._pending[0][0]
+            raise OutputError(f"cannot write: {exc.strerror or exc}", failed) from exc
+        except OutputError:
+            self._rollback(done)
+            raise
+        for _target, backup in done:
+            if backup is not None:
+                backup.unlink(missing_ok=True)
         self._pending.clear()
+
+    def _rollback(self, done: list[tuple[Path, Path | None]]) -> None:
+        for target, backup in reversed(done):
+            try:
+                if backup is not None:
+                    os.replace(backup, target)
+                elif target.exists():
+                    target.unlink()
+            except OSError:
+                pass
 
     def _abort(self) -> None:
         for _target, tmp, fh in self._pending:

@@ -46,7 +46,7 @@ def _cell_indices(
 
 def cell_indices(xyz: npt.NDArray[np.float32], spec: GridSpec) -> npt.NDArray[np.int64]:
     """(N,) flat cell index ``j * width + i`` of each point; −1 for non-finite or outside the grid."""
-    return _cell_indices(  # type: ignore[no-any-return]
+    return _cell_indices(
         np.ascontiguousarray(xyz, dtype=np.float32),
         spec.origin_x,
         spec.origin_y,
@@ -74,11 +74,15 @@ def _scatter_extreme(
     return out
 
 
-def scatter_max(idx: npt.NDArray[np.int64], values: npt.NDArray[np.float32], n_cells: int) -> npt.NDArray[np.float32]:
+def scatter_max(
+    idx: npt.NDArray[np.int64], values: npt.NDArray[np.float32], n_cells: int
+) -> npt.NDArray[np.float32]:
     """(n_cells,) maximum of ``values`` per cell, NaN where no index (idx < 0 skipped)."""
-    return _scatter_extreme(idx, np.ascontiguousarray(values, dtype=np.float32), n_cells, 1.0)  # type: ignore[no-any-return]
+    return _scatter_extreme(idx, np.ascontiguousarray(values, dtype=np.float32), n_cells, 1.0)
 
 
-def scatter_min(idx: npt.NDArray[np.int64], values: npt.NDArray[np.float32], n_cells: int) -> npt.NDArray[np.float32]:
+def scatter_min(
+    idx: npt.NDArray[np.int64], values: npt.NDArray[np.float32], n_cells: int
+) -> npt.NDArray[np.float32]:
     """(n_cells,) minimum of ``values`` per cell, NaN where no index (idx < 0 skipped)."""
-    return _scatter_extreme(idx, np.ascontiguousarray(values, dtype=np.float32), n_cells, -1.0)  # type: ignore[no-any-return]
+    return _scatter_extreme(idx, np.ascontiguousarray(values, dtype=np.float32), n_cells, -1.0)

@@ -22,11 +22,13 @@ def _finite_rows(xyz: npt.NDArray[np.float32]) -> npt.NDArray[np.bool_]:
 
 def finite_rows(xyz: npt.NDArray[np.float32]) -> npt.NDArray[np.bool_]:
     """(N,) True where all three coordinates of a row are finite."""
-    return _finite_rows(np.ascontiguousarray(xyz, dtype=np.float32))  # type: ignore[no-any-return]
+    return _finite_rows(np.ascontiguousarray(xyz, dtype=np.float32))
 
 
 @nb.njit(cache=True, nogil=True)
-def _finite_bounds(xyz: npt.NDArray[np.float32]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], int]:
+def _finite_bounds(
+    xyz: npt.NDArray[np.float32],
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], int]:
     lo = np.full(3, np.inf)
     hi = np.full(3, -np.inf)
     count = 0
@@ -50,4 +52,4 @@ def finite_bounds(
     xyz: npt.NDArray[np.float32],
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], int]:
     """(min (3,), max (3,), count) over the rows whose coordinates are all finite."""
-    return _finite_bounds(np.ascontiguousarray(xyz, dtype=np.float32))  # type: ignore[no-any-return]
+    return _finite_bounds(np.ascontiguousarray(xyz, dtype=np.float32))

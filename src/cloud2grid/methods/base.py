@@ -30,9 +30,12 @@ class MethodParams(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     resolution: float = Field(0.05, gt=0, description="cell edge length, m/cell")
-    margin: float = Field(0.0, ge=0, description="border added around the cloud's extent when the grid is fitted, m")
+    margin: float = Field(
+        0.0, ge=0, description="border added around the cloud's extent when the grid is fitted, m"
+    )
     extent: tuple[float, float, float, float] | None = Field(
-        None, description="fixed grid extent [xmin, ymin, xmax, ymax], m; points outside are ignored (default: fit the cloud)"
+        None,
+        description="fixed grid extent [xmin, ymin, xmax, ymax], m; points outside are ignored (default: fit the cloud)",
     )
     max_cells: int = Field(DEFAULT_MAX_CELLS, gt=0, description="refuse grids with more cells than this")
     min_range: float = Field(
@@ -69,7 +72,9 @@ class Method(Generic[P]):
         """Validate ``values`` into this method's parameter model (ConfigError on failure)."""
         return validate_params(self.params, values or {}, self.name)
 
-    def __call__(self, cloud: PointCloud, params: P | None = None, spec: GridSpec | None = None) -> OccupancyGrid:
+    def __call__(
+        self, cloud: PointCloud, params: P | None = None, spec: GridSpec | None = None
+    ) -> OccupancyGrid:
         return self.run(cloud, params if params is not None else self.params(), spec)
 
 
@@ -95,8 +100,8 @@ def range_mask(cloud: PointCloud, params: MethodParams) -> npt.NDArray[np.bool_]
     origin = cloud.sensor_origin
     d = cloud.xyz - (np.zeros(3, np.float32) if origin is None else origin.astype(np.float32))
     with np.errstate(invalid="ignore"):
-        r2 = np.einsum("ij,ij->i", d, d)
-        keep = finite & (r2 >= np.float32(params.min_range) ** 2)
+        r2: npt.NDArray[np.float32] = np.einsum("ij,ij->i", d, d)
+        keep: npt.NDArray[np.bool_] = finite & (r2 >= np.float32(params.min_range) ** 2)
         if params.max_range is not None:
             keep &= r2 <= np.float32(params.max_range) ** 2
     return keep

@@ -33,13 +33,16 @@ class HeightParams(MethodParams):
 
     ground_z: float = Field(0.0, description="height of the ground plane in the cloud's z-up frame, m")
     min_obstacle_height: float = Field(
-        0.1, description="points at least this high above ground are obstacles; lower ones are ground returns, m"
+        0.1,
+        description="points at least this high above ground are obstacles; lower ones are ground returns, m",
     )
     max_obstacle_height: float = Field(
         2.0, description="points higher than this above ground are ignored (clearance band top), m"
     )
     negative_obstacle_depth: float | None = Field(
-        None, gt=0, description="points deeper than this below ground are obstacles (holes, drop-offs), m; unset = off"
+        None,
+        gt=0,
+        description="points deeper than this below ground are obstacles (holes, drop-offs), m; unset = off",
     )
     min_obstacle_points: int = Field(1, ge=1, description="obstacle points a cell needs to be occupied")
 
@@ -101,5 +104,7 @@ def run_height(cloud: PointCloud, params: HeightParams, spec: GridSpec | None = 
 
 
 HEIGHT = register_method(
-    Method("height", HeightParams, run_height, "height band above a flat ground (the naive projection baseline)")
+    Method(
+        "height", HeightParams, run_height, "height band above a flat ground (the naive projection baseline)"
+    )
 )

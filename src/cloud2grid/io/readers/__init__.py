@@ -107,7 +107,9 @@ def read_cloud(path: str | Path, format: str | None = None) -> PointCloud:
     except MemoryError as exc:
         raise CorruptFileError(f"{reader.name}: data too large to load", p) from exc
     except Exception as exc:  # any parser failure is a corrupt file, reported with its cause
-        raise CorruptFileError(f"corrupt or truncated {reader.name} data ({type(exc).__name__}: {exc})", p) from exc
+        raise CorruptFileError(
+            f"corrupt or truncated {reader.name} data ({type(exc).__name__}: {exc})", p
+        ) from exc
     return _finish(cloud, p)
 
 
@@ -134,5 +136,6 @@ def _load_builtin() -> None:
     global _loaded
     if _loaded:
         return
-    _loaded = True
     from cloud2grid.io.readers import kitti, las, npy, pcd, ply, text  # noqa: F401
+
+    _loaded = True
