@@ -139,8 +139,8 @@ class GridSpec:
             raise ConfigError("grid extent must be finite")
         if xmax < xmin or ymax < ymin:
             raise ConfigError(f"empty grid extent x [{xmin}, {xmax}], y [{ymin}, {ymax}]")
-        ox = math.floor(xmin / resolution + _SNAP) * resolution
-        oy = math.floor(ymin / resolution + _SNAP) * resolution
+        ox = _tidy(math.floor(xmin / resolution + _SNAP) * resolution)
+        oy = _tidy(math.floor(ymin / resolution + _SNAP) * resolution)
         width = max(1, math.floor((xmax - ox) / resolution - _SNAP) + 1)
         height = max(1, math.floor((ymax - oy) / resolution - _SNAP) + 1)
         _check_cap(width, height, resolution, max_cells, (xmin, ymin, xmax, ymax))
@@ -155,13 +155,15 @@ class GridSpec:
         margin: float = 0.0,
         frame_id: str = "",
         max_cells: int = DEFAULT_MAX_CELLS,
+        mask: npt.NDArray[np.bool_] | None = None,
     ) -> GridSpec:
-        """The smallest axis-aligned grid holding every finite point's x, y plus ``margin`` (m).
+        """The smallest axis-aligned grid holding every finite point's x, y plus ``margin`` (m)
+        (only the points whose ``mask`` entry is True, when given).
 
         The origin is snapped down to a multiple of ``resolution`` (grids of one
         resolution share cell borders); a point on the upper border gets its own cell.
         """
-        lo, hi, count = finite_bounds(np.asarray(xyz, dtype=np.float32).reshape(-1, 3))
+        lo, hi, count = finite_bounds(np.asarray(xyz, dtype=np.float32).reshape(-1, 3), mask)
         if count == 0:
             raise InputError("cannot fit a grid: the cloud has no finite points")
         if not (math.isfinite(margin) and margin >= 0):
@@ -173,15 +175,20 @@ class GridSpec:
         inv = 1.0 / resolution
         # Same arithmetic as the binning kernel (floor((x - origin) * (1 / res))), so that
         # every point, the extreme ones included, lands inside the fitted grid.
-        origin = [math.floor(float(v) * inv) * resolution for v in lo[:2]]
+        origin = [_tidy(math.floor(float(v) * inv) * resolution) for v in lo[:2]]
         cells = []
         for a in range(2):
             if math.floor((float(lo[a]) - origin[a]) * inv) < 0:
-                origin[a] -= resolution
+                origin[a] = _tidy(origin[a] - resolution)
             cells.append(math.floor((float(hi[a]) - origin[a]) * inv) + 1)
         extent = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
         _check_cap(cells[0], cells[1], resolution, max_cells, extent)
         return cls(resolution, cells[0], cells[1], origin[0], origin[1], 0.0, frame_id)
+
+
+def _tidy(v: float) -> float:
+    """``v`` rounded to 1e-9 m: drops float noise such as -202.20000000000002 from snapped origins."""
+    return round(v, 9) + 0.0
 
 
 def _check_cap(
@@ -199,10 +206,13 @@ def _check_cap(
         if extent is not None
         else f"{width * resolution:.2f} x {height * resolution:.2f} m"
     )
+    coarser = resolution
+    while math.ceil(width * resolution / coarser) * math.ceil(height * resolution / coarser) > max_cells:
+        coarser *= 2
     raise GridTooLargeError(
         f"grid of {width} x {height} = {n:,} cells exceeds the cap of {max_cells:,} "
-        f"(extent {where} at {resolution} m/cell); crop the cloud (--extent / --max-range), "
-        f"use a coarser --resolution, or raise --max-cells"
+        f"(extent {where} at {resolution:g} m/cell); crop the cloud (--extent / --max-range), "
+        f"use a coarser --resolution (e.g. {coarser:g}), or raise --max-cells"
     )
 
 

@@ -27,12 +27,14 @@ def finite_rows(xyz: npt.NDArray[np.float32]) -> npt.NDArray[np.bool_]:
 
 @nb.njit(cache=True, nogil=True)
 def _finite_bounds(
-    xyz: npt.NDArray[np.float32],
+    xyz: npt.NDArray[np.float32], mask: npt.NDArray[np.bool_], use_mask: bool
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], int]:
     lo = np.full(3, np.inf)
     hi = np.full(3, -np.inf)
     count = 0
     for k in range(xyz.shape[0]):
+        if use_mask and not mask[k]:
+            continue
         x = xyz[k, 0]
         y = xyz[k, 1]
         z = xyz[k, 2]
@@ -49,7 +51,10 @@ def _finite_bounds(
 
 
 def finite_bounds(
-    xyz: npt.NDArray[np.float32],
+    xyz: npt.NDArray[np.float32], mask: npt.NDArray[np.bool_] | None = None
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], int]:
-    """(min (3,), max (3,), count) over the rows whose coordinates are all finite."""
-    return _finite_bounds(np.ascontiguousarray(xyz, dtype=np.float32))
+    """(min (3,), max (3,), count) over the rows whose coordinates are all finite
+    (and, if given, whose ``mask`` entry is True)."""
+    use = mask is not None
+    m = np.ascontiguousarray(mask, dtype=np.bool_) if mask is not None else np.empty(0, np.bool_)
+    return _finite_bounds(np.ascontiguousarray(xyz, dtype=np.float32), m, use)

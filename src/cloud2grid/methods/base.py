@@ -120,11 +120,15 @@ def fit_grid(
         return GridSpec.from_extent(
             xmin, ymin, xmax, ymax, params.resolution, frame_id=cloud.frame_id, max_cells=params.max_cells
         )
-    xyz = cloud.xyz if keep is None else cloud.xyz[keep]
-    if keep is not None and len(xyz) == 0:
+    if keep is not None and not keep.any():
         raise EmptyCloudError(
             f"no points left within the range limits (min_range {params.min_range} m, max_range {params.max_range} m)"
         )
     return GridSpec.fit(
-        xyz, params.resolution, margin=params.margin, frame_id=cloud.frame_id, max_cells=params.max_cells
+        cloud.xyz,
+        params.resolution,
+        margin=params.margin,
+        frame_id=cloud.frame_id,
+        max_cells=params.max_cells,
+        mask=keep,
     )

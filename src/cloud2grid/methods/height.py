@@ -15,12 +15,15 @@ and unknown (−1) otherwise — including cells no point falls in.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydantic import Field, model_validator
 
 from cloud2grid.cloud import PointCloud
 from cloud2grid.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid
-from cloud2grid.kernels.binning import cell_indices, scatter_max, scatter_min
+from cloud2grid.kernels.binning import cell_indices
+from cloud2grid.kernels.height import classify_height
 from cloud2grid.labels import PointLabel
 from cloud2grid.methods import register_method
 from cloud2grid.methods.base import Method, MethodParams, fit_grid, range_mask
@@ -55,31 +58,16 @@ class HeightParams(MethodParams):
 
 def run_height(cloud: PointCloud, params: HeightParams, spec: GridSpec | None = None) -> OccupancyGrid:
     """Project ``cloud`` onto a grid by the height band; see the module docstring."""
-    finite = cloud.finite_mask()
     in_range = range_mask(cloud, params)
     spec = fit_grid(cloud, params, spec, in_range)
-    n_cells = spec.n_cells
     idx = cell_indices(cloud.xyz, spec)
-    h = cloud.xyz[:, 2] - np.float32(params.ground_z)
-    inside = in_range & (idx >= 0)
-    obstacle = inside & (h >= params.min_obstacle_height) & (h <= params.max_obstacle_height)
-    ground = inside & (h < params.min_obstacle_height)
-    if params.negative_obstacle_depth is not None:
-        hole = ground & (h < -params.negative_obstacle_depth)
-        obstacle |= hole
-        ground &= ~hole
+    hole = params.negative_obstacle_depth if params.negative_obstacle_depth is not None else math.inf
+    labels, n_obstacle, n_ground, hmax, hmin = classify_height(
+        cloud.xyz, idx, in_range, spec.n_cells, params.ground_z,
+        params.min_obstacle_height, params.max_obstacle_height, hole,
+    )  # fmt: skip
 
-    labels = np.full(len(cloud), PointLabel.IGNORED, dtype=np.uint8)
-    labels[~finite] = PointLabel.INVALID
-    labels[ground] = PointLabel.GROUND
-    labels[obstacle] = PointLabel.OBSTACLE
-
-    n_obstacle = np.bincount(idx[obstacle], minlength=n_cells)
-    n_ground = np.bincount(idx[ground], minlength=n_cells)
-    used = idx.copy()
-    used[~(obstacle | ground)] = -1
-
-    data = np.full(n_cells, UNKNOWN, dtype=np.int8)
+    data = np.full(spec.n_cells, UNKNOWN, dtype=np.int8)
     data[n_ground > 0] = FREE
     data[n_obstacle >= params.min_obstacle_points] = OCCUPIED
 
@@ -88,17 +76,18 @@ def run_height(cloud: PointCloud, params: HeightParams, spec: GridSpec | None = 
         "points": (n_obstacle + n_ground).astype(np.float32).reshape(shape),
         "obstacle_points": n_obstacle.astype(np.float32).reshape(shape),
         "ground_points": n_ground.astype(np.float32).reshape(shape),
-        "max_height": scatter_max(used, h, n_cells).reshape(shape),
-        "min_height": scatter_min(used, h, n_cells).reshape(shape),
+        "max_height": hmax.reshape(shape),
+        "min_height": hmin.reshape(shape),
     }
+    per_label = np.bincount(labels, minlength=len(PointLabel))
+    n_in_range = int(np.count_nonzero(in_range))
     stats = {
         "points": float(len(cloud)),
-        "valid_points": float(np.count_nonzero(finite)),
-        "ground_points": float(np.count_nonzero(ground)),
-        "obstacle_points": float(np.count_nonzero(obstacle)),
-        "out_of_range_points": float(np.count_nonzero(finite & ~in_range)),
-        "outside_grid_points": float(np.count_nonzero(in_range & (idx < 0))),
-        "ignored_points": float(np.count_nonzero(inside & ~(obstacle | ground))),
+        "valid_points": float(len(cloud) - per_label[PointLabel.INVALID]),
+        "ground_points": float(per_label[PointLabel.GROUND]),
+        "obstacle_points": float(per_label[PointLabel.OBSTACLE]),
+        "ignored_points": float(per_label[PointLabel.IGNORED]),
+        "out_of_range_points": float(len(cloud) - per_label[PointLabel.INVALID] - n_in_range),
     }
     return OccupancyGrid(spec, data.reshape(shape), layers, labels, "height", stats)
 
