@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib
+import pkgutil
 from typing import Any
 
 from cloud2grid.errors import ConfigError
@@ -36,4 +38,14 @@ def available() -> list[str]:
 
 
 def _load_builtin() -> None:
-    from cloud2grid.methods import height  # noqa: F401
+    """Import every method module of this package once; each registers itself."""
+    global _loaded
+    if _loaded:
+        return
+    for info in pkgutil.iter_modules(__path__):
+        if info.name != "base" and not info.name.startswith("_"):
+            importlib.import_module(f"{__name__}.{info.name}")
+    _loaded = True
+
+
+_loaded = False
