@@ -68,7 +68,7 @@ def _slot_hash(key: int, mask: int) -> int:
     h ^= h >> _S33
     h *= _M2
     h ^= h >> _S33
-    return np.int64(h & np.uint64(mask))
+    return np.int64(h & np.uint64(mask))  # type: ignore[no-any-return]
 
 
 @nb.njit(cache=True)
@@ -79,7 +79,7 @@ def bucket_of(table_keys: npt.NDArray[np.int64], table_bucket: npt.NDArray[np.in
     while True:
         k = table_keys[s]
         if k == key:
-            return table_bucket[s]
+            return table_bucket[s]  # type: ignore[no-any-return]
         if k == -1:
             return -1
         s = (s + 1) & mask
@@ -115,9 +115,9 @@ def _build(
         x, y, z = xyz[p, 0], xyz[p, 1], xyz[p, 2]
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
             continue
-        i = int(math.floor(x * inv))
-        j = int(math.floor(y * inv))
-        k = int(math.floor(z * inv))
+        i = math.floor(x * inv)
+        j = math.floor(y * inv)
+        k = math.floor(z * inv)
         if not (-_OFFSET <= i < _OFFSET and -_OFFSET <= j < _OFFSET and -_OFFSET <= k < _OFFSET):
             overflow = True
             continue

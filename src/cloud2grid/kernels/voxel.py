@@ -64,9 +64,9 @@ def _voxelize(
         z = xyz[p, 2]
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
             continue
-        i = int(math.floor(x * ix))
-        j = int(math.floor(y * iy))
-        k = int(math.floor(z * iz))
+        i = math.floor(x * ix)
+        j = math.floor(y * iy)
+        k = math.floor(z * iz)
         if i < -_OFFSET or i >= _OFFSET or j < -_OFFSET or j >= _OFFSET or k < -_OFFSET or k >= _OFFSET:
             overflow = True
             continue
@@ -135,7 +135,13 @@ def voxelize(
         raise ConfigError(f"min_points per voxel must be >= 1, got {min_points}")
     m = np.ascontiguousarray(mask, dtype=np.bool_) if mask is not None else np.empty(0, np.bool_)
     cent, counts, pv, overflow = _voxelize(
-        np.ascontiguousarray(xyz, dtype=np.float32), m, mask is not None, 1.0 / lx, 1.0 / ly, 1.0 / lz, min_points
+        np.ascontiguousarray(xyz, dtype=np.float32),
+        m,
+        mask is not None,
+        1.0 / lx,
+        1.0 / ly,
+        1.0 / lz,
+        min_points,
     )
     if overflow:
         raise ConfigError(
