@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import json
 import zipfile
 from pathlib import Path
 
@@ -252,7 +253,7 @@ def test_cloud_rgb_variants() -> None:
 
 
 def test_registry_contents() -> None:
-    assert set(WRITERS) == {"map", "png", "npz", "ply"}
+    assert set(WRITERS) == {"map", "png", "npz", "ply", "clusters"}
     assert WRITERS["map"].suffix == ".yaml"
     assert WRITERS["map"].files(Path("a/m.yaml")) == [Path("a/m.pgm"), Path("a/m.yaml")]
     assert WRITERS["ply"].needs_cloud
@@ -262,7 +263,7 @@ def test_registry_contents() -> None:
 def test_write_outputs_all(tmp_path: Path) -> None:
     cloud = _cloud()
     grid = _grid(point_labels=LABELS, method="height")
-    outputs = {n: tmp_path / f"out{WRITERS[n].suffix}" for n in WRITERS}
+    outputs = {n: tmp_path / f"out{WRITERS[n].suffix}" for n in WRITERS if n != "clusters"}
     written = write_outputs(grid, outputs, cloud)
     assert written == [
         tmp_path / "out.pgm",
@@ -320,3 +321,30 @@ def test_zip_layout_has_no_pickles(tmp_path: Path) -> None:
     write_npz(_grid(point_labels=LABELS), tmp_path / "g.npz")
     with zipfile.ZipFile(tmp_path / "g.npz") as z:
         assert sorted(z.namelist()) == ["data.npy", "meta.npy", "point_labels.npy"]
+
+
+def test_point_fields_and_extras_round_trip_and_clusters_json(tmp_path: Path) -> None:
+    spec = GridSpec(0.5, 2, 2)
+    labels = np.array([1, 2, 2], dtype=np.uint8)
+    clusters = [{"id": 0, "centre": [0.5, 0.5], "size": [0.2, 0.1], "angle_deg": 30.0, "points": 2}]
+    grid = OccupancyGrid(
+        spec,
+        np.zeros((2, 2), np.int8),
+        point_labels=labels,
+        method="fogg",
+        point_fields={"cluster": np.array([-1, 0, 0], dtype=np.int32)},
+        extras={"clusters": clusters},
+    )
+    cloud = PointCloud(np.array([[0.1, 0.1, 0], [0.5, 0.5, 0.2], [0.6, 0.5, 0.3]], np.float32))
+    outs = {"npz": tmp_path / "g.npz", "clusters": tmp_path / "c.json", "ply": tmp_path / "p.ply"}
+    write_outputs(grid, outs, cloud=cloud)
+    back = read_npz(tmp_path / "g.npz")
+    assert back.extras == {"clusters": clusters}
+    np.testing.assert_array_equal(back.point_fields["cluster"], [-1, 0, 0])
+    doc = json.loads((tmp_path / "c.json").read_text())
+    assert doc["method"] == "fogg" and doc["clusters"] == clusters
+    ply = PlyData.read(str(tmp_path / "p.ply"))
+    assert ply["vertex"]["cluster"].tolist() == [-1, 0, 0]
+    with pytest.raises(ConfigError, match="reports no clusters"):
+        write_outputs(OccupancyGrid(spec, np.zeros((2, 2), np.int8)), {"clusters": tmp_path / "x.json"})
+    assert not (tmp_path / "x.json").exists()

@@ -120,6 +120,9 @@ def convert(
     labelled_cloud: Annotated[
         bool, typer.Option("--labelled-cloud", help="Also write the per-point labels as <map>_labelled.ply.")
     ] = False,
+    clusters_out: Annotated[
+        Path | None, typer.Option("--clusters-out", help="Write per-cluster footprints as JSON (fogg).")
+    ] = None,
 ) -> None:
     """Convert a point cloud file into map.yaml + map.pgm (+ map.png)."""
     from cloud2grid.pipeline import convert_file
@@ -136,6 +139,7 @@ def convert(
         png=png,
         npz=npz,
         ply=labelled_cloud,
+        clusters=clusters_out,
     )
     _summary(res.grid, res.written, sum(res.timings_ms.values()) / 1e3)
 

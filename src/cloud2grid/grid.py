@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -228,6 +229,10 @@ class OccupancyGrid:
         point_labels: (N,) uint8 ``PointLabel`` per input point, or None.
         method: name of the method that made the grid.
         stats: small scalar summary (point counts, timings in ms …).
+        point_fields: further per-point outputs of the method, N rows each
+            (e.g. ``cluster``: cluster id, −1 for ground/noise).
+        extras: JSON-serializable structured results (e.g. ``clusters``: one
+            footprint record per cluster).
     """
 
     spec: GridSpec
@@ -236,6 +241,8 @@ class OccupancyGrid:
     point_labels: npt.NDArray[np.uint8] | None = None
     method: str = ""
     stats: dict[str, float] = field(default_factory=dict)
+    point_fields: dict[str, np.ndarray] = field(default_factory=dict)
+    extras: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         data = np.asarray(self.data)
@@ -248,6 +255,10 @@ class OccupancyGrid:
         for name, layer in self.layers.items():
             if np.shape(layer) != self.spec.shape:
                 raise ValueError(f"layer {name!r} shape {np.shape(layer)} does not match {self.spec.shape}")
+        n = None if self.point_labels is None else len(self.point_labels)
+        for name, values in self.point_fields.items():
+            if n is not None and len(values) != n:
+                raise ValueError(f"point field {name!r} has {len(values)} rows, labels have {n}")
 
     @classmethod
     def unknown(cls, spec: GridSpec, **kwargs: object) -> OccupancyGrid:

@@ -49,10 +49,17 @@ class ConversionResult:
 
 
 def output_paths(
-    yaml_path: Path, *, png: bool = True, npz: bool = False, ply: bool = False
+    yaml_path: Path,
+    *,
+    png: bool = True,
+    npz: bool = False,
+    ply: bool = False,
+    clusters: Path | None = None,
 ) -> dict[str, Path]:
     """Writer name → path for the outputs beside ``map.yaml`` (map.pgm is implied by the map writer)."""
     outs = {"map": yaml_path}
+    if clusters is not None:
+        outs["clusters"] = clusters
     if png:
         outs["png"] = yaml_path.with_suffix(".png")
     if npz:
@@ -74,6 +81,7 @@ def convert_file(
     png: bool = True,
     npz: bool = False,
     ply: bool = False,
+    clusters: str | Path | None = None,
 ) -> ConversionResult:
     """Read a cloud file, run a method, write map.yaml + map.pgm (+ preview, npz, labelled PLY).
 
@@ -89,7 +97,9 @@ def convert_file(
     t2 = time.perf_counter()
     grid = m.run(cloud, p, None)
     t3 = time.perf_counter()
-    outs = output_paths(Path(output_yaml), png=png, npz=npz, ply=ply)
+    outs = output_paths(
+        Path(output_yaml), png=png, npz=npz, ply=ply, clusters=None if clusters is None else Path(clusters)
+    )
     written = write_outputs(grid, outs, cloud=cloud)
     t4 = time.perf_counter()
     timings = {"config": t1 - t0, "read": t2 - t1, "method": t3 - t2, "write": t4 - t3}

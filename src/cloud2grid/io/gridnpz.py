@@ -51,6 +51,8 @@ def grid_to_npz_bytes(grid: OccupancyGrid) -> bytes:
         "method": grid.method,
         "stats": dict(grid.stats),
         "layers": names,
+        "point_fields": list(grid.point_fields),
+        "extras": grid.extras,
     }
     arrays: dict[str, Any] = {
         "data": np.ascontiguousarray(grid.data, dtype=np.int8),
@@ -60,6 +62,8 @@ def grid_to_npz_bytes(grid: OccupancyGrid) -> bytes:
         arrays[f"layer_{k}"] = np.ascontiguousarray(grid.layers[name], dtype=np.float32)
     if grid.point_labels is not None:
         arrays["point_labels"] = np.ascontiguousarray(grid.point_labels, dtype=np.uint8)
+    for k, name in enumerate(grid.point_fields):
+        arrays[f"point_field_{k}"] = np.ascontiguousarray(grid.point_fields[name])
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     return buf.getvalue()
@@ -116,9 +120,16 @@ def read_npz(path: str | Path) -> OccupancyGrid:
                     raise CorruptFileError(f"layer {name!r} ({key}) is missing", p)
                 layers[str(name)] = np.asarray(z[key], dtype=np.float32)
             labels = np.asarray(z["point_labels"], dtype=np.uint8) if "point_labels" in files else None
+            point_fields = {}
+            for k, name in enumerate(meta.get("point_fields", [])):
+                key = f"point_field_{k}"
+                if key not in files:
+                    raise CorruptFileError(f"point field {name!r} ({key}) is missing", p)
+                point_fields[str(name)] = np.asarray(z[key])
             return OccupancyGrid(
-                spec, data, layers, labels, str(meta.get("method", "")), dict(meta.get("stats", {}))
-            )
+                spec, data, layers, labels, str(meta.get("method", "")), dict(meta.get("stats", {})),
+                point_fields, dict(meta.get("extras", {})),
+            )  # fmt: skip
     except CorruptFileError:
         raise
     except (zipfile.BadZipFile, EOFError, zlib.error) as exc:

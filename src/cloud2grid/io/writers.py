@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -87,7 +88,17 @@ def _check_ply_inputs(
 def _write_ply(grid: OccupancyGrid, cloud: PointCloud | None, path: Path, group: AtomicGroup) -> None:
     c, labels = _check_ply_inputs(grid, cloud)
     extra = {k: c.fields[k] for k in PLY_EXTRA_FIELDS if k in c.fields and c.fields[k].ndim == 1}
+    extra.update({k: v for k, v in grid.point_fields.items() if v.ndim == 1})
     write_labelled_ply(c, labels, path, extra=extra, group=group)
+
+
+def _write_clusters(grid: OccupancyGrid, cloud: PointCloud | None, path: Path, group: AtomicGroup) -> None:
+    if "clusters" not in grid.extras:
+        raise ConfigError(
+            f"method {grid.method or '?'!r} reports no clusters; --clusters-out needs e.g. fogg"
+        )
+    doc = {"method": grid.method, "frame_id": grid.spec.frame_id, "clusters": grid.extras["clusters"]}
+    group.write_bytes(path, (json.dumps(doc, indent=2) + "\n").encode())
 
 
 WRITERS: dict[str, WriterSpec] = {
@@ -98,6 +109,9 @@ WRITERS: dict[str, WriterSpec] = {
         WriterSpec("npz", ".npz", _write_npz, "lossless numpy archive: grid, geometry, layers, labels"),
         WriterSpec(
             "ply", ".ply", _write_ply, "input cloud with per-point labels (binary PLY)", needs_cloud=True
+        ),
+        WriterSpec(
+            "clusters", ".json", _write_clusters, "per-cluster footprints as JSON (methods that cluster)"
         ),
     )
 }
@@ -125,6 +139,10 @@ def write_outputs(
             raise ConfigError(f"unknown output {name!r} (known: {', '.join(WRITERS)})")
         if spec.needs_cloud:
             _check_ply_inputs(grid, cloud)
+        if name == "clusters" and "clusters" not in grid.extras:
+            raise ConfigError(
+                f"method {grid.method or '?'!r} reports no clusters; --clusters-out needs e.g. fogg"
+            )
         plan.append((spec, Path(path)))
     files: list[Path] = []
     for spec, path in plan:
