@@ -158,3 +158,22 @@ def test_demo_writes_a_sensible_room_map(tmp_path: Path) -> None:
     r = np.hypot(xy[:, 0], xy[:, 1])
     ring = grid.data[ij[:, 0], ij[:, 1]][(r > 1.0) & (r < 2.0)]
     assert np.count_nonzero(ring == 0) > 1.5 * np.count_nonzero(ring == 100)
+
+
+def test_demo_map_loads_back_to_the_computed_grid(tmp_path: Path) -> None:
+    """map.yaml + map.pgm, loaded with Nav2's map_io semantics, give exactly the grid the method made."""
+    from importlib import resources
+
+    from cloud2grid.pipeline import convert_file
+
+    sample = resources.files("cloud2grid") / "data"
+    with (
+        resources.as_file(sample / "room_scan1.pcd") as cloud,
+        resources.as_file(sample / "room_scan1.yaml") as cfg,
+    ):
+        res = convert_file(cloud, tmp_path / "map.yaml", config=cfg)
+    loaded = read_map(tmp_path / "map.yaml")
+    np.testing.assert_array_equal(loaded.data, res.grid.data)
+    assert loaded.spec.resolution == res.grid.spec.resolution
+    assert (loaded.spec.origin_x, loaded.spec.origin_y) == (res.grid.spec.origin_x, res.grid.spec.origin_y)
+    assert (loaded.spec.width, loaded.spec.height) == (res.grid.spec.width, res.grid.spec.height)
