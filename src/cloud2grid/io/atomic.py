@@ -107,7 +107,10 @@ def atomic_group() -> Iterator[AtomicGroup]:
         raise
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write one file atomically."""
+def atomic_write_bytes(path: str | Path, data: bytes, group: AtomicGroup | None = None) -> None:
+    """Write one file atomically, or add it to ``group`` when given."""
+    if group is not None:
+        group.write_bytes(path, data)
+        return
     with atomic_group() as g:
         g.write_bytes(path, data)

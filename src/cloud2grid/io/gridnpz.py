@@ -23,7 +23,7 @@ import numpy as np
 
 from cloud2grid.errors import ConfigError, CorruptFileError, InputNotFoundError
 from cloud2grid.grid import GridSpec, OccupancyGrid
-from cloud2grid.io.atomic import AtomicGroup, atomic_group
+from cloud2grid.io.atomic import AtomicGroup, atomic_write_bytes
 from cloud2grid.io.mapfile import check_output_target
 
 __all__ = ["FORMAT", "VERSION", "grid_to_npz_bytes", "read_npz", "write_npz"]
@@ -74,11 +74,7 @@ def write_npz(grid: OccupancyGrid, path: str | Path, group: AtomicGroup | None =
     target = Path(path)
     check_output_target(target)
     data = grid_to_npz_bytes(grid)
-    if group is not None:
-        group.write_bytes(target, data)
-    else:
-        with atomic_group() as g:
-            g.write_bytes(target, data)
+    atomic_write_bytes(target, data, group)
     return target
 
 

@@ -22,7 +22,7 @@ import numpy.typing as npt
 from plyfile import PlyData, PlyElement
 
 from cloud2grid.cloud import PointCloud
-from cloud2grid.io.atomic import AtomicGroup, atomic_group
+from cloud2grid.io.atomic import AtomicGroup, atomic_write_bytes
 from cloud2grid.io.mapfile import check_output_target
 
 __all__ = ["cloud_rgb", "labelled_ply_bytes", "write_labelled_ply"]
@@ -137,9 +137,5 @@ def write_labelled_ply(
     target = Path(path)
     check_output_target(target)
     data = labelled_ply_bytes(cloud, labels, extra=extra)
-    if group is not None:
-        group.write_bytes(target, data)
-    else:
-        with atomic_group() as g:
-            g.write_bytes(target, data)
+    atomic_write_bytes(target, data, group)
     return target

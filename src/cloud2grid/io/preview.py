@@ -11,7 +11,7 @@ import numpy.typing as npt
 
 from cloud2grid.errors import ConfigError, OutputError
 from cloud2grid.grid import GridSpec, OccupancyGrid
-from cloud2grid.io.atomic import AtomicGroup, atomic_group
+from cloud2grid.io.atomic import AtomicGroup, atomic_write_bytes
 from cloud2grid.io.mapfile import check_output_target
 
 __all__ = [
@@ -125,9 +125,5 @@ def write_png(
     if not ok:
         raise OutputError("cannot encode PNG", target)
     data = bytes(np.asarray(buf).tobytes())
-    if group is not None:
-        group.write_bytes(target, data)
-    else:
-        with atomic_group() as g:
-            g.write_bytes(target, data)
+    atomic_write_bytes(target, data, group)
     return target
