@@ -1,5 +1,10 @@
 # cloud2grid — `make demo` runs the main job on the packaged sample, `make test` runs the checks.
-PYTHON ?= python3
+# Where Debian's ROS 1 (rospy) is installed, the venv is made from /usr/bin/python3 with the
+# system site-packages so the ROS tests and `cloud2grid ros1` can import rospy (GUIDE §5);
+# everywhere else from the first python3 on PATH.
+ROS_PYTHON := $(shell /usr/bin/python3 -c "import rospy" >/dev/null 2>&1 && echo /usr/bin/python3)
+PYTHON ?= $(if $(ROS_PYTHON),$(ROS_PYTHON),python3)
+VENV_FLAGS ?= $(if $(ROS_PYTHON),--system-site-packages,)
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
@@ -7,7 +12,7 @@ STAMP := $(VENV)/.installed
 .PHONY: demo test lint pytest bench clean
 
 $(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
+	$(PYTHON) -m venv $(VENV_FLAGS) $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)

@@ -128,7 +128,7 @@ def test_bad_parameters_are_config_errors() -> None:
         convert(cloud, "height", resolution=-1)
     with pytest.raises(ConfigError, match="ground_zz"):
         convert(cloud, "height", ground_zz=1)
-    with pytest.raises(ConfigError, match="unknown method 'nope'; available: height"):
+    with pytest.raises(ConfigError, match=r"unknown method 'nope'; available: .*height"):
         convert(cloud, "nope")
 
 

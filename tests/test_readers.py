@@ -115,6 +115,9 @@ def test_builtin_readers_are_registered() -> None:
         ".csv": "text",
         ".txt": "text",
         ".bin": "kitti",
+        ".png": "depth",
+        ".tif": "depth",
+        ".tiff": "depth",
     }
 
 

@@ -15,11 +15,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
+import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
 
-from cloud2grid import __version__
+from cloud2grid import __version__, cli_ros
 from cloud2grid.errors import Cloud2GridError
 from cloud2grid.grid import OccupancyGrid
 
@@ -75,6 +76,78 @@ def _main(
     _state["debug"] = debug
 
 
+PresetOpt = Annotated[
+    str | None,
+    typer.Option("--preset", help="Sensor preset (see `cloud2grid presets`); explicit options win."),
+]
+FrameOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--frame",
+        help="Frame convention of the input: optical (x right, y down, z forward) | body | enu | ned. "
+        "Default: optical for *_optical_frame clouds and depth images, else the preset's, else body.",
+    ),
+]
+SensorPoseOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--sensor-pose",
+        help="Sensor (body axes) in the base frame: x,y,z,roll,pitch,yaw (m, rad; append ',deg' for "
+        "degrees) | x,y,z,qx,qy,qz,qw | 12 or 16 matrix numbers, row-major.",
+    ),
+]
+IntrinsicsOpt = Annotated[
+    str | None,
+    typer.Option("--intrinsics", help="Depth images: fx,fy,cx,cy in pixels, or an intrinsics preset name."),
+]
+CameraOpt = Annotated[
+    Path | None, typer.Option("--camera", help="Depth images: ROS camera_info YAML with the intrinsics.")
+]
+DepthScaleOpt = Annotated[
+    float | None,
+    typer.Option("--depth-scale", help="Depth images: metres per unit (default 0.001; TUM 0.0002)."),
+]
+
+
+def _source(
+    preset: str | None,
+    frame: str | None,
+    sensor_pose: str | None,
+    align_ground: bool | None,
+    intrinsics: str | None,
+    camera: Path | None,
+    depth_scale: float | None,
+) -> dict[str, Any]:
+    return {
+        "preset": preset,
+        "frame": frame,
+        "sensor_pose": sensor_pose,
+        "align_ground": align_ground,
+        "intrinsics": intrinsics,
+        "camera_info": camera,
+        "depth_scale": depth_scale,
+    }
+
+
+def _preparation_lines(prep: Any) -> list[str]:
+    """Human-readable lines about the frame handling (a ``pipeline.Preparation``)."""
+    from cloud2grid.config import describe_pose
+
+    lines = []
+    if prep.convention != "body" or prep.convention_from != "default":
+        lines.append(f"frame: {prep.convention} (from {prep.convention_from.replace('_', ' ')})")
+    if prep.sensor_pose is not None:
+        lines.append(f"sensor pose: {describe_pose(prep.sensor_pose)}")
+    est = prep.ground
+    if est is not None and est.found:
+        roll, pitch, _ = est.sensor_rpy_deg
+        lines.append(
+            f"aligned to the floor: sensor {est.sensor_height:.3f} m above it, tilt {est.tilt_deg:.1f}° "
+            f"(pitch {pitch:.1f}°, roll {roll:.1f}°); floor is z = 0"
+        )
+    return lines
+
+
 def _summary(grid: OccupancyGrid, written: list[Path], seconds: float | None = None) -> None:
     c = grid.counts()
     n = grid.data.size
@@ -100,7 +173,10 @@ def _summary(grid: OccupancyGrid, written: list[Path], seconds: float | None = N
 def convert(
     ctx: typer.Context,
     input: Annotated[
-        Path, typer.Argument(help="Point cloud file (pcd, ply, las/laz, npy/npz, xyz/csv/txt, bin).")
+        Path,
+        typer.Argument(
+            help="Point cloud file (pcd, ply, las/laz, npy/npz, xyz/csv/txt, bin) or depth image (png/tif)."
+        ),
     ],
     output: Annotated[
         Path | None, typer.Option("-o", "--output", help="Map YAML to write (image and preview beside it).")
@@ -123,8 +199,24 @@ def convert(
     clusters_out: Annotated[
         Path | None, typer.Option("--clusters-out", help="Write per-cluster footprints as JSON (fogg).")
     ] = None,
+    preset: PresetOpt = None,
+    frame: FrameOpt = None,
+    sensor_pose: SensorPoseOpt = None,
+    align_ground: Annotated[
+        bool | None,
+        typer.Option(
+            "--align-ground/--no-align-ground",
+            help="Find the floor and make it z = 0 with +z up (presets turn this on).",
+        ),
+    ] = None,
+    intrinsics: IntrinsicsOpt = None,
+    camera: CameraOpt = None,
+    depth_scale: DepthScaleOpt = None,
+    color: Annotated[
+        Path | None, typer.Option("--color", help="Depth images: registered colour image (becomes rgb).")
+    ] = None,
 ) -> None:
-    """Convert a point cloud file into map.yaml + map.pgm (+ map.png)."""
+    """Convert a point cloud file (or a depth image) into map.yaml + map.pgm (+ map.png)."""
     from cloud2grid.pipeline import convert_file
 
     target = output if output is not None else Path(input.stem + ".yaml")
@@ -140,7 +232,14 @@ def convert(
         npz=npz,
         ply=labelled_cloud,
         clusters=clusters_out,
+        source=_source(preset, frame, sensor_pose, align_ground, intrinsics, camera, depth_scale),
+        color=color,
     )
+    if res.preparation is not None:
+        for line in _preparation_lines(res.preparation):
+            out.print(line, highlight=False)
+        for w in res.preparation.warnings:
+            err.print(f"[bold yellow]warning:[/] {w}", markup=True, highlight=False, soft_wrap=True)
     _summary(res.grid, res.written, sum(res.timings_ms.values()) / 1e3)
 
 
@@ -152,11 +251,30 @@ def info(
         str | None, typer.Option("-f", "--format", help="Input format, overriding the suffix.")
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+    ground: Annotated[
+        bool,
+        typer.Option("--ground", help="Also find the floor: sensor height and tilt, or why there is none."),
+    ] = False,
+    preset: PresetOpt = None,
+    frame: FrameOpt = None,
+    sensor_pose: SensorPoseOpt = None,
+    intrinsics: IntrinsicsOpt = None,
+    camera: CameraOpt = None,
+    depth_scale: DepthScaleOpt = None,
+    config: Annotated[
+        Path | None,
+        typer.Option("-c", "--config", help="Config file whose input keys (preset, frame …) apply."),
+    ] = None,
 ) -> None:
-    """Print point count, fields, organized shape, bounds and non-finite count of a cloud file."""
-    from cloud2grid.io.readers import read_cloud
+    """Print point count, fields, organized shape, bounds and non-finite count of a cloud file
+    (or a depth image); with --ground, the floor's height below the sensor and its tilt."""
+    from cloud2grid.config import resolve_config
+    from cloud2grid.pipeline import load_cloud
 
-    cloud = read_cloud(input, format)
+    src = resolve_config(
+        None, config, None, (), _source(preset, frame, sensor_pose, ground, intrinsics, camera, depth_scale)
+    ).source
+    cloud, _, prep = load_cloud(input, src, format=format)
     lo, hi = cloud.bounds()
     n_valid = cloud.n_valid
     fields = {
@@ -175,7 +293,21 @@ def info(
         "bounds_max": [round(float(v), 6) for v in hi],
         "frame_id": cloud.frame_id,
         "sensor_origin": None if origin is None else [round(float(v), 6) for v in origin],
+        "frame_convention": prep.convention,
     }
+    est = prep.ground if ground else None
+    if est is not None:
+        data["ground"] = {
+            "found": est.found,
+            "sensor_height_m": None if np.isnan(est.sensor_height) else round(est.sensor_height, 4),
+            "tilt_deg": None if np.isnan(est.tilt_deg) else round(est.tilt_deg, 3),
+            "normal": None if np.isnan(est.normal).any() else [round(float(v), 6) for v in est.normal],
+            "offset_m": None if np.isnan(est.offset) else round(est.offset, 4),
+            "inlier_fraction": round(est.inlier_fraction, 4),
+            "below_fraction": round(est.below_fraction, 4),
+            "sampled_points": est.sampled,
+            "reason": est.reason,
+        }
     if as_json:
         print(json.dumps(data, indent=2))
         return
@@ -196,6 +328,17 @@ def info(
         t.add_row("frame", cloud.frame_id)
     if origin is not None:
         t.add_row("sensor origin", "  ".join(f"{v:.3f}" for v in origin))
+    t.add_row("frame convention", f"{prep.convention} (from {prep.convention_from.replace('_', ' ')})")
+    if est is not None:
+        if est.found:
+            roll, pitch, _ = est.sensor_rpy_deg or (0.0, 0.0, 0.0)
+            t.add_row(
+                "floor",
+                f"sensor {est.sensor_height:.3f} m above it, tilt {est.tilt_deg:.1f}° "
+                f"(pitch {pitch:.1f}°, roll {roll:.1f}°), {100 * est.inlier_fraction:.0f}% of sampled points on it",
+            )
+        else:
+            t.add_row("floor", f"no plausible floor: {est.reason}")
     out.print(t, highlight=False)
 
 
@@ -250,9 +393,34 @@ def formats() -> None:
     from cloud2grid.io.readers import READERS, format_for
 
     format_for(Path("x.pcd"))  # loads the built-in readers
-    t = Table("format", "suffixes", "what")
+    t = Table("format", "suffixes", "what", "reader options")
     for r in READERS.values():
-        t.add_row(r.name, " ".join(r.suffixes), r.description)
+        t.add_row(r.name, " ".join(r.suffixes), r.description, ", ".join(r.options))
+    out.print(t)
+
+
+@app.command()
+@_handle_errors
+def presets(
+    name: Annotated[str | None, typer.Argument(help="Show everything this preset sets.")] = None,
+) -> None:
+    """List the sensor presets and what each sets (frame, range, intrinsics, ground search, defaults)."""
+    from cloud2grid.presets import PRESETS, get_preset
+
+    if name is None:
+        t = Table("preset", "sensor", "frame", "range", "sets")
+        for p in PRESETS.values():
+            st = p.settings()
+            extra = [st[k] for k in ("intrinsics", "depth_scale") if k in st]
+            extra += [st["params"]] if "params" in st else []
+            t.add_row(p.name, p.description, p.frame, st["range"], "; ".join(extra))
+        out.print(t)
+        out.print("Every preset also turns on --align-ground; `cloud2grid presets NAME` shows all it sets.")
+        return
+    p = get_preset(name)
+    t = Table("setting", "value", title=f"{p.name}: {p.description} ({p.kind})")
+    for key, value in p.settings().items():
+        t.add_row(key, value)
     out.print(t)
 
 
@@ -260,12 +428,26 @@ def formats() -> None:
 @_handle_errors
 def config_dump(
     method: Annotated[str, typer.Option("-m", "--method", help="Method whose defaults to print.")] = "height",
+    preset: Annotated[
+        str | None, typer.Option("--preset", help="Write this preset's values instead of the defaults.")
+    ] = None,
 ) -> None:
-    """Print a method's default parameters as YAML that --config accepts back."""
+    """Print a method's default parameters (and the input keys) as YAML that --config accepts back."""
     from cloud2grid.config import dump_config
     from cloud2grid.methods import get_method
+    from cloud2grid.presets import get_preset
 
-    sys.stdout.write(dump_config(get_method(method)))
+    sys.stdout.write(dump_config(get_method(method), preset=get_preset(preset) if preset else None))
+
+
+app.command(
+    "bag",
+    context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+    epilog="Method options: any parameter of the method as --name value (e.g. --ground-z -1.9).",
+)(_handle_errors(cli_ros.bag_command))
+app.command("ros1", context_settings={"allow_extra_args": True, "ignore_unknown_options": True})(
+    _handle_errors(cli_ros.ros1_command)
+)
 
 
 def main() -> None:

@@ -1,9 +1,11 @@
 """Point-cloud readers behind one registry keyed by format name and file suffix.
 
 ``read_cloud(path)`` picks the reader from the suffix (``format=`` overrides),
-wraps every failure into the typed errors of ``cloud2grid.errors`` naming the
-file, drops non-finite points of unorganized clouds (counting them) and keeps
-them as NaN in organized ones, and rejects empty or all-invalid clouds.
+passes it the reader options it declares (``read_cloud("d.png", intrinsics=...)``;
+an option the reader does not take is a ``ConfigError``), wraps every failure
+into the typed errors of ``cloud2grid.errors`` naming the file, drops
+non-finite points of unorganized clouds (counting them) and keeps them as NaN
+in organized ones, and rejects empty or all-invalid clouds.
 """
 
 from __future__ import annotations
@@ -11,34 +13,39 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from cloud2grid.cloud import PointCloud
 from cloud2grid.errors import (
     Cloud2GridError,
+    ConfigError,
     CorruptFileError,
     EmptyCloudError,
     InputNotFoundError,
     UnknownFormatError,
 )
 
-__all__ = ["READERS", "ReaderSpec", "format_for", "read_cloud", "register_reader"]
+__all__ = ["READERS", "ReaderSpec", "format_for", "read_cloud", "reader_options", "register_reader"]
 
 
 @dataclass(frozen=True)
 class ReaderSpec:
     """One registered reader.
 
-    ``read`` takes the path and returns the cloud as stored (non-finite points
-    included); it raises ``cloud2grid.errors.InputError`` subclasses for
-    problems it recognises. Anything else it raises is reported as corrupt data.
+    ``read`` takes the path (and, as keywords, any of the ``options`` it declares)
+    and returns the cloud as stored (non-finite points included); it raises
+    ``cloud2grid.errors.InputError`` subclasses for problems it recognises (and
+    ``ConfigError`` for unusable options). Anything else it raises is reported as
+    corrupt data.
     """
 
     name: str
     suffixes: tuple[str, ...]
-    read: Callable[[Path], PointCloud]
+    read: Callable[..., PointCloud]
     description: str
+    options: tuple[str, ...] = ()
 
 
 READERS: dict[str, ReaderSpec] = {}
@@ -54,6 +61,11 @@ def register_reader(spec: ReaderSpec) -> ReaderSpec:
         raise ValueError(f"suffixes {sorted(clash)} already registered")
     READERS[spec.name] = spec
     return spec
+
+
+def reader_options(path: str | Path, format: str | None = None) -> tuple[str, ...]:
+    """The options the reader for ``path`` (or ``format``) takes."""
+    return format_for(Path(path), format).options
 
 
 def supported() -> str:
@@ -82,10 +94,14 @@ def format_for(path: Path, format: str | None = None) -> ReaderSpec:
     )
 
 
-def read_cloud(path: str | Path, format: str | None = None) -> PointCloud:
+def read_cloud(path: str | Path, format: str | None = None, **options: Any) -> PointCloud:
     """Read a point cloud file into a ``PointCloud``.
 
+    ``options`` go to the reader (options whose value is None are dropped); see
+    ``ReaderSpec.options`` / ``cloud2grid formats`` for what each reader takes.
+
     Raises:
+        ConfigError: an option the reader does not take, or an unusable option value.
         InputNotFoundError: the path does not exist or is not a file.
         UnknownFormatError: no reader for the suffix / ``format``.
         CorruptFileError: truncated or corrupt data, header/data mismatch.
@@ -96,10 +112,15 @@ def read_cloud(path: str | Path, format: str | None = None) -> PointCloud:
     if not p.exists():
         raise InputNotFoundError("no such file", p)
     reader = format_for(p, format)
+    given = {k: v for k, v in options.items() if v is not None}
+    unknown = sorted(set(given) - set(reader.options))
+    if unknown:
+        takes = f"it takes {', '.join(reader.options)}" if reader.options else "it takes no options"
+        raise ConfigError(f"the {reader.name} reader has no option {', '.join(unknown)} ({takes})", p)
     if not (p.is_file() or (p.is_dir() and reader.name in _DIRECTORY_FORMATS)):
         raise InputNotFoundError("not a regular file", p)
     try:
-        cloud = reader.read(p)
+        cloud = reader.read(p, **given)
     except Cloud2GridError as exc:
         if exc.path is None:
             raise type(exc)(exc.problem, p) from exc
@@ -136,6 +157,6 @@ def _load_builtin() -> None:
     global _loaded
     if _loaded:
         return
-    from cloud2grid.io.readers import kitti, las, npy, pcd, ply, text  # noqa: F401
+    from cloud2grid.io.readers import depth, kitti, las, npy, pcd, ply, text  # noqa: F401
 
     _loaded = True

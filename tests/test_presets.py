@@ -1,0 +1,285 @@
+"""Presets, config precedence and the frame/ground CLI end to end (typer's CliRunner)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from cloud2grid import FREE, OCCUPIED
+from cloud2grid.cli import app
+from cloud2grid.cloud import PointCloud
+from cloud2grid.config import resolve_config
+from cloud2grid.ground import CAMERA_GROUND, LIDAR_GROUND
+from cloud2grid.io.mapfile import read_map
+from cloud2grid.methods import available, get_method
+from cloud2grid.pipeline import convert_file, prepare_cloud
+from cloud2grid.presets import PRESETS, get_preset
+from cloud2grid.synthetic import kinect_frame
+from cloud2grid.transforms import get_frame, invert, transform_cloud
+
+runner = CliRunner()
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+needs_shared = pytest.mark.skipif(not (SHARED / "MANIFEST.md").is_file(), reason="../shared/data not present")
+
+HEIGHT, TILT = 1.0, 15.0  # the synthetic camera: 1 m above the floor, pitched 15° down
+
+
+def _world() -> PointCloud:
+    return kinect_frame(height=HEIGHT, tilt_deg=TILT, noise=0.0, wall_x=4.025)  # wall off cell borders
+
+
+def _depth_png(path: Path) -> Path:
+    """The synthetic scene as a raw 16-bit depth image in mm (Kinect intrinsics 525/525/319.5/239.5)."""
+    world = _world()
+    assert world.sensor_pose is not None
+    cam = transform_cloud(world, get_frame("optical").transform.T @ invert(world.sensor_pose))
+    z = cam.xyz[:, 2].reshape(480, 640)
+    mm = np.where(np.isfinite(z), np.rint(z * 1000.0), 0).astype(np.uint16)
+    assert cv2.imwrite(str(path), mm)
+    return path
+
+
+def _cell(grid_yaml: Path, x: float, y: float) -> int:
+    m = read_map(grid_yaml)
+    i = math.floor((x - m.spec.origin_x) / m.spec.resolution)
+    j = math.floor((y - m.spec.origin_y) / m.spec.resolution)
+    return int(m.data[j, i])
+
+
+# --------------------------------------------------------------------------- presets
+
+
+def test_presets_validate_for_every_method() -> None:
+    assert {"kinect", "xtion", "realsense_d435", "tum_fr1", "tum_fr2", "tum_fr3"} <= set(PRESETS)
+    assert {"velodyne_vlp16", "velodyne_hdl64", "ouster_os1", "hesai_xt32"} <= set(PRESETS)
+    for p in PRESETS.values():
+        assert p.min_range < p.max_range
+        get_frame(p.frame)
+        if p.kind == "rgbd":
+            assert p.frame == "optical" and p.intrinsics is not None and p.depth_scale is not None
+            assert p.ground == CAMERA_GROUND
+        else:
+            assert p.frame == "body" and p.intrinsics is None
+            assert p.ground.distance == LIDAR_GROUND.distance and p.ground.min_range >= p.min_range
+        for name in available():
+            m = get_method(name)
+            values = p.method_values(name, set(m.params.model_fields))
+            params = m.make_params(values)  # ConfigError if a preset value does not validate
+            assert params.min_range == p.min_range and params.max_range == p.max_range
+    assert get_preset("tum_fr3").depth_scale == pytest.approx(1 / 5000)
+
+
+def test_preset_precedence_defaults_preset_config_options(tmp_path: Path) -> None:
+    r = resolve_config("height", source={"preset": "velodyne_vlp16"})
+    assert r.params.resolution == 0.1 and r.params.min_obstacle_height == 0.25  # type: ignore[attr-defined]
+    assert r.source.align_ground and r.source.preset is not None and r.source.frame is None
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("preset: velodyne_vlp16\nresolution: 0.2\nframe: optical\nalign_ground: false\n")
+    r = resolve_config(None, cfg)
+    assert r.params.resolution == 0.2 and r.params.max_range == 100.0
+    assert r.source.frame == "optical" and not r.source.align_ground
+    # explicit options beat the config file, which beats the preset
+    r = resolve_config(
+        None,
+        cfg,
+        {"resolution": 0.3},
+        ("--min-obstacle-height", "0.4"),
+        {"preset": "kinect", "frame": "body"},
+    )
+    assert r.params.resolution == 0.3 and r.params.min_obstacle_height == 0.4  # type: ignore[attr-defined]
+    assert r.params.max_range == 4.5 and r.source.frame == "body"  # kinect's range, the option's frame
+    assert r.source.reader_options(("intrinsics", "depth_scale"))["intrinsics"].fx == 525.0
+    assert r.source.reader_options(()) == {}  # preset intrinsics only go to readers that take them
+
+
+def test_config_input_keys_are_validated(tmp_path: Path) -> None:
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("ground: {max_tilit: 20}\n")
+    with pytest.raises(Exception, match="did you mean max_tilt"):
+        resolve_config(None, cfg)
+    cfg.write_text("sensor_pose: [1, 2]\n")
+    with pytest.raises(Exception, match="has 2 numbers"):
+        resolve_config(None, cfg)
+    cfg.write_text("preset: kinnect\n")
+    with pytest.raises(Exception, match="unknown preset 'kinnect'"):
+        resolve_config(None, cfg)
+    cam = tmp_path / "cam.yaml"
+    cam.write_text("K: [500, 0, 300, 0, 500, 200, 0, 0, 1]\ndepth_scale: 0.0002\n")
+    cfg.write_text("camera_info: cam.yaml\nground: {max_tilt: 20}\n")  # relative to the config file
+    r = resolve_config(None, cfg)
+    assert (
+        r.source.intrinsics is not None and r.source.intrinsics.fx == 500 and r.source.depth_scale == 0.0002
+    )
+    assert (
+        r.source.ground_params("optical").max_tilt == 20
+        and r.source.ground_params("optical").distance == 0.02
+    )
+
+
+def test_config_dump_round_trips(tmp_path: Path) -> None:
+    for args in (["config", "dump"], ["config", "dump", "--preset", "tum_fr3"]):
+        res = runner.invoke(app, args)
+        assert res.exit_code == 0, res.output
+        cfg = tmp_path / "dump.yaml"
+        cfg.write_text(res.stdout)
+        r = resolve_config(None, cfg)
+        if "--preset" in args:
+            assert r.source.preset is not None and r.source.preset.name == "tum_fr3" and r.source.align_ground
+            assert r.source.frame == "optical" and r.source.depth_scale == pytest.approx(1 / 5000)
+            assert r.params.max_range == 8.0
+        else:
+            assert r.source.preset is None and not r.source.align_ground  # input keys are comments
+            assert r.params == get_method("height").params()
+
+
+# --------------------------------------------------------------------------- end to end
+
+
+def test_raw_depth_image_gives_level_grid(tmp_path: Path) -> None:
+    """Issue item 5: a raw optical-frame depth image, one flag, a level grid — the height method
+    with its default ground_z = 0 works because the pipeline aligned the floor first."""
+    src = _depth_png(tmp_path / "scene.png")
+    out = tmp_path / "map.yaml"
+    res = runner.invoke(app, ["convert", str(src), "--preset", "kinect", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    text = " ".join(res.stdout.split())
+    assert "frame: optical (from frame id)" in text
+    found = [float(v) for v in text.split("aligned to the floor: sensor ")[1].split(" m above it, tilt ")[:1]]
+    assert found[0] == pytest.approx(HEIGHT, abs=0.01)
+    tilt = float(text.split(" m above it, tilt ")[1].split("°")[0])
+    assert tilt == pytest.approx(TILT, abs=0.3)
+    # floor free, the three boxes and the wall occupied (positions of synthetic.DEFAULT_BOXES)
+    for x, y in ((1.4, 0.3), (2.9, 0.1), (2.0, 1.0)):
+        assert _cell(out, x, y) == FREE, (x, y)
+    # (the 1.2 m box is taller than the camera: only its front face at x = 3.0 is seen)
+    for x, y in ((1.7, -0.4), (2.35, 0.6), (3.02, -1.05), (4.03, 0.0)):
+        assert _cell(out, x, y) == OCCUPIED, (x, y)
+    # without the alignment the same image stays in the tilted camera frame, floor 1 m below z = 0:
+    # the 0.4 m box lies below the obstacle band and its cells come out free
+    res = runner.invoke(app, ["convert", str(src), "--preset", "kinect", "--no-align-ground", "-o", str(out)])
+    assert res.exit_code == 0, res.output and "aligned" not in res.stdout
+    pose = _world().sensor_pose
+    assert pose is not None
+    xc, yc, _, _ = invert(pose) @ [1.7, -0.4, 0.2, 1.0]
+    assert _cell(out, xc, yc) == FREE
+
+
+def test_sensor_pose_places_a_camera_frame_cloud(tmp_path: Path) -> None:
+    """The extrinsic alone (no ground search) levels the cloud when it is known."""
+    world = _world()
+    assert world.sensor_pose is not None
+    cam_body = transform_cloud(world, invert(world.sensor_pose))  # the camera's own body frame
+    path = tmp_path / "cam.npy"
+    np.save(path, cam_body.xyz)
+    ref = convert_file_map(tmp_path, world)
+    out = tmp_path / "posed.yaml"
+    res = runner.invoke(
+        app,
+        [
+            "convert",
+            str(path),
+            "--sensor-pose",
+            f"0,0,{HEIGHT},0,{TILT},0,deg",
+            "-o",
+            str(out),
+            "--extent",
+            "0,-2,5,2",
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    assert "sensor pose: xyz 0.000 0.000 1.000 m, rpy 0.0 15.0 0.0°" in " ".join(res.stdout.split())
+    np.testing.assert_array_equal(read_map(out).data, ref)
+
+
+def convert_file_map(tmp_path: Path, world: PointCloud) -> np.ndarray:
+    path = tmp_path / "world.npy"
+    np.save(path, world.xyz)
+    res = convert_file(path, tmp_path / "world.yaml", params={"extent": [0, -2, 5, 2]})
+    return res.grid.data
+
+
+def test_prepare_cloud_no_floor_warns_and_keeps_frame() -> None:
+    rng = np.random.default_rng(4)
+    wall = np.column_stack([rng.uniform(-1, 1, 4000), rng.uniform(-1, 1, 4000), np.full(4000, 2.0)])
+    cloud = PointCloud(wall.astype(np.float32), frame_id="cam_optical_frame")
+    out, prep = prepare_cloud(cloud, align_ground=True)
+    assert prep.convention == "optical" and prep.convention_from == "frame_id" and not prep.aligned
+    assert prep.ground is not None and not prep.ground.found
+    assert len(prep.warnings) == 1 and "no plausible floor" in prep.warnings[0]
+    assert out.frame_id == "cam_link"
+    np.testing.assert_allclose(out.xyz[:, 0], 2.0)  # optical z forward became body x
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def test_presets_command() -> None:
+    res = runner.invoke(app, ["presets"], terminal_width=200)
+    assert res.exit_code == 0, res.output
+    for name in PRESETS:
+        assert name in res.stdout
+    res = runner.invoke(app, ["presets", "tum_fr3"], terminal_width=200)
+    assert res.exit_code == 0 and "535.4" in res.stdout and "0.0002 m/unit" in res.stdout
+    res = runner.invoke(app, ["presets", "nope"])
+    assert res.exit_code == 2 and "unknown preset 'nope'" in res.stderr
+
+
+def test_info_ground(tmp_path: Path) -> None:
+    src = _depth_png(tmp_path / "scene.png")
+    res = runner.invoke(app, ["info", str(src), "--intrinsics", "primesense", "--ground", "--json"])
+    assert res.exit_code == 0, res.output
+    data = yaml.safe_load(res.stdout)
+    assert data["frame_convention"] == "optical" and data["ground"]["found"]
+    assert data["ground"]["sensor_height_m"] == pytest.approx(HEIGHT, abs=0.01)
+    assert data["ground"]["tilt_deg"] == pytest.approx(TILT, abs=0.3)
+    res = runner.invoke(app, ["info", str(src), "--preset", "kinect", "--ground"], terminal_width=200)
+    assert res.exit_code == 0 and "floor" in res.stdout and "m above it, tilt 15." in res.stdout
+    # a wall seen head-on: no plausible floor, said plainly
+    wall = np.zeros((48, 64), np.uint16) + 1500
+    wpath = tmp_path / "wall.png"
+    cv2.imwrite(str(wpath), wall)
+    res = runner.invoke(
+        app, ["info", str(wpath), "--intrinsics", "60,60,31.5,23.5", "--ground"], terminal_width=200
+    )
+    assert res.exit_code == 0 and "no plausible floor" in res.stdout
+
+
+def test_cli_errors_exit_2(tmp_path: Path) -> None:
+    src = _depth_png(tmp_path / "scene.png")
+    res = runner.invoke(app, ["convert", str(src), "-o", str(tmp_path / "m.yaml")])
+    assert res.exit_code == 2 and "needs camera intrinsics" in res.stderr
+    res = runner.invoke(app, ["convert", str(src), "--intrinsics", "primesense", "--sensor-pose", "1,2"])
+    assert res.exit_code == 2 and "has 2 numbers" in res.stderr
+    res = runner.invoke(app, ["convert", str(src), "--intrinsics", "primesense", "--frame", "camera"])
+    assert res.exit_code == 2 and "unknown frame convention" in res.stderr
+    npy = tmp_path / "c.npy"
+    np.save(npy, np.zeros((10, 3), np.float32))
+    res = runner.invoke(app, ["convert", str(npy), "--intrinsics", "primesense"])
+    assert res.exit_code == 2 and "has no option intrinsics" in res.stderr
+
+
+def test_formats_lists_depth_reader_options() -> None:
+    res = runner.invoke(app, ["formats"], terminal_width=250)
+    assert res.exit_code == 0 and "depth" in res.stdout and "intrinsics" in res.stdout
+
+
+@pytest.mark.shared
+@needs_shared
+def test_pairwise_frame_optical_align_ground_cli(tmp_path: Path) -> None:
+    src = SHARED / "rgbd" / "pcldata_pairwise_capture0001.pcd"
+    out = tmp_path / "pw.yaml"
+    res = runner.invoke(app, ["convert", str(src), "--frame", "optical", "--align-ground", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "aligned to the floor" in res.stdout
+    grid = read_map(out).data
+    assert (grid == FREE).sum() > 0 and (grid == OCCUPIED).sum() > 0
+    # the table-top scene: warned, not aligned, still converted
+    src = SHARED / "rgbd" / "pcl_table_scene_mug_stereo_textured.pcd"
+    res = runner.invoke(app, ["convert", str(src), "--preset", "kinect", "-o", str(out)])
+    assert res.exit_code == 0 and "no plausible floor" in res.stderr and "aligned" not in res.stdout
