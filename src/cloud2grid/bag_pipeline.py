@@ -1,0 +1,116 @@
+"""Bag in, maps out: the pipeline behind ``cloud2grid bag`` (I/O around the pure methods)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from cloud2grid.config import resolve_params
+from cloud2grid.errors import Cloud2GridError, ConfigError, CorruptFileError
+from cloud2grid.grid import OccupancyGrid
+from cloud2grid.io.preview import write_png
+from cloud2grid.io.writers import write_outputs
+from cloud2grid.pipeline import output_paths
+from cloud2grid.ros.bag import (
+    BagSelection,
+    GridBagWriter,
+    is_ros1,
+    merge_grids,
+    pointcloud_topics,
+    read_frames,
+)
+
+__all__ = ["BagResult", "convert_bag", "default_output_bag"]
+
+
+@dataclass
+class BagResult:
+    """What ``convert_bag`` did."""
+
+    grid: OccupancyGrid | None
+    frames: int
+    written: list[Path] = field(default_factory=list)
+    seconds: float = 0.0
+    error: Cloud2GridError | None = None
+
+
+def default_output_bag(input_bag: Path, out_dir: Path) -> Path:
+    """``<out>/<name>_grid.bag`` for ROS 1 input, ``<out>/<name>_grid`` (rosbag2 + .mcap) otherwise."""
+    stem = input_bag.stem if input_bag.is_file() else input_bag.name
+    return out_dir / (f"{stem}_grid.bag" if is_ros1(input_bag) else f"{stem}_grid")
+
+
+def check_topic(bag: Path, topic: str | None) -> str:
+    """The topic to convert; ConfigError listing the bag's PointCloud2 topics when missing or wrong."""
+    topics = pointcloud_topics(bag)
+    listing = "\n".join(f"  {t}  ({n} messages)" for t, n in topics.items()) or "  (none)"
+    if topic is None:
+        raise ConfigError(f"pass --topic; PointCloud2 topics in {bag}:\n{listing}")
+    if topic not in topics:
+        raise ConfigError(f"no PointCloud2 topic {topic!r} in {bag}; PointCloud2 topics:\n{listing}")
+    return topic
+
+
+def convert_bag(
+    bag: str | Path,
+    out_dir: str | Path,
+    selection: BagSelection,
+    *,
+    method: str | None = None,
+    config: str | Path | None = None,
+    params: dict[str, Any] | None = None,
+    option_args: tuple[str, ...] = (),
+    accumulate: bool = False,
+    frame_pngs: bool = False,
+    output_bag: Path | None = None,
+    compression: str = "none",
+    on_total: Callable[[int], None] | None = None,
+    on_frame: Callable[[int], None] | None = None,
+) -> BagResult:
+    """Convert the selected PointCloud2 messages of a bag.
+
+    Writes ``map.yaml`` + ``map.pgm`` + ``map.png`` of the last (or accumulated) grid in
+    ``out_dir``, optional per-frame PNGs (``frames/frame_NNNNN.png``) and an output bag.
+    If the bag breaks part-way, everything converted until then is written and the error
+    is returned in ``BagResult.error`` (the CLI reports it and exits non-zero).
+    """
+    t_start = time.perf_counter()
+    bag = Path(bag)
+    out = Path(out_dir)
+    m, p = resolve_params(method, config, params, option_args)
+    writer = GridBagWriter(output_bag, ros1=is_ros1(bag), compression=compression) if output_bag else None
+    result: OccupancyGrid | None = None
+    frames = 0
+    written: list[Path] = []
+    error: Cloud2GridError | None = None
+    try:
+        try:
+            for f in read_frames(bag, selection, on_total=on_total):
+                grid = m.run(f.cloud, p, None)
+                result = merge_grids(result, grid) if accumulate else grid
+                if frame_pngs:
+                    written.append(write_png(grid, out / "frames" / f"frame_{f.index:05d}.png"))
+                if writer is not None:
+                    writer.write(f.stamp_ns, grid, f.cloud)
+                frames += 1
+                if on_frame is not None:
+                    on_frame(frames)
+        except CorruptFileError as exc:
+            error = exc
+        if result is not None:
+            written += write_outputs(result, output_paths(out / "map.yaml"))
+        if writer is not None:
+            if frames:
+                written.append(writer.commit())
+            else:
+                writer.abort()
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
+    if result is None and error is not None:
+        raise error
+    return BagResult(result, frames, written, time.perf_counter() - t_start, error)

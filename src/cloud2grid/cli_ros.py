@@ -1,0 +1,113 @@
+"""``cloud2grid bag`` and ``cloud2grid ros1``: the ROS-facing commands (registered by cli.py)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from cloud2grid.errors import ConfigError
+
+out = Console()
+err = Console(stderr=True)
+
+
+def bag_command(
+    ctx: typer.Context,
+    input: Annotated[
+        Path, typer.Argument(help="ROS 1 .bag, ROS 2 bag directory (sqlite3/mcap) or .mcap file.")
+    ],
+    topic: Annotated[
+        str | None, typer.Option("-t", "--topic", help="PointCloud2 topic (omit to list them).")
+    ] = None,
+    output: Annotated[
+        Path | None, typer.Option("-o", "--output", help="Output directory (default out/<bag name>).")
+    ] = None,
+    method: Annotated[
+        str | None, typer.Option("-m", "--method", help="Method name (default height).")
+    ] = None,
+    resolution: Annotated[float | None, typer.Option("-r", "--resolution", help="Cell size, m/cell.")] = None,
+    config: Annotated[
+        Path | None, typer.Option("-c", "--config", help="YAML config file of method parameters.")
+    ] = None,
+    every: Annotated[int, typer.Option("--every", min=1, help="Convert every Nth message.")] = 1,
+    start: Annotated[
+        float | None, typer.Option("--start", help="Skip messages before this, s after the bag's start.")
+    ] = None,
+    end: Annotated[
+        float | None, typer.Option("--end", help="Stop at this time, s after the bag's start.")
+    ] = None,
+    frame: Annotated[
+        str | None,
+        typer.Option("--frame", help="Target frame: transform each cloud with the bag's /tf and /tf_static."),
+    ] = None,
+    accumulate: Annotated[
+        bool,
+        typer.Option(
+            "--accumulate", help="Merge all frames: occupied wins over free, unknown only where never seen."
+        ),
+    ] = False,
+    frame_pngs: Annotated[
+        bool, typer.Option("--frame-pngs", help="Also write frames/frame_NNNNN.png per message.")
+    ] = False,
+    out_bag: Annotated[
+        bool,
+        typer.Option("--out-bag/--no-out-bag", help="Write /grid and /labelled_points into an output bag."),
+    ] = True,
+    compression: Annotated[
+        str, typer.Option("--compression", help="ROS 1 output bag compression: none or bz2.")
+    ] = "none",
+) -> None:
+    """Convert the PointCloud2 messages of a bag into map files (and an output bag)."""
+    from cloud2grid.bag_pipeline import check_topic, convert_bag, default_output_bag
+    from cloud2grid.ros.bag import BagSelection
+
+    if compression not in ("none", "bz2"):
+        raise ConfigError(
+            f"--compression must be none or bz2 (LZ4 bags cannot be read by ROS's own tools), got {compression!r}"
+        )
+    chosen = check_topic(input, topic)
+    out_dir = output if output is not None else Path("out") / (input.stem if input.is_file() else input.name)
+    selection = BagSelection(chosen, every=every, start=start, end=end, target_frame=frame)
+    t0 = time.perf_counter()
+    with Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+        TextColumn("{task.fields[fps]:.1f} frames/s"), TimeElapsedColumn(), console=err, transient=False,
+    ) as progress:  # fmt: skip
+        task = progress.add_task(chosen, total=None, fps=0.0)
+
+        def on_frame(n: int) -> None:
+            progress.update(task, completed=n, fps=n / max(time.perf_counter() - t0, 1e-9))
+
+        res = convert_bag(
+            input, out_dir, selection, method=method, config=config, params={"resolution": resolution},
+            option_args=tuple(ctx.args), accumulate=accumulate, frame_pngs=frame_pngs,
+            output_bag=default_output_bag(input, out_dir) if out_bag else None, compression=compression,
+            on_total=lambda n: progress.update(task, total=n), on_frame=on_frame,
+        )  # fmt: skip
+    mode = "accumulated" if accumulate else "last"
+    out.print(f"{res.frames} frames from {chosen} in {res.seconds:.2f} s; map = {mode} grid", highlight=False)
+    shown = [p for p in res.written if p.parent.name != "frames"]
+    for p in shown:
+        out.print(f"  wrote {p}", highlight=False)
+    if len(shown) < len(res.written):
+        out.print(
+            f"  wrote {len(res.written) - len(shown)} frame PNGs in {out_dir / 'frames'}", highlight=False
+        )
+    if res.error is not None:
+        raise res.error
+
+
+def ros1_command(
+    ctx: typer.Context,
+) -> None:
+    """Run the live ROS 1 node (rospy): remaps and _params as with rosrun, e.g. points:=/cam/points _method:=slope."""
+    from cloud2grid.ros.ros1_node import main
+
+    code = main(["cloud2grid", *ctx.args])
+    if code:
+        raise typer.Exit(code)

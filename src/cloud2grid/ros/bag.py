@@ -1,0 +1,392 @@
+"""ROS 1 / ROS 2 bags in, grids out — through ``rosbags`` (no ROS install needed).
+
+Reads sensor_msgs/PointCloud2 from ROS 1 ``.bag``, ROS 2 sqlite3 directories
+and ``.mcap`` files, optionally every Nth message in a time window, moves each
+cloud into a target frame with the bag's own ``/tf`` and ``/tf_static``, runs a
+method per message, and returns the per-frame grids (the caller accumulates
+and writes). ``GridBagWriter`` writes nav_msgs/OccupancyGrid on ``/grid`` and
+the labelled cloud on ``/labelled_points`` at the input stamps.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+
+from cloud2grid.cloud import PointCloud
+from cloud2grid.errors import CorruptFileError, InputError, InputNotFoundError, OutputError
+from cloud2grid.grid import GridSpec, OccupancyGrid
+from cloud2grid.ros.bag1_scan import ScannedConnection, ScanStoppedError, scan_ros1
+from cloud2grid.ros.pointcloud2 import decode, encode
+from cloud2grid.ros.tf import TransformBuffer
+from cloud2grid.transforms import matrix_to_quaternion, transform_cloud
+
+__all__ = [
+    "BagFrame",
+    "BagSelection",
+    "GridBagWriter",
+    "merge_grids",
+    "pointcloud_topics",
+    "read_frames",
+]
+
+PC2_TYPE = "sensor_msgs/msg/PointCloud2"
+TF_TYPE = "tf2_msgs/msg/TFMessage"
+
+
+@dataclass(frozen=True)
+class BagSelection:
+    """Which messages to convert.
+
+    Attributes:
+        topic: the PointCloud2 topic.
+        every: keep every Nth message (1 = all).
+        start: skip messages earlier than this many seconds after the bag's start.
+        end: stop after this many seconds after the bag's start.
+        target_frame: express every cloud in this frame using /tf and /tf_static.
+    """
+
+    topic: str
+    every: int = 1
+    start: float | None = None
+    end: float | None = None
+    target_frame: str | None = None
+
+
+@dataclass
+class BagFrame:
+    """One converted message."""
+
+    index: int
+    stamp_ns: int
+    cloud: PointCloud
+
+
+class _Source:
+    """Messages of a bag: through rosbags' AnyReader, or — for a ROS 1 bag whose index is
+    damaged — through a linear record scan (``salvaged`` is then True)."""
+
+    def __init__(self, path: Path) -> None:
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+
+        if not path.exists():
+            raise InputNotFoundError("no such bag", path)
+        self.path = path
+        self.salvaged = False
+        self.stopped: str | None = None
+        self.reader: Any = None
+        try:
+            self.reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+            self.reader.open()
+        except Exception as exc:  # rosbags raises its own error types for unreadable bags
+            if not is_ros1(path):
+                raise CorruptFileError(f"cannot open bag: {type(exc).__name__}: {exc}", path) from None
+            self.reader = None
+            self.salvaged = True
+            self.open_error = f"{type(exc).__name__}: {exc}"
+            self._scan_index()
+
+    def _scan_index(self) -> None:
+        """Salvage mode: learn connections, counts and the start time from one scan."""
+        from rosbags.typesys import Stores, get_typestore
+
+        self.ts = get_typestore(Stores.ROS1_NOETIC)
+        self.connections: dict[int, ScannedConnection] = {}
+        self.counts: dict[str, int] = {}
+        self.start_time = 0
+        try:
+            for conn, t, _raw in scan_ros1(self.path, self.connections):
+                self.counts[conn.topic] = self.counts.get(conn.topic, 0) + 1
+                self.start_time = t if not self.start_time else min(self.start_time, t)
+        except ScanStoppedError as exc:
+            self.stopped = str(exc)
+        except ValueError as exc:
+            raise CorruptFileError(f"cannot open bag: {self.open_error}; {exc}", self.path) from None
+        for c in self.connections.values():
+            if c.msgtype not in self.ts.types and c.msgdef:
+                from rosbags.typesys import get_types_from_msg
+
+                self.ts.register(get_types_from_msg(c.msgdef, c.msgtype))
+
+    def topics(self) -> dict[str, tuple[str, int]]:
+        """topic → (message type, count)."""
+        if self.reader is not None:
+            out: dict[str, tuple[str, int]] = {}
+            for c in self.reader.connections:
+                _, n = out.get(c.topic, (c.msgtype, 0))
+                out[c.topic] = (c.msgtype, n + int(c.msgcount))
+            return out
+        types = {c.topic: c.msgtype for c in self.connections.values()}
+        return {t: (types[t], self.counts.get(t, 0)) for t in types}
+
+    @property
+    def start(self) -> int:
+        return int(self.reader.start_time) if self.reader is not None else self.start_time
+
+    def messages(
+        self, topics: set[str], start: int | None = None, stop: int | None = None
+    ) -> Iterator[tuple[str, int, Any]]:
+        """(topic, time ns, deserialized message) in time order, within [start, stop)."""
+        if self.reader is not None:
+            conns = [c for c in self.reader.connections if c.topic in topics]
+            for conn, t, raw in self.reader.messages(connections=conns, start=start, stop=stop):
+                yield conn.topic, int(t), self.reader.deserialize(raw, conn.msgtype)
+            return
+        try:
+            for conn, t, raw in scan_ros1(self.path, {}):
+                if conn.topic in topics and (start is None or t >= start) and (stop is None or t < stop):
+                    yield conn.topic, t, self.ts.deserialize_ros1(raw, conn.msgtype)
+        except ScanStoppedError:
+            return  # already recorded by _scan_index
+
+    def close(self) -> None:
+        if self.reader is not None:
+            self.reader.close()
+
+
+def is_ros1(path: Path) -> bool:
+    """True for a ROS 1 ``.bag`` file."""
+    return path.is_file() and path.suffix == ".bag"
+
+
+def pointcloud_topics(path: str | Path) -> dict[str, int]:
+    """PointCloud2 topics of a bag with their message counts."""
+    src = _Source(Path(path))
+    try:
+        return {t: n for t, (mt, n) in src.topics().items() if mt == PC2_TYPE}
+    finally:
+        src.close()
+
+
+def _load_tf(src: _Source) -> TransformBuffer:
+    buf = TransformBuffer()
+    tf_topics = {t for t, (mt, _n) in src.topics().items() if t in ("/tf", "/tf_static") and mt == TF_TYPE}
+    for topic, _t, msg in src.messages(tf_topics):
+        for ts in msg.transforms:
+            stamp = int(ts.header.stamp.sec) * 1_000_000_000 + int(ts.header.stamp.nanosec)
+            tr, q = ts.transform.translation, ts.transform.rotation
+            buf.add(
+                ts.header.frame_id, ts.child_frame_id, (tr.x, tr.y, tr.z), (q.x, q.y, q.z, q.w), stamp,
+                static=topic == "/tf_static",
+            )  # fmt: skip
+    return buf
+
+
+def read_frames(
+    path: str | Path,
+    selection: BagSelection,
+    *,
+    on_total: Callable[[int], None] | None = None,
+) -> Iterator[BagFrame]:
+    """Yield the selected clouds of a bag, in the target frame when one is given.
+
+    A bag that breaks part-way (truncated, corrupt chunk, damaged index) yields what
+    was readable, then raises CorruptFileError naming the bag and how far it got.
+
+    Raises:
+        InputError: no such topic (the message lists the PointCloud2 topics), bad selection.
+        TransformLookupError: a cloud's frame cannot be brought into the target frame.
+    """
+    p = Path(path)
+    if selection.every < 1:
+        raise InputError(f"every must be >= 1, got {selection.every}")
+    src = _Source(p)
+    try:
+        topics = src.topics()
+        if selection.topic not in topics or topics[selection.topic][0] != PC2_TYPE:
+            listing = (
+                ", ".join(f"{t} ({n} messages)" for t, (mt, n) in topics.items() if mt == PC2_TYPE) or "none"
+            )
+            raise InputError(f"no PointCloud2 topic {selection.topic!r}; PointCloud2 topics: {listing}", p)
+        tf = _load_tf(src) if selection.target_frame else None
+        t0 = src.start
+        lo = None if selection.start is None else t0 + int(selection.start * 1e9)
+        hi = None if selection.end is None else t0 + int(selection.end * 1e9)
+        total = topics[selection.topic][1]
+        if on_total is not None:
+            on_total((total + selection.every - 1) // selection.every)
+        k = -1
+        done = 0
+        try:
+            for _topic, t, msg in src.messages({selection.topic}, lo, hi):
+                k += 1
+                if k % selection.every:
+                    continue
+                try:
+                    cloud = decode(msg)
+                except InputError as exc:
+                    raise type(exc)(f"message {k} at t = {t / 1e9:.3f} s: {exc.problem}", p) from None
+                stamp = cloud.stamp_ns if cloud.stamp_ns else int(t)
+                if tf is not None and selection.target_frame:
+                    m = tf.lookup(selection.target_frame, cloud.frame_id, stamp)
+                    cloud = transform_cloud(cloud, m, frame_id=selection.target_frame)
+                done += 1
+                yield BagFrame(k, stamp, cloud)
+        except InputError:
+            raise
+        except Exception as exc:  # rosbags' read errors on truncated/corrupt data
+            raise CorruptFileError(
+                f"bag is unreadable after {done} converted messages: {type(exc).__name__}: {exc}", p
+            ) from None
+        if src.salvaged and src.stopped:
+            raise CorruptFileError(
+                f"bag index is damaged ({src.open_error}); recovered {done} messages by scanning its records, "
+                f"then a {src.stopped}",
+                p,
+            )
+    finally:
+        src.close()
+
+
+def merge_grids(acc: OccupancyGrid | None, grid: OccupancyGrid) -> OccupancyGrid:
+    """Accumulate ``grid`` into ``acc``: occupied wins over free, unknown only where never observed.
+
+    Both grids must share resolution and yaw (fitted grids snap their origins to
+    multiples of the resolution, so their cells line up); the result covers both.
+    """
+    if acc is None:
+        return OccupancyGrid(grid.spec, grid.data.copy(), method=grid.method)
+    a, b = acc.spec, grid.spec
+    if not np.isclose(a.resolution, b.resolution) or not np.isclose(a.origin_yaw, b.origin_yaw):
+        raise InputError("cannot accumulate grids of different resolution or yaw")
+    res = a.resolution
+    ox, oy = min(a.origin_x, b.origin_x), min(a.origin_y, b.origin_y)
+    ex = max(a.origin_x + a.width * res, b.origin_x + b.width * res)
+    ey = max(a.origin_y + a.height * res, b.origin_y + b.height * res)
+    spec = GridSpec(res, round((ex - ox) / res), round((ey - oy) / res), ox, oy, a.origin_yaw, a.frame_id)
+    data = np.full(spec.shape, -1, dtype=np.int8)
+    for g in (acc, grid):
+        i0 = round((g.spec.origin_x - ox) / res)
+        j0 = round((g.spec.origin_y - oy) / res)
+        view = data[j0 : j0 + g.spec.height, i0 : i0 + g.spec.width]
+        np.maximum(view, g.data, out=view)  # −1 < 0 (free) < 1..99 < 100 (occupied)
+    return OccupancyGrid(spec, data, method=grid.method)
+
+
+class GridBagWriter:
+    """Writes /grid (nav_msgs/OccupancyGrid) and /labelled_points (PointCloud2) into a new bag.
+
+    ROS 1 input → ROS 1 ``.bag`` (uncompressed or BZ2 — not LZ4, which ROS's own
+    tools cannot read); ROS 2 input → rosbag2 directory with one ``.mcap``. The bag
+    is written under a temporary name and only renamed into place by ``commit``.
+    """
+
+    def __init__(self, path: str | Path, *, ros1: bool, compression: str = "none") -> None:
+        from rosbags.typesys import Stores, get_typestore
+
+        self.path = Path(path)
+        self.ros1 = ros1
+        self.tmp = self.path.with_name(f".{self.path.name}.tmp")
+        self.ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+        if self.tmp.exists():
+            shutil.rmtree(self.tmp) if self.tmp.is_dir() else self.tmp.unlink()
+        try:
+            self.tmp.parent.mkdir(parents=True, exist_ok=True)
+            if ros1:
+                from rosbags.rosbag1 import Writer as Writer1
+
+                self.writer: Any = Writer1(self.tmp)
+                if compression == "bz2":
+                    self.writer.set_compression(Writer1.CompressionFormat.BZ2)
+                elif compression != "none":
+                    raise OutputError(f"ROS 1 output compression must be none or bz2, got {compression!r}")
+            else:
+                from rosbags.rosbag2 import StoragePlugin
+                from rosbags.rosbag2 import Writer as Writer2
+
+                self.writer = Writer2(self.tmp, version=9, storage_plugin=StoragePlugin.MCAP)
+            self.writer.open()
+        except OSError as exc:
+            raise OutputError(f"cannot write bag: {exc}", self.path) from None
+        self.grid_conn = self.writer.add_connection("/grid", "nav_msgs/msg/OccupancyGrid", typestore=self.ts)
+        self.cloud_conn = self.writer.add_connection(
+            "/labelled_points", "sensor_msgs/msg/PointCloud2", typestore=self.ts
+        )
+
+    def _header(self, stamp_ns: int, frame_id: str) -> Any:
+        t = self.ts.types["builtin_interfaces/msg/Time"](
+            sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000
+        )
+        hdr = self.ts.types["std_msgs/msg/Header"]
+        return hdr(seq=0, stamp=t, frame_id=frame_id) if self.ros1 else hdr(stamp=t, frame_id=frame_id)
+
+    def _serialize(self, msg: Any, msgtype: str) -> bytes:
+        return bytes(
+            self.ts.serialize_ros1(msg, msgtype) if self.ros1 else self.ts.serialize_cdr(msg, msgtype)
+        )
+
+    def write(self, stamp_ns: int, grid: OccupancyGrid, cloud: PointCloud) -> None:
+        """Add one grid and its labelled cloud at ``stamp_ns``."""
+        t = self.ts.types
+        s = grid.spec
+        qx, qy, qz, qw = matrix_to_quaternion(
+            np.array(
+                [
+                    [np.cos(s.origin_yaw), -np.sin(s.origin_yaw), 0],
+                    [np.sin(s.origin_yaw), np.cos(s.origin_yaw), 0],
+                    [0, 0, 1],
+                ]
+            )
+        )
+        pose = t["geometry_msgs/msg/Pose"](
+            position=t["geometry_msgs/msg/Point"](x=s.origin_x, y=s.origin_y, z=0.0),
+            orientation=t["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw),
+        )
+        header = self._header(stamp_ns, s.frame_id or cloud.frame_id)
+        info = t["nav_msgs/msg/MapMetaData"](
+            map_load_time=header.stamp, resolution=s.resolution, width=s.width, height=s.height, origin=pose
+        )
+        msg = t["nav_msgs/msg/OccupancyGrid"](header=header, info=info, data=grid.flat_data().copy())
+        self.writer.write(self.grid_conn, stamp_ns, self._serialize(msg, "nav_msgs/msg/OccupancyGrid"))
+        extra: dict[str, np.ndarray] = dict(grid.point_fields)
+        if grid.point_labels is not None:
+            extra["label"] = grid.point_labels
+        payload = encode(cloud, extra)
+        pf = t["sensor_msgs/msg/PointField"]
+        pc = t[PC2_TYPE](
+            header=self._header(stamp_ns, cloud.frame_id),
+            height=payload.height, width=payload.width,
+            fields=[pf(name=f.name, offset=f.offset, datatype=f.datatype, count=f.count) for f in payload.fields],
+            is_bigendian=False, point_step=payload.point_step, row_step=payload.row_step,
+            data=np.frombuffer(payload.data, np.uint8), is_dense=payload.is_dense,
+        )  # fmt: skip
+        self.writer.write(self.cloud_conn, stamp_ns, self._serialize(pc, PC2_TYPE))
+
+    def commit(self) -> Path:
+        """Close the bag and move it into place; returns the final path."""
+        self.writer.close()
+        if self.path.exists():
+            shutil.rmtree(self.path) if self.path.is_dir() else self.path.unlink()
+        os.replace(self.tmp, self.path)
+        if not self.ros1:  # the mcap inside is named after the temporary directory
+            for f in self.path.glob(f"{self.tmp.name}*.mcap"):
+                f.rename(self.path / f"{self.path.name}.mcap")
+            meta = self.path / "metadata.yaml"
+            if meta.exists():
+                meta.write_text(meta.read_text().replace(self.tmp.name, self.path.name))
+        return self.path
+
+    def abort(self) -> None:
+        """Drop the partial bag."""
+        with contextlib.suppress(Exception):  # closing a half-written bag may fail; it is deleted anyway
+            self.writer.close()
+        if self.tmp.exists():
+            shutil.rmtree(self.tmp) if self.tmp.is_dir() else self.tmp.unlink()
+
+    def __enter__(self) -> GridBagWriter:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if exc_type is not None:
+            self.abort()

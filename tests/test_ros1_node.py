@@ -1,0 +1,161 @@
+"""The live ROS 1 node against a real roscore on loopback (skipped where rospy is not importable)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import textwrap
+import time
+import xmlrpc.client
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.scenes import floor_box_wall_overhang
+
+pytestmark = pytest.mark.skipif(
+    subprocess.run(
+        [sys.executable, "-c", "import rospy, nav_msgs.msg, sensor_msgs.msg"], capture_output=True
+    ).returncode
+    != 0
+    or shutil.which("roscore") is None,
+    reason="ROS 1 (rospy, roscore) not installed: apt-get install ros-core python3-rospy python3-sensor-msgs "
+    "python3-nav-msgs python3-tf2-ros, and a venv made with --system-site-packages",
+)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _stop(proc: subprocess.Popen[bytes]) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.fixture
+def ros_env(tmp_path: Path) -> Iterator[dict[str, str]]:
+    port = _free_port()
+    env = dict(
+        os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_IP="127.0.0.1", ROS_HOME=str(tmp_path)
+    )
+    core = subprocess.Popen(
+        ["roscore", "-p", str(port)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    master = xmlrpc.client.ServerProxy(env["ROS_MASTER_URI"])
+    deadline = time.monotonic() + 30
+    while True:
+        try:
+            master.getSystemState("/probe")
+            break
+        except OSError:
+            if time.monotonic() > deadline or core.poll() is not None:
+                _stop(core)
+                pytest.fail("roscore did not come up")
+            time.sleep(0.2)
+    yield env
+    _stop(core)
+
+
+PROBE = textwrap.dedent(
+    """
+    import json, sys, time
+    import numpy as np
+    import rospy
+    from nav_msgs.msg import OccupancyGrid
+    from sensor_msgs.msg import PointCloud2, PointField
+    from cloud2grid import PointCloud
+    from cloud2grid.ros.pointcloud2 import encode, decode
+
+    rospy.init_node("probe")
+    pts = np.load(sys.argv[1])
+    got = {}
+    rospy.Subscriber("/grid", OccupancyGrid, lambda m: got.setdefault("grid", m))
+    rospy.Subscriber("/labelled_points", PointCloud2, lambda m: got.setdefault("cloud", m))
+    pub = rospy.Publisher("/cloud", PointCloud2, queue_size=10)
+    deadline = time.time() + 20
+    while pub.get_num_connections() == 0 and time.time() < deadline:
+        time.sleep(0.05)
+
+    def msg(cloud, drop_z=False, cut=False):
+        p = encode(cloud)
+        m = PointCloud2()
+        m.header.frame_id = "map"
+        m.header.stamp = rospy.Time.now()
+        m.height, m.width = p.height, p.width
+        fields = [f for f in p.fields if not (drop_z and f.name == "z")]
+        m.fields = [PointField(name=f.name, offset=f.offset, datatype=f.datatype, count=f.count) for f in fields]
+        m.is_bigendian, m.point_step, m.row_step = p.is_bigendian, p.point_step, p.row_step
+        m.data = p.data[: len(p.data) // 2] if cut else p.data
+        m.is_dense = p.is_dense
+        return m
+
+    cloud = PointCloud(pts, frame_id="map")
+    pub.publish(msg(cloud, drop_z=True))   # malformed: no z field
+    time.sleep(0.5)
+    pub.publish(msg(cloud, cut=True))      # malformed: data shorter than width x point_step
+    time.sleep(0.5)
+    pub.publish(msg(cloud))
+    while ("grid" not in got or "cloud" not in got) and time.time() < deadline:
+        time.sleep(0.05)
+    g = got.get("grid")
+    c = got.get("cloud")
+    out = {"ok": g is not None and c is not None}
+    if g is not None:
+        out.update(width=g.info.width, height=g.info.height, resolution=g.info.resolution,
+                   origin=[g.info.origin.position.x, g.info.origin.position.y], data=list(g.data),
+                   frame=g.header.frame_id)
+    if c is not None:
+        lc = decode(c)
+        out.update(points=len(lc), labels=sorted(set(lc.fields["label"].tolist())))
+    print(json.dumps(out))
+    """
+)
+
+
+def test_node_publishes_latched_grid_and_survives_malformed_messages(
+    ros_env: dict[str, str], tmp_path: Path
+) -> None:
+    pts, expected = floor_box_wall_overhang()
+    np.save(tmp_path / "scene.npy", pts)
+    (tmp_path / "probe.py").write_text(PROBE)
+    log = (tmp_path / "node.log").open("wb")
+    node = subprocess.Popen(
+        [sys.executable, "-m", "cloud2grid.ros.ros1_node", "points:=/cloud", "_method:=height",
+         "_resolution:=0.1", "_extent:=[0.0, 0.0, 2.0, 1.0]"],
+        env=ros_env, stdout=log, stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    try:
+        probe = subprocess.run(
+            [sys.executable, str(tmp_path / "probe.py"), str(tmp_path / "scene.npy")],
+            env=ros_env, capture_output=True, timeout=120, text=True,
+        )  # fmt: skip
+        assert probe.returncode == 0, probe.stderr
+        out = json.loads(probe.stdout.strip().splitlines()[-1])
+        assert out["ok"], (tmp_path / "node.log").read_text()
+        assert node.poll() is None, "the node died"
+    finally:
+        _stop(node)
+        log.close()
+    assert (out["width"], out["height"]) == (20, 10)
+    assert out["resolution"] == pytest.approx(0.1)
+    assert out["origin"] == [0.0, 0.0] and out["frame"] == "map"
+    np.testing.assert_array_equal(np.array(out["data"], np.int8).reshape(10, 20), expected)
+    assert out["points"] == len(pts) and out["labels"] == [1, 2, 3]
+    text = (tmp_path / "node.log").read_text()
+    assert "skipped a cloud" in text and "no z field" in text
+    assert "holds" in text  # the truncated message was reported too
