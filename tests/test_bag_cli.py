@@ -101,3 +101,52 @@ def test_real_luminar_bag(tmp_path: Path) -> None:
     assert c["free"] > 1000 and c["occupied"] > 100
     with AnyReader([out / "embag_test_luminar_grid.bag"]) as reader:
         assert {c.topic: c.msgcount for c in reader.connections} == {"/grid": 5, "/labelled_points": 5}
+
+
+def test_bare_mcap_input_gives_mcap_output(tmp_path: Path) -> None:
+    from rosbags.rosbag2 import StoragePlugin
+    from rosbags.rosbag2 import Writer as Writer2
+
+    from tests.bagutil import pc2, typestore
+
+    ts = typestore(ros1=False)
+    d = tmp_path / "rec"
+    with Writer2(d, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        c = w.add_connection("/points", "sensor_msgs/msg/PointCloud2", typestore=ts)
+        for k in range(3):
+            w.write(
+                c,
+                SEC + k,
+                ts.serialize_cdr(pc2(ts, False, _scan(0.0, True), SEC + k), "sensor_msgs/msg/PointCloud2"),
+            )
+    mcap = next(d.glob("*.mcap"))
+    out = tmp_path / "o"
+    res = runner.invoke(app, ["bag", str(mcap), "-t", "/points", "-o", str(out), "-r", "0.1"])
+    assert res.exit_code == 0, res.output
+    out_bag = out / "rec_grid"
+    assert (out_bag / "rec_grid.mcap").exists()
+    with AnyReader([out_bag / "rec_grid.mcap"]) as reader:
+        assert {c.topic: c.msgcount for c in reader.connections} == {"/grid": 3, "/labelled_points": 3}
+
+
+def test_ros1_output_bag_is_readable_by_ros_tools(tmp_path: Path) -> None:
+    """The output .bag opens with ROS's own rosbag (Debian python3-rosbag), BZ2 included."""
+    import shutil
+    import subprocess
+
+    if shutil.which("rosbag") is None:
+        pytest.skip("ROS 1 rosbag tool not installed")
+    bag = _bag(tmp_path, ros1=True)
+    for compression in ("none", "bz2"):
+        out = tmp_path / compression
+        res = runner.invoke(
+            app, ["bag", str(bag), "-t", "/points", "-o", str(out), "--compression", compression]
+        )
+        assert res.exit_code == 0, res.output
+        info = subprocess.run(
+            ["rosbag", "info", "--yaml", str(out / "drive_grid.bag")], capture_output=True, text=True
+        )
+        assert info.returncode == 0, info.stderr
+        assert "topic: /grid" in info.stdout and "topic: /labelled_points" in info.stdout
+        assert "nav_msgs/OccupancyGrid" in info.stdout and "messages: 5" in info.stdout
+        assert ("bz2" in info.stdout) == (compression == "bz2")

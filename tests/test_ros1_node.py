@@ -83,6 +83,16 @@ PROBE = textwrap.dedent(
 
     rospy.init_node("probe")
     pts = np.load(sys.argv[1])
+    if len(sys.argv) > 2:  # the node looks the cloud's frame up in TF
+        import tf2_ros
+        from geometry_msgs.msg import TransformStamped
+        ts = TransformStamped()
+        ts.header.stamp = rospy.Time.now()
+        ts.header.frame_id, ts.child_frame_id = "base_link", "map"
+        ts.transform.translation.x = float(sys.argv[2])
+        ts.transform.rotation.w = 1.0
+        broadcaster = tf2_ros.StaticTransformBroadcaster()
+        broadcaster.sendTransform(ts)
     got = {}
     rospy.Subscriber("/grid", OccupancyGrid, lambda m: got.setdefault("grid", m))
     rospy.Subscriber("/labelled_points", PointCloud2, lambda m: got.setdefault("cloud", m))
@@ -127,21 +137,27 @@ PROBE = textwrap.dedent(
 )
 
 
+@pytest.mark.parametrize("shift", [None, 5.0], ids=["own-frame", "tf-target-frame"])
 def test_node_publishes_latched_grid_and_survives_malformed_messages(
-    ros_env: dict[str, str], tmp_path: Path
+    ros_env: dict[str, str], tmp_path: Path, shift: float | None
 ) -> None:
     pts, expected = floor_box_wall_overhang()
     np.save(tmp_path / "scene.npy", pts)
     (tmp_path / "probe.py").write_text(PROBE)
     log = (tmp_path / "node.log").open("wb")
+    x0 = 0.0 if shift is None else shift
+    args = ["points:=/cloud", "_method:=height", "_resolution:=0.1", f"_extent:=[{x0}, 0.0, {x0 + 2.0}, 1.0]"]
+    if shift is not None:
+        args.append("_target_frame:=base_link")
     node = subprocess.Popen(
-        [sys.executable, "-m", "cloud2grid.ros.ros1_node", "points:=/cloud", "_method:=height",
-         "_resolution:=0.1", "_extent:=[0.0, 0.0, 2.0, 1.0]"],
-        env=ros_env, stdout=log, stderr=subprocess.STDOUT,
-    )  # fmt: skip
+        [sys.executable, "-m", "cloud2grid.ros.ros1_node", *args],
+        env=ros_env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
     try:
         probe = subprocess.run(
-            [sys.executable, str(tmp_path / "probe.py"), str(tmp_path / "scene.npy")],
+            [sys.executable, str(tmp_path / "probe.py"), str(tmp_path / "scene.npy"), *([str(shift)] if shift else [])],
             env=ros_env, capture_output=True, timeout=120, text=True,
         )  # fmt: skip
         assert probe.returncode == 0, probe.stderr
@@ -153,7 +169,8 @@ def test_node_publishes_latched_grid_and_survives_malformed_messages(
         log.close()
     assert (out["width"], out["height"]) == (20, 10)
     assert out["resolution"] == pytest.approx(0.1)
-    assert out["origin"] == [0.0, 0.0] and out["frame"] == "map"
+    assert out["origin"] == [x0, 0.0]
+    assert out["frame"] == ("map" if shift is None else "base_link")
     np.testing.assert_array_equal(np.array(out["data"], np.int8).reshape(10, 20), expected)
     assert out["points"] == len(pts) and out["labels"] == [1, 2, 3]
     text = (tmp_path / "node.log").read_text()
