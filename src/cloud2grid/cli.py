@@ -440,6 +440,75 @@ def config_dump(
     sys.stdout.write(dump_config(get_method(method), preset=get_preset(preset) if preset else None))
 
 
+@app.command(
+    context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+    epilog="Method options as for convert (e.g. --ground-z -1.73). Label maps: semantickitti (raw .label), "
+    "semantickitti-learning (19 classes), asprs (LAS classes; default source: the file's classification), mask (0/1).",
+)
+@_handle_errors
+def evaluate(
+    ctx: typer.Context,
+    input: Annotated[Path, typer.Argument(help="Labelled point cloud file.")],
+    labels: Annotated[
+        Path | None,
+        typer.Option(
+            "-l", "--labels", help="Per-point labels (.label or .npy); LAS: omit to use its classes."
+        ),
+    ] = None,
+    label_map: Annotated[
+        str, typer.Option("--label-map", help="How label values map to ground.")
+    ] = "semantickitti",
+    method: Annotated[
+        str | None, typer.Option("-m", "--method", help="Method to run (default height).")
+    ] = None,
+    resolution: Annotated[float | None, typer.Option("-r", "--resolution", help="Cell size, m/cell.")] = None,
+    config: Annotated[Path | None, typer.Option("-c", "--config", help="YAML config file.")] = None,
+    map_path: Annotated[
+        Path | None, typer.Option("--map", help="Score this existing map.yaml instead of running a method.")
+    ] = None,
+    format: Annotated[
+        str | None, typer.Option("-f", "--format", help="Input format, overriding the suffix.")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the scores as JSON.")] = False,
+) -> None:
+    """Score a method (or a map) against per-point ground-truth labels, cell by cell."""
+    from cloud2grid.evaluate_pipeline import evaluate_file
+
+    res = evaluate_file(
+        input, labels, label_map, method=method, config=config, params={"resolution": resolution},
+        option_args=tuple(ctx.args), map_path=map_path, format=format,
+    )  # fmt: skip
+    if as_json:
+        print(json.dumps(res, indent=2))
+        return
+    t = Table(title=f"{res['method']} on {input.name} ({res['label_map']})")
+    for col in ("state", "precision", "recall", "F1", "IoU", "TP", "FP", "FN"):
+        t.add_column(col, justify="right" if col != "state" else "left")
+    cells = res["cells"]
+    for state in ("occupied", "free"):
+        s = cells[state]
+        t.add_row(
+            state,
+            *(f"{s[k]:.3f}" for k in ("precision", "recall", "f1", "iou")),
+            *(str(s[k]) for k in ("tp", "fp", "fn")),
+        )
+    gs = res["ground_segmentation"]
+    if gs is not None:
+        t.add_row(
+            "ground points",
+            *(f"{gs[k]:.3f}" for k in ("precision", "recall", "f1")),
+            "",
+            *(str(gs[k]) for k in ("tp", "fp", "fn")),
+        )
+    out.print(t)
+    out.print(
+        f"false-free rate {cells['false_free_rate']:.4f} (truly occupied cells called free)   "
+        f"coverage {cells['coverage']:.3f} (known cells decided)   "
+        f"cells: {cells['cells']['gt_occupied']} occupied, {cells['cells']['gt_free']} free in the ground truth",
+        highlight=False,
+    )
+
+
 app.command(
     "bag",
     context_settings={"allow_extra_args": True, "ignore_unknown_options": True},

@@ -1,0 +1,93 @@
+"""``cloud2grid evaluate``: run a method on a labelled cloud (or load a map) and score it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from cloud2grid.cloud import PointCloud
+from cloud2grid.config import resolve_config
+from cloud2grid.errors import CorruptFileError, InputError, InputNotFoundError
+from cloud2grid.evaluation import ground_truth_grid, point_classes, score_grid, score_points
+
+__all__ = ["evaluate_file", "load_labels"]
+
+
+def load_labels(path: Path | None, cloud: PointCloud, label_map: str) -> npt.NDArray[Any]:
+    """Per-point labels: a SemanticKITTI ``.label`` (uint32), an ``.npy`` (labels or 0/1 mask),
+    or — without a path — the cloud's own ``classification`` field (LAS)."""
+    if path is None:
+        if "classification" in cloud.fields:
+            return cloud.fields["classification"]
+        raise InputError(
+            f"no --labels given and the cloud has no classification field (label map {label_map})"
+        )
+    if not path.is_file():
+        raise InputNotFoundError("no such labels file", path)
+    try:
+        if path.suffix == ".label":
+            if path.stat().st_size % 4:
+                raise CorruptFileError(
+                    f"size {path.stat().st_size} B is not a multiple of 4 (uint32 labels)", path
+                )
+            return np.fromfile(path, dtype="<u4")
+        if path.suffix == ".npy":
+            return np.asarray(np.load(path, allow_pickle=False)).reshape(-1)
+    except (ValueError, OSError) as exc:
+        raise CorruptFileError(f"cannot read labels: {exc}", path) from None
+    raise InputError("labels must be a .label (SemanticKITTI uint32) or .npy file", path)
+
+
+def evaluate_file(
+    input_path: str | Path,
+    labels: str | Path | None,
+    label_map: str,
+    *,
+    method: str | None = None,
+    config: str | Path | None = None,
+    params: dict[str, Any] | None = None,
+    option_args: tuple[str, ...] = (),
+    map_path: str | Path | None = None,
+    format: str | None = None,
+    source: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Scores as a JSON-ready dict: cell-level per state, false-free rate, coverage, and
+    point-level ground segmentation when the method labels points (not with ``map_path``)."""
+    from cloud2grid.io.mapfile import read_map
+    from cloud2grid.pipeline import load_cloud
+
+    cfg = resolve_config(method, config, params, option_args, source)
+    raw, cloud, _prep = load_cloud(input_path, cfg.source, format=format)
+    lab = load_labels(None if labels is None else Path(labels), raw, label_map)
+    if len(lab) != len(cloud):
+        dropped = (
+            f" ({raw.dropped_nonfinite} non-finite points were dropped on reading)"
+            if raw.dropped_nonfinite
+            else ""
+        )
+        raise InputError(f"{len(lab)} labels for {len(cloud)} points{dropped}", labels or input_path)
+    classes = point_classes(lab, label_map)
+    if map_path is not None:
+        grid = read_map(map_path)
+        point_scores = None
+    else:
+        grid = cfg.method.run(cloud, cfg.params, None)
+        point_scores = score_points(grid.point_labels, classes) if grid.point_labels is not None else None
+    ground_z = float(getattr(cfg.params, "ground_z", 0.0) or 0.0)
+    band = getattr(cfg.params, "max_obstacle_height", None)
+    gt = ground_truth_grid(cloud, classes, grid.spec, ground_z=ground_z, max_obstacle_height=band)
+    return {
+        "input": str(input_path),
+        "labels": str(labels) if labels is not None else "classification field",
+        "label_map": label_map,
+        "method": grid.method if map_path is None else f"map {map_path}",
+        "grid": {"width": grid.spec.width, "height": grid.spec.height, "resolution": grid.spec.resolution},
+        "clearance_band": {"ground_z": ground_z, "max_obstacle_height": band},
+        "points": {"total": len(cloud), "ground": int(np.count_nonzero(classes == 1)),
+                   "non_ground": int(np.count_nonzero(classes == 0)), "ignored": int(np.count_nonzero(classes == -1))},
+        "cells": score_grid(grid.data, gt),
+        "ground_segmentation": point_scores,
+    }  # fmt: skip

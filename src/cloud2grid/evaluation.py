@@ -1,0 +1,187 @@
+"""Scoring grids against per-point ground-truth labels (numpy only, no I/O).
+
+Ground truth on the method's own GridSpec: a cell is **occupied** if it holds any
+non-ground point within the clearance band, **free** if it holds only ground
+points, **unknown** if it holds none (ignored / unlabelled points do not count).
+The clearance band drops non-ground points higher than ``max_obstacle_height``
+above ``ground_z`` (both in the cloud's z-up frame, m), as the methods do.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from cloud2grid.cloud import PointCloud
+from cloud2grid.errors import ConfigError
+from cloud2grid.grid import FREE, OCCUPIED, UNKNOWN, GridSpec
+from cloud2grid.kernels.binning import cell_indices
+from cloud2grid.labels import PointLabel
+
+__all__ = ["LABEL_MAPS", "LabelMap", "ground_truth_grid", "point_classes", "score_grid", "score_points"]
+
+GROUND, NON_GROUND, IGNORE = 1, 0, -1
+
+
+@dataclass(frozen=True)
+class LabelMap:
+    """How raw label values map to ground / non-ground / ignored."""
+
+    name: str
+    ground: frozenset[int]
+    ignore: frozenset[int]
+    mask: int | None = None  # raw value & mask first (SemanticKITTI: lower 16 bits)
+    description: str = ""
+
+
+LABEL_MAPS: dict[str, LabelMap] = {
+    m.name: m
+    for m in (
+        LabelMap(
+            "semantickitti",
+            frozenset({40, 44, 48, 49, 60, 72}),
+            frozenset({0, 1}),
+            0xFFFF,
+            "raw SemanticKITTI .label (uint32; class = value & 0xFFFF): road, parking, sidewalk, "
+            "other-ground, lane-marking, terrain = ground; unlabeled, outlier ignored",
+        ),
+        LabelMap(
+            "semantickitti-learning",
+            frozenset({9, 10, 11, 12, 17}),
+            frozenset({0}),
+            None,
+            "19-class SemanticKITTI learning map: road, parking, sidewalk, other-ground, terrain = ground; 0 ignored",
+        ),
+        LabelMap(
+            "asprs",
+            frozenset({2}),
+            frozenset({7, 18}),
+            None,
+            "ASPRS LAS classes: 2 ground; 7, 18 noise ignored",
+        ),
+        LabelMap("mask", frozenset({1}), frozenset(), None, "0/1 ground mask: 1 = ground"),
+    )
+}
+
+
+def point_classes(labels: npt.ArrayLike, label_map: str | LabelMap) -> npt.NDArray[np.int8]:
+    """(N,) int8: 1 ground, 0 non-ground, −1 ignored."""
+    m = LABEL_MAPS.get(label_map) if isinstance(label_map, str) else label_map
+    if m is None:
+        raise ConfigError(f"unknown label map {label_map!r}; known: {', '.join(LABEL_MAPS)}")
+    raw = np.asarray(labels).reshape(-1)
+    if not np.issubdtype(raw.dtype, np.integer):
+        if (
+            np.issubdtype(raw.dtype, np.floating)
+            and np.all(np.isfinite(raw))
+            and np.all(raw == np.round(raw))
+        ):
+            raw = raw.astype(np.int64)
+        else:
+            raise ConfigError(f"labels must be integers, got {raw.dtype}")
+    values = raw.astype(np.int64) & m.mask if m.mask is not None else raw.astype(np.int64)
+    out = np.full(values.shape, NON_GROUND, dtype=np.int8)
+    out[np.isin(values, list(m.ground))] = GROUND
+    out[np.isin(values, list(m.ignore))] = IGNORE
+    return out
+
+
+def ground_truth_grid(
+    cloud: PointCloud,
+    classes: npt.NDArray[np.int8],
+    spec: GridSpec,
+    *,
+    ground_z: float = 0.0,
+    max_obstacle_height: float | None = None,
+) -> npt.NDArray[np.int8]:
+    """(height, width) int8 ground-truth grid from per-point classes; see the module docstring."""
+    if len(classes) != len(cloud):
+        raise ConfigError(f"{len(classes)} labels for {len(cloud)} points")
+    idx = cell_indices(cloud.xyz, spec)
+    ok = idx >= 0
+    non_ground = ok & (classes == NON_GROUND)
+    if max_obstacle_height is not None:
+        non_ground &= cloud.xyz[:, 2] - np.float32(ground_z) <= np.float32(max_obstacle_height)
+    ground = ok & (classes == GROUND)
+    n = spec.n_cells
+    gt = np.full(n, UNKNOWN, dtype=np.int8)
+    gt[np.bincount(idx[ground], minlength=n) > 0] = FREE
+    gt[np.bincount(idx[non_ground], minlength=n) > 0] = OCCUPIED
+    return gt.reshape(spec.shape)
+
+
+@dataclass
+class StateScore:
+    """Precision, recall, F1 and IoU of one state over the ground-truth-known cells."""
+
+    tp: int
+    fp: int
+    fn: int
+    precision: float = field(init=False)
+    recall: float = field(init=False)
+    f1: float = field(init=False)
+    iou: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.precision = _div(self.tp, self.tp + self.fp)
+        self.recall = _div(self.tp, self.tp + self.fn)
+        self.f1 = _div(2 * self.tp, 2 * self.tp + self.fp + self.fn)
+        self.iou = _div(self.tp, self.tp + self.fp + self.fn)
+
+
+def _div(a: int, b: int) -> float:
+    return float(a) / b if b else float("nan")
+
+
+def score_grid(pred: npt.ArrayLike, gt: npt.ArrayLike) -> dict[str, object]:
+    """Cell-level scores of a predicted grid against ground truth of the same shape.
+
+    Per state (occupied ≥ 65, free 0..19 — values between count as undecided),
+    over cells whose ground truth is known: precision = TP / (cells predicted in the state),
+    recall = TP / (cells truly in it), F1, IoU. ``false_free_rate`` = truly occupied cells
+    predicted free / truly occupied cells; ``coverage`` = known cells the method decided.
+    """
+    p = np.asarray(pred).astype(np.int16)
+    g = np.asarray(gt).astype(np.int16)
+    if p.shape != g.shape:
+        raise ConfigError(f"grid shapes differ: predicted {p.shape}, ground truth {g.shape}")
+    known = g != UNKNOWN
+    p_occ = (p >= 65) & known
+    p_free = (p >= 0) & (p <= 19) & known
+    g_occ, g_free = g == OCCUPIED, g == FREE
+    out: dict[str, object] = {}
+    for name, ps, gs in (("occupied", p_occ, g_occ), ("free", p_free, g_free)):
+        tp = int(np.count_nonzero(ps & gs))
+        out[name] = StateScore(tp, int(np.count_nonzero(ps & ~gs)), int(np.count_nonzero(gs & ~ps))).__dict__
+    n_occ = int(np.count_nonzero(g_occ))
+    out["false_free_rate"] = _div(int(np.count_nonzero(g_occ & p_free)), n_occ)
+    out["coverage"] = _div(int(np.count_nonzero(known & (p_occ | p_free))), int(np.count_nonzero(known)))
+    out["cells"] = {
+        "gt_occupied": n_occ,
+        "gt_free": int(np.count_nonzero(g_free)),
+        "gt_unknown": int(np.count_nonzero(~known)),
+        "total": int(g.size),
+    }
+    return out
+
+
+def score_points(point_labels: npt.ArrayLike, classes: npt.NDArray[np.int8]) -> dict[str, float | int]:
+    """Point-level ground segmentation (Patchwork++'s metric) over non-ignored labelled points.
+
+    Predicted ground = points the method labelled GROUND (traversable); everything else it
+    labelled (obstacle, ignored, no-normal) counts as predicted non-ground.
+    """
+    lab = np.asarray(point_labels).reshape(-1)
+    if len(lab) != len(classes):
+        raise ConfigError(f"{len(lab)} point labels for {len(classes)} ground-truth classes")
+    use = (classes != IGNORE) & (lab != PointLabel.INVALID)
+    pg = (lab == PointLabel.GROUND) & use
+    tg = (classes == GROUND) & use
+    tp = int(np.count_nonzero(pg & tg))
+    fp = int(np.count_nonzero(pg & ~tg))
+    fn = int(np.count_nonzero(tg & ~pg))
+    s = StateScore(tp, fp, fn)
+    return {"precision": s.precision, "recall": s.recall, "f1": s.f1, "tp": tp, "fp": fp, "fn": fn,
+            "points": int(np.count_nonzero(use))}  # fmt: skip

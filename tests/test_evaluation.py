@@ -1,0 +1,121 @@
+"""Evaluation: metrics on hand-made grids, label maps, ground truth grids, and the CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cloud2grid import GridSpec, PointCloud, PointLabel
+from cloud2grid.cli import app
+from cloud2grid.errors import ConfigError
+from cloud2grid.evaluation import ground_truth_grid, point_classes, score_grid, score_points
+from tests.scenes import floor_box_wall_overhang
+
+runner = CliRunner()
+
+
+def test_score_grid_known_confusion_counts() -> None:
+    gt = np.array([[100, 100, 100, 0, 0, 0, -1, -1]], np.int8)
+    pred = np.array([[100, 0, -1, 100, 0, 0, 100, 0]], np.int8)
+    s = score_grid(pred, gt)
+    occ, free = s["occupied"], s["free"]  # type: ignore[index]
+    assert (occ["tp"], occ["fp"], occ["fn"]) == (1, 1, 2)
+    assert occ["precision"] == 0.5 and occ["recall"] == pytest.approx(1 / 3) and occ["iou"] == 0.25
+    assert occ["f1"] == pytest.approx(2 * 0.5 * (1 / 3) / (0.5 + 1 / 3))
+    assert (free["tp"], free["fp"], free["fn"]) == (2, 1, 1)
+    assert s["false_free_rate"] == pytest.approx(1 / 3)  # one of three occupied cells called free
+    assert s["coverage"] == pytest.approx(5 / 6)  # the -1 prediction on a known cell is undecided
+    assert s["cells"] == {"gt_occupied": 3, "gt_free": 3, "gt_unknown": 2, "total": 8}
+
+
+def test_score_grid_empty_state_gives_nan_not_crash() -> None:
+    s = score_grid(np.zeros((2, 2), np.int8), np.zeros((2, 2), np.int8))
+    assert math.isnan(s["occupied"]["precision"]) and s["free"]["f1"] == 1.0  # type: ignore[index]
+    assert math.isnan(s["false_free_rate"])  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="shapes differ"):
+        score_grid(np.zeros((2, 2)), np.zeros((2, 3)))
+
+
+def test_label_maps() -> None:
+    raw = np.array([40 | (7 << 16), 44, 48, 49, 60, 72, 0, 1, 10, 50, 252], np.uint32)
+    np.testing.assert_array_equal(point_classes(raw, "semantickitti"), [1, 1, 1, 1, 1, 1, -1, -1, 0, 0, 0])
+    learn = np.array([[9], [10], [11], [12], [17], [0], [1], [14]], np.int32)
+    np.testing.assert_array_equal(point_classes(learn, "semantickitti-learning"), [1, 1, 1, 1, 1, -1, 0, 0])
+    np.testing.assert_array_equal(point_classes(np.array([2, 7, 18, 1, 6]), "asprs"), [1, -1, -1, 0, 0])
+    np.testing.assert_array_equal(point_classes(np.array([0, 1, 1], np.uint8), "mask"), [0, 1, 1])
+    with pytest.raises(ConfigError, match="unknown label map 'nope'"):
+        point_classes(raw, "nope")
+
+
+def test_ground_truth_grid_with_band_and_ignored_points() -> None:
+    pts = np.array(
+        [[0.05, 0.05, 0.0], [0.15, 0.05, 0.0], [0.15, 0.05, 0.5], [0.25, 0.05, 3.0], [0.35, 0.05, 0.4]],
+        np.float32,
+    )
+    classes = np.array([1, 1, 0, 0, -1], np.int8)
+    gt = ground_truth_grid(PointCloud(pts), classes, GridSpec(0.1, 4, 1), max_obstacle_height=2.0)
+    np.testing.assert_array_equal(gt, [[0, 100, -1, -1]])  # the 3 m point is above the band, the last ignored
+
+
+def test_score_points() -> None:
+    labels = np.array(
+        [PointLabel.GROUND, PointLabel.GROUND, PointLabel.OBSTACLE, PointLabel.IGNORED, PointLabel.GROUND]
+    )
+    classes = np.array([1, 0, 1, 0, -1], np.int8)
+    s = score_points(labels, classes)
+    assert (s["tp"], s["fp"], s["fn"], s["points"]) == (1, 1, 1, 4)
+    assert s["precision"] == 0.5 and s["recall"] == 0.5
+
+
+def _labelled_scene(tmp_path: Path) -> tuple[Path, Path]:
+    pts, _ = floor_box_wall_overhang()
+    np.save(tmp_path / "scene.npy", pts)
+    labels = np.where(pts[:, 2] == 0.0, 9, 14).astype(np.int32)  # floor = road, the rest = fence
+    np.save(tmp_path / "labels.npy", labels)
+    return tmp_path / "scene.npy", tmp_path / "labels.npy"
+
+
+def test_evaluate_cli_json_schema_and_perfect_scene(tmp_path: Path) -> None:
+    pts, labels = _labelled_scene(tmp_path)
+    res = runner.invoke(
+        app, ["evaluate", str(pts), "-l", str(labels), "--label-map", "semantickitti-learning", "-r", "0.1",
+              "--extent", "0,0,2,1", "--json"],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert set(doc) == {"input", "labels", "label_map", "method", "grid", "clearance_band", "points", "cells",
+                        "ground_segmentation"}  # fmt: skip
+    assert set(doc["cells"]) == {"occupied", "free", "false_free_rate", "coverage", "cells"}
+    assert set(doc["cells"]["occupied"]) == {"tp", "fp", "fn", "precision", "recall", "f1", "iou"}
+    # the height method is exact on this scene except where the floor under the box is ground truth free
+    assert doc["cells"]["false_free_rate"] == 0.0
+    assert doc["cells"]["occupied"]["recall"] == 1.0
+    scene, _ = floor_box_wall_overhang()
+    low_wall = int(np.count_nonzero((scene[:, 2] > 0) & (scene[:, 2] < 0.1)))  # box/wall samples below 0.1 m
+    gs = doc["ground_segmentation"]
+    assert (gs["fp"], gs["fn"]) == (low_wall, 0)  # they count as ground for the height band
+    assert gs["tp"] == int(np.count_nonzero(scene[:, 2] == 0.0))
+    table = runner.invoke(
+        app, ["evaluate", str(pts), "-l", str(labels), "--label-map", "semantickitti-learning"]
+    )
+    assert table.exit_code == 0 and "false-free rate" in table.stdout
+
+
+def test_evaluate_cli_errors(tmp_path: Path) -> None:
+    pts, labels = _labelled_scene(tmp_path)
+    np.save(tmp_path / "short.npy", np.zeros(10, np.int32))
+    cases = [
+        (["-l", str(labels), "--label-map", "nope"], 2, "unknown label map"),
+        (["-l", str(tmp_path / "short.npy")], 3, "10 labels for"),
+        (["-l", str(tmp_path / "missing.label")], 3, "no such labels file"),
+        ([], 3, "no classification field"),
+    ]
+    for args, code, msg in cases:
+        res = runner.invoke(app, ["evaluate", str(pts), *args])
+        assert res.exit_code == code, (args, res.output)
+        assert msg in res.stderr
