@@ -7,7 +7,7 @@ import pytest
 
 from cloud2grid.errors import ConfigError
 from cloud2grid.kernels.spatial_hash import bucket_of, build, pack_key
-from cloud2grid.kernels.voxel import voxelize
+from cloud2grid.kernels.voxel import BandFilter, VoxelFrame, classify_voxelize, voxelize
 
 
 def _cloud(n: int = 20000, seed: int = 0) -> np.ndarray:
@@ -67,3 +67,69 @@ def test_spatial_hash_finds_every_neighbour() -> None:
         d = np.linalg.norm(pts[cand] - pts[p], axis=1)
         ref = np.flatnonzero(np.linalg.norm(pts - pts[p], axis=1) <= r)
         assert set(cand[d <= r].tolist()) == set(ref.tolist())
+
+
+def test_voxelize_grows_its_table() -> None:
+    # every point in its own voxel: more voxels than the first capacity guess
+    pts = np.random.default_rng(5).uniform(0, 100, size=(5000, 3)).astype(np.float32)
+    vox = voxelize(pts, 0.001)
+    assert len(vox.centroids) == 5000
+    np.testing.assert_allclose(vox.centroids[vox.point_voxel], pts, atol=1e-5)
+
+
+def _band_reference(pts: np.ndarray, band: BandFilter) -> tuple[np.ndarray, np.ndarray]:
+    """Labels (PointLabel values) and the obstacle mask, in plain numpy float64."""
+    p = pts.astype(np.float64)
+    finite = np.isfinite(p).all(axis=1)
+    d = p - np.asarray(band.origin)
+    r = np.linalg.norm(d, axis=1)
+    depth = d @ np.asarray(band.axis) if any(band.axis) else r
+    with np.errstate(invalid="ignore"):
+        keep = (
+            (depth >= band.depth_min)
+            & (depth <= band.depth_max)
+            & (r >= band.range_min)
+            & (r <= band.range_max)
+        )
+        h = p[:, 2] - band.ground_z
+        keep &= (h >= -band.ground_tolerance) & (h <= band.max_height)
+        ground = keep & (h <= band.ground_tolerance)
+    obstacle = keep & ~ground
+    labels = np.where(~finite, 0, np.where(ground, 1, np.where(obstacle, 2, 3)))
+    return labels, obstacle
+
+
+@pytest.mark.parametrize("axis", [(1.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.6, 0.8, 0.0)])
+def test_classify_voxelize_matches_numpy(axis: tuple[float, float, float]) -> None:
+    pts = _cloud(30000, seed=3)
+    band = BandFilter((0.5, -0.2, 1.0), axis, 0.3, 3.5, 0.2, 4.0, -0.5, 0.1, 2.0)
+    c, s = np.cos(0.4), np.sin(0.4)
+    axes = ((c, s, 0.0), (0.0, 0.0, -1.0), (-s, c, 0.0))  # a rotated, shifted lattice
+    frame = VoxelFrame((0.5, -0.2, 1.0), axes)
+    res = classify_voxelize(pts, (0.1, 0.07, 0.05), band, frame=frame)
+    labels, obstacle = _band_reference(pts, band)
+    np.testing.assert_array_equal(res.labels, labels)
+    assert res.n_finite == np.isfinite(pts).all(axis=1).sum()
+    assert (res.n_ground, res.n_obstacle) == ((labels == 1).sum(), obstacle.sum())
+    assert np.all(res.point_voxel[~obstacle] == -1)
+    q = (pts[obstacle].astype(np.float64) - frame.origin) @ np.asarray(axes).T
+    keys = np.floor(q / np.array([0.1, 0.07, 0.05])).astype(np.int64)
+    _, inv, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    sums = np.zeros((counts.size, 3))
+    np.add.at(sums, inv.ravel(), pts[obstacle])
+    ours = res.centroids[res.voxel_kept[res.point_voxel[obstacle]]]
+    np.testing.assert_allclose(ours, (sums / counts[:, None])[inv.ravel()], atol=1e-5)
+    assert len(res.centroids) == counts.size and res.counts.sum() == obstacle.sum()
+    band_pts = pts[(labels == 1) | (labels == 2)]
+    np.testing.assert_allclose(res.lo, band_pts[:, :2].min(axis=0), atol=1e-6)
+    np.testing.assert_allclose(res.hi, band_pts[:, :2].max(axis=0), atol=1e-6)
+
+
+def test_classify_voxelize_min_points() -> None:
+    pts = np.array([[1.01, 0, 0.5], [1.02, 0, 0.5], [1.5, 0, 0.5], [1.0, 0, 0.0], [np.nan, 0, 0]], np.float32)
+    band = BandFilter((0, 0, 0), (1, 0, 0), 0.0, 10.0, 0.0, 10.0, 0.0, 0.05, 2.0)
+    res = classify_voxelize(pts, 0.1, band, min_points=2)
+    assert res.labels.tolist() == [2, 2, 2, 1, 0]
+    assert len(res.centroids) == 1 and res.counts.tolist() == [2]
+    kept = res.voxel_kept[res.point_voxel[:3]]
+    assert kept.tolist() == [0, 0, -1]

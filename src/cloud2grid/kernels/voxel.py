@@ -1,8 +1,20 @@
-"""Voxel-grid downsampling with PCL ``VoxelGrid`` semantics, as one compiled hash pass.
+"""Voxel-grid downsampling with PCL ``VoxelGrid`` semantics, as compiled hash passes.
 
-Voxels are aligned to multiples of the leaf size from the frame origin
-(PCL: ``floor(p / leaf)``); each voxel holding at least ``min_points``
-points yields the centroid of its points. No np.unique, no sorting.
+Voxels are aligned to multiples of the leaf size from the lattice origin
+(PCL: ``floor(p / leaf)`` in the cloud frame); each voxel holding at least
+``min_points`` points yields the centroid of its points. No np.unique, no
+sorting.
+
+Two phases: a streaming pass computes each selected point's packed voxel
+key, then the keys go through an open-addressing table (key and voxel id side
+by side, one cache line per probe) sized from an estimate and doubled when
+half full. Before probing, the previous point's voxel and — in organized
+clouds — the voxel last seen in the same image column are checked, so that
+the spatial coherence of camera frames skips most probes.
+
+``classify_voxelize`` fuses the FOGG input stage into the first phase: range
+filter, ground cut and clearance band label every point, and only obstacle
+points reach the hash.
 """
 
 from __future__ import annotations
@@ -17,7 +29,20 @@ import numpy.typing as npt
 from cloud2grid.errors import ConfigError
 from cloud2grid.kernels.spatial_hash import _OFFSET, _slot_hash, pack_key
 
-__all__ = ["Voxels", "voxelize"]
+__all__ = [
+    "CLOUD_FRAME",
+    "BandFilter",
+    "BandVoxels",
+    "VoxelFrame",
+    "Voxels",
+    "classify_voxelize",
+    "voxelize",
+]
+
+# PointLabel values as plain ints for the compiled loops
+_INVALID, _GROUND, _OBSTACLE, _IGNORED = 0, 1, 2, 3
+_GROUND_KEY = np.int64(-2)  # key of a ground point: not hashed, but counted in the bounds
+_BIG = 1.0e9  # clamp before float → int conversion (NaN / huge values are masked out anyway)
 
 
 class Voxels(NamedTuple):
@@ -35,28 +60,164 @@ class Voxels(NamedTuple):
     point_voxel: npt.NDArray[np.int64]
 
 
-@nb.njit(cache=True, nogil=True)
-def _voxelize(
-    xyz: npt.NDArray[np.float32],
-    mask: npt.NDArray[np.bool_],
-    use_mask: bool,
-    ix: float,
-    iy: float,
-    iz: float,
-    min_points: int,
-) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.int32], npt.NDArray[np.int64], bool]:
-    n = xyz.shape[0]
-    size = 1
-    while size < 2 * n + 2:
+class VoxelFrame(NamedTuple):
+    """The lattice the voxels are aligned to: keys are ``floor(axes @ (p − origin) / leaf)``.
+
+    Attributes:
+        origin: (3,) lattice origin in the cloud frame, m.
+        axes: (3, 3) rows = the lattice's x, y, z unit axes in cloud coordinates (orthonormal).
+    """
+
+    origin: tuple[float, float, float]
+    axes: tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
+
+
+#: The cloud's own axes and origin: PCL VoxelGrid run on the cloud as given.
+CLOUD_FRAME = VoxelFrame((0.0, 0.0, 0.0), ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)))
+
+
+# ---------------------------------------------------------------- keys and the hash accumulator
+
+
+@nb.njit(cache=True, inline="always")
+def _voxel_key(x: float, y: float, z: float, ix: float, iy: float, iz: float) -> int:
+    """Packed voxel key of a point (lattice coordinates), −1 when an index falls outside ±2^20."""
+    i = math.floor(x * ix)
+    j = math.floor(y * iy)
+    k = math.floor(z * iz)
+    if i < -_OFFSET or i >= _OFFSET or j < -_OFFSET or j >= _OFFSET or k < -_OFFSET or k >= _OFFSET:
+        return -1
+    return pack_key(i, j, k)
+
+
+@nb.njit(cache=True)
+def _table_for(capacity: int) -> npt.NDArray[np.int64]:
+    """An empty (size, 2) [key, voxel] table, size a power of two ≥ 2 × capacity."""
+    size = 64
+    while size < 2 * capacity:
         size *= 2
-    tmask = size - 1
-    table = np.full((size, 2), -1, dtype=np.int64)  # (key, voxel) side by side: one cache line
-    point_voxel = np.full(n, -1, dtype=np.int64)
-    sums = np.zeros((n, 3), dtype=np.float64)
-    counts = np.zeros(n, dtype=np.int32)
+    return np.full((size, 2), -1, dtype=np.int64)
+
+
+@nb.njit(cache=True, inline="always")
+def _probe(table: npt.NDArray[np.int64], key: int, new_id: int) -> int:
+    """Voxel id of ``key``; inserts it as ``new_id`` when absent (and returns ``new_id``)."""
+    tmask = table.shape[0] - 1
+    s = _slot_hash(key, tmask)
+    while True:
+        kk = table[s, 0]
+        if kk == key:
+            return table[s, 1]  # type: ignore[no-any-return]
+        if kk == -1:
+            table[s, 0] = key
+            table[s, 1] = new_id
+            return new_id
+        s = (s + 1) & tmask
+
+
+@nb.njit(cache=True, nogil=True)
+def _accumulate_try(
+    keys: npt.NDArray[np.int64], xyz: npt.NDArray[np.float32], capacity: int
+) -> tuple[bool, int, npt.NDArray[np.int32], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """One attempt at hashing the points whose key is ≥ 0; gives up (ok False) when more than
+    ``capacity`` voxels turn up, so that the caller can retry with a larger table (the hot
+    loop never reallocates). Also returns the x, y bounds of the points with key ≥ 0 or −2."""
+    n = keys.shape[0]
+    table = _table_for(capacity)
+    sums = np.empty((capacity, 4), dtype=np.float64)  # x, y, z sums and count; rows touched when used
+    point_voxel = np.empty(n, dtype=np.int32)
+    bounds = np.array([np.inf, np.inf, -np.inf, -np.inf])
     n_vox = 0
+    for p in range(n):
+        key = keys[p]
+        if key < 0:
+            point_voxel[p] = -1
+            if key == _GROUND_KEY:
+                x = xyz[p, 0]
+                y = xyz[p, 1]
+                bounds[0] = min(bounds[0], x)
+                bounds[1] = min(bounds[1], y)
+                bounds[2] = max(bounds[2], x)
+                bounds[3] = max(bounds[3], y)
+            continue
+        v = _probe(table, key, n_vox)
+        if v == n_vox:
+            if n_vox == capacity:
+                return False, n_vox, point_voxel, sums, bounds
+            sums[v, 0] = 0.0
+            sums[v, 1] = 0.0
+            sums[v, 2] = 0.0
+            sums[v, 3] = 0.0
+            n_vox += 1
+        point_voxel[p] = v
+        x = xyz[p, 0]
+        y = xyz[p, 1]
+        sums[v, 0] += x
+        sums[v, 1] += y
+        sums[v, 2] += xyz[p, 2]
+        sums[v, 3] += 1.0
+        bounds[0] = min(bounds[0], x)
+        bounds[1] = min(bounds[1], y)
+        bounds[2] = max(bounds[2], x)
+        bounds[3] = max(bounds[3], y)
+    return True, n_vox, point_voxel, sums, bounds
+
+
+@nb.njit(cache=True, nogil=True)
+def _accumulate(
+    keys: npt.NDArray[np.int64], xyz: npt.NDArray[np.float32], capacity: int, min_points: int
+) -> tuple[
+    npt.NDArray[np.int32],
+    npt.NDArray[np.float32],
+    npt.NDArray[np.int32],
+    npt.NDArray[np.int64],
+    npt.NDArray[np.float64],
+]:
+    """Voxel id per point (raw, −1 for unselected), kept centroids and counts, raw → kept map,
+    and the x, y bounds [xmin, ymin, xmax, ymax] of the selected and ground points.
+
+    ``capacity`` is the first guess of the number of voxels; a wrong guess costs a retry."""
+    capacity = max(capacity, 256)
+    while True:
+        ok, n_vox, point_voxel, sums, bounds = _accumulate_try(keys, xyz, capacity)
+        if ok:
+            break
+        capacity *= 4
+    keep = np.empty(n_vox, dtype=np.int64)
+    kept = 0
+    for v in range(n_vox):
+        if sums[v, 3] >= min_points:
+            keep[v] = kept
+            kept += 1
+        else:
+            keep[v] = -1
+    centroids = np.empty((kept, 3), dtype=np.float32)
+    counts = np.empty(kept, dtype=np.int32)
+    for v in range(n_vox):
+        r = keep[v]
+        if r >= 0:
+            c = sums[v, 3]
+            centroids[r, 0] = sums[v, 0] / c
+            centroids[r, 1] = sums[v, 1] / c
+            centroids[r, 2] = sums[v, 2] / c
+            counts[r] = np.int32(c)
+    return point_voxel, centroids, counts, keep, bounds
+
+
+# ---------------------------------------------------------------- plain voxel grid
+
+
+@nb.njit(cache=True, nogil=True)
+def _keys(
+    xyz: npt.NDArray[np.float32], mask: npt.NDArray[np.bool_], use_mask: bool, ix: float, iy: float, iz: float
+) -> tuple[npt.NDArray[np.int64], int, bool]:
+    """Voxel key of every selected finite point, −1 for the others; count; overflow flag."""
+    n = xyz.shape[0]
+    keys = np.empty(n, dtype=np.int64)
+    m = 0
     overflow = False
     for p in range(n):
+        keys[p] = -1
         if use_mask and not mask[p]:
             continue
         x = xyz[p, 0]
@@ -64,53 +225,29 @@ def _voxelize(
         z = xyz[p, 2]
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
             continue
-        i = math.floor(x * ix)
-        j = math.floor(y * iy)
-        k = math.floor(z * iz)
-        if i < -_OFFSET or i >= _OFFSET or j < -_OFFSET or j >= _OFFSET or k < -_OFFSET or k >= _OFFSET:
+        key = _voxel_key(x, y, z, ix, iy, iz)
+        if key < 0:
             overflow = True
             continue
-        key = pack_key(i, j, k)
-        s = _slot_hash(key, tmask)
-        v = -1
-        while True:
-            kk = table[s, 0]
-            if kk == key:
-                v = table[s, 1]
-                break
-            if kk == -1:
-                table[s, 0] = key
-                table[s, 1] = n_vox
-                v = n_vox
-                n_vox += 1
-                break
-            s = (s + 1) & tmask
-        point_voxel[p] = v
-        sums[v, 0] += x
-        sums[v, 1] += y
-        sums[v, 2] += z
-        counts[v] += 1
-    remap = np.full(n_vox, -1, dtype=np.int64)
-    m = 0
-    for v in range(n_vox):
-        if counts[v] >= min_points:
-            remap[v] = m
-            m += 1
-    centroids = np.empty((m, 3), dtype=np.float32)
-    out_counts = np.empty(m, dtype=np.int32)
-    for v in range(n_vox):
-        r = remap[v]
-        if r >= 0:
-            c = counts[v]
-            centroids[r, 0] = sums[v, 0] / c
-            centroids[r, 1] = sums[v, 1] / c
-            centroids[r, 2] = sums[v, 2] / c
-            out_counts[r] = c
-    for p in range(n):
-        v = point_voxel[p]
-        if v >= 0:
-            point_voxel[p] = remap[v]
-    return centroids, out_counts, point_voxel, overflow
+        keys[p] = key
+        m += 1
+    return keys, m, overflow
+
+
+def _check_leaf(leaf: float | tuple[float, float, float], min_points: int) -> tuple[float, float, float]:
+    lx, ly, lz = (leaf, leaf, leaf) if isinstance(leaf, (int, float)) else leaf
+    if not all(math.isfinite(v) and v > 0 for v in (lx, ly, lz)):
+        raise ConfigError(f"voxel leaf sizes must be positive metres, got {(lx, ly, lz)}")
+    if min_points < 1:
+        raise ConfigError(f"min_points per voxel must be >= 1, got {min_points}")
+    return float(lx), float(ly), float(lz)
+
+
+def _overflow_error(leaf: tuple[float, float, float]) -> ConfigError:
+    return ConfigError(
+        f"leaf size {leaf} m is too small for the cloud's extent (integer voxel indices "
+        "would overflow); crop the cloud or use larger leaves"
+    )
 
 
 def voxelize(
@@ -120,32 +257,225 @@ def voxelize(
     min_points: int = 1,
     mask: npt.NDArray[np.bool_] | None = None,
 ) -> Voxels:
-    """Downsample to voxel centroids.
+    """Downsample to voxel centroids (voxels aligned to the cloud frame's origin and axes).
 
     Args:
         xyz: (N, 3) points, m; non-finite rows are skipped.
         leaf: voxel edge, m, one value or (x, y, z).
         min_points: voxels with fewer points are dropped (PCL's minimum points per voxel).
         mask: optional (N,) selection of the points to use.
+
+    Voxels are numbered in the order their first point appears.
     """
-    lx, ly, lz = (leaf, leaf, leaf) if isinstance(leaf, (int, float)) else leaf
-    if not all(math.isfinite(v) and v > 0 for v in (lx, ly, lz)):
-        raise ConfigError(f"voxel leaf sizes must be positive metres, got {(lx, ly, lz)}")
-    if min_points < 1:
-        raise ConfigError(f"min_points per voxel must be >= 1, got {min_points}")
+    lx, ly, lz = _check_leaf(leaf, min_points)
     m = np.ascontiguousarray(mask, dtype=np.bool_) if mask is not None else np.empty(0, np.bool_)
-    cent, counts, pv, overflow = _voxelize(
-        np.ascontiguousarray(xyz, dtype=np.float32),
-        m,
-        mask is not None,
-        1.0 / lx,
-        1.0 / ly,
-        1.0 / lz,
-        min_points,
-    )
+    pts = np.ascontiguousarray(xyz, dtype=np.float32)
+    keys, n_sel, overflow = _keys(pts, m, mask is not None, 1.0 / lx, 1.0 / ly, 1.0 / lz)
     if overflow:
-        raise ConfigError(
-            f"leaf size {(lx, ly, lz)} m is too small for the cloud's extent (integer voxel indices "
-            "would overflow); crop the cloud or use larger leaves"
-        )
-    return Voxels(cent, counts, pv)
+        raise _overflow_error((lx, ly, lz))
+    pv, cent, counts, keep, _ = _accumulate(keys, pts, n_sel // 2, min_points)
+    out = pv.astype(np.int64)
+    if min_points > 1:
+        sel = out >= 0
+        out[sel] = keep[out[sel]]
+    return Voxels(cent, counts, out)
+
+
+# ---------------------------------------------------------------- fused filter + ground cut + voxel grid
+
+
+class BandFilter(NamedTuple):
+    """Which points ``classify_voxelize`` keeps and how it labels them (metres, z-up frame).
+
+    Attributes:
+        origin: (3,) sensor position the ranges are measured from.
+        axis: (3,) unit viewing axis for forward depth, or all zeros for Euclidean range.
+        depth_min, depth_max: kept interval of forward depth (or of Euclidean range).
+        range_min, range_max: kept interval of Euclidean range (the shared min/max_range).
+        ground_z: height of the ground plane.
+        ground_tolerance: points with |z − ground_z| ≤ this are ground.
+        max_height: points higher than this above ground are ignored (clearance band).
+        ground_max_height: with per-point ``traversable`` flags, a traversable point up to
+            this high above ground is ground (see ``classify_voxelize``).
+    """
+
+    origin: tuple[float, float, float]
+    axis: tuple[float, float, float]
+    depth_min: float
+    depth_max: float
+    range_min: float
+    range_max: float
+    ground_z: float
+    ground_tolerance: float
+    max_height: float
+    ground_max_height: float = math.inf
+
+
+class BandVoxels(NamedTuple):
+    """Result of ``classify_voxelize``.
+
+    Attributes:
+        labels: (N,) uint8 ``PointLabel``: INVALID, GROUND, OBSTACLE (voxelized) or
+            IGNORED (out of range, below the ground band or above the clearance band).
+        point_voxel: (N,) int32 raw voxel id of each obstacle point, −1 for the others.
+        voxel_kept: (V,) int64 raw voxel id → row of ``centroids``, −1 for voxels with
+            fewer than ``min_points`` points.
+        centroids: (M, 3) float32 centroids of the kept voxels (cloud frame), m.
+        counts: (M,) int32 points per kept voxel.
+        lo, hi: (2,) float64 x, y bounds of the ground and obstacle points, m (inf / −inf if none).
+        n_finite, n_ground, n_obstacle: numbers of finite, ground and obstacle points.
+    """
+
+    labels: npt.NDArray[np.uint8]
+    point_voxel: npt.NDArray[np.int32]
+    voxel_kept: npt.NDArray[np.int64]
+    centroids: npt.NDArray[np.float32]
+    counts: npt.NDArray[np.int32]
+    lo: npt.NDArray[np.float64]
+    hi: npt.NDArray[np.float64]
+    n_finite: int
+    n_ground: int
+    n_obstacle: int
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _classify(
+    flat: npt.NDArray[np.float32],
+    f: npt.NDArray[np.float64],
+    ix: float,
+    iy: float,
+    iz: float,
+    trav: npt.NDArray[np.uint8],
+    use_trav: bool,
+) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.int64], int, int, int]:
+    """Label and voxel key of every point, branch-free so that the loop vectorizes.
+
+    ``flat`` is the (N, 3) array raveled (constant stride 3). Keys: ≥ 0 obstacle,
+    −2 ground, −1 otherwise (and −1 for an obstacle whose voxel index would overflow).
+    Also returns the numbers of finite, ground and obstacle points. With ``use_trav``, ground
+    is decided per point by ``trav``: 1 = traversable (ground up to f[25] above ground_z),
+    0 = steep (never ground), 2 = unknown (the plane test).
+    """
+    ox, oy, oz = f[0], f[1], f[2]
+    ax, ay, az = f[3], f[4], f[5]
+    euclid = ax == 0.0 and ay == 0.0 and az == 0.0
+    dmin, dmax = f[6], f[7]
+    if euclid:
+        dmin = dmin * dmin if dmin > 0 else -1.0
+        dmax = dmax * dmax
+    rmin2 = f[8] * f[8] if f[8] > 0 else -1.0
+    rmax2 = f[9] * f[9]
+    g_lo = f[10] - f[11]
+    g_hi = f[10] + f[11]
+    top = f[10] + f[12]
+    vo0, vo1, vo2 = f[13], f[14], f[15]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = (
+        f[16],
+        f[17],
+        f[18],
+        f[19],
+        f[20],
+        f[21],
+        f[22],
+        f[23],
+        f[24],
+    )
+    g_flat = f[10] + f[25]
+    fe = 0.0 if euclid else 1.0
+    lim = float(_OFFSET)
+    n = flat.shape[0] // 3
+    labels = np.empty(n, dtype=np.uint8)
+    keys = np.empty(n, dtype=np.int64)
+    n_finite = 0
+    n_ground = 0
+    n_obstacle = 0
+    for p in range(n):
+        x = np.float64(flat[3 * p])
+        y = np.float64(flat[3 * p + 1])
+        z = np.float64(flat[3 * p + 2])
+        finite = (abs(x) < np.inf) & (abs(y) < np.inf) & (abs(z) < np.inf)
+        dx = x - ox
+        dy = y - oy
+        dz = z - oz
+        r2 = dx * dx + dy * dy + dz * dz
+        d = fe * (dx * ax + dy * ay + dz * az) + (1.0 - fe) * r2
+        keep = (d >= dmin) & (d <= dmax) & (r2 >= rmin2) & (r2 <= rmax2) & (z <= top) & (z >= g_lo)
+        if use_trav:
+            t = trav[p]
+            ground = keep & (((t == 1) & (z <= g_flat)) | ((t == 2) & (z <= g_hi)))
+        else:
+            ground = keep & (z <= g_hi)
+        qx = x - vo0
+        qy = y - vo1
+        qz = z - vo2
+        u = math.floor(min(max((r00 * qx + r01 * qy + r02 * qz) * ix, -_BIG), _BIG))
+        v = math.floor(min(max((r10 * qx + r11 * qy + r12 * qz) * iy, -_BIG), _BIG))
+        w = math.floor(min(max((r20 * qx + r21 * qy + r22 * qz) * iz, -_BIG), _BIG))
+        inside = (u >= -lim) & (u < lim) & (v >= -lim) & (v < lim) & (w >= -lim) & (w < lim)
+        obstacle = keep & ~ground & inside
+        i = np.int64(u) + _OFFSET
+        j = np.int64(v) + _OFFSET
+        k = np.int64(w) + _OFFSET
+        key = (i << 42) | (j << 21) | k
+        # INVALID 0, GROUND 1, OBSTACLE 2, IGNORED 3
+        labels[p] = np.uint8(finite) * (np.uint8(3) - np.uint8(2) * np.uint8(ground) - np.uint8(obstacle))
+        keys[p] = key if obstacle else (_GROUND_KEY if ground else np.int64(-1))
+        n_finite += np.int64(finite)
+        n_ground += np.int64(ground)
+        n_obstacle += np.int64(obstacle)
+    return labels, keys, n_finite, n_ground, n_obstacle
+
+
+def classify_voxelize(
+    xyz: npt.NDArray[np.float32],
+    leaf: float | tuple[float, float, float],
+    band: BandFilter,
+    *,
+    frame: VoxelFrame = CLOUD_FRAME,
+    min_points: int = 1,
+    traversable: npt.NDArray[np.uint8] | None = None,
+) -> BandVoxels:
+    """Range filter, ground cut, clearance band and voxel grid over the points.
+
+    A finite point is kept when its forward depth ``(p − origin) · axis`` (or its
+    Euclidean range, when ``axis`` is zero) lies in [depth_min, depth_max], its
+    Euclidean range in [range_min, range_max], and its height above ground
+    ``h = z − ground_z`` in [−ground_tolerance, max_height]; kept points with
+    ``h ≤ ground_tolerance`` are ground, the others obstacle points, which are
+    voxelized as ``voxelize`` does (PCL VoxelGrid semantics) on the lattice
+    ``frame`` (default: the cloud frame); centroids are in the cloud frame.
+
+    ``traversable`` (N,) replaces the ground test: 1 = a traversable surface (e.g. by its
+    normal), ground when ``h ≤ ground_max_height``; 0 = steep, an obstacle point; 2 = not
+    known, the plane test above. The range and band limits apply as before.
+    """
+    lx, ly, lz = _check_leaf(leaf, min_points)
+    f = np.array(
+        [
+            *band.origin,
+            *band.axis,
+            band.depth_min,
+            band.depth_max,
+            band.range_min,
+            band.range_max,
+            band.ground_z,
+            band.ground_tolerance,
+            band.max_height,
+            *frame.origin,
+            *(v for row in frame.axes for v in row),
+            band.ground_max_height,
+        ],
+        dtype=np.float64,
+    )
+    pts = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1, 3)
+    if traversable is not None and np.shape(traversable) != (len(pts),):
+        raise ValueError(f"traversable has shape {np.shape(traversable)}, the cloud has {len(pts)} points")
+    trav = np.empty(0, np.uint8) if traversable is None else np.ascontiguousarray(traversable, dtype=np.uint8)
+    labels, keys, n_finite, n_ground, n_obstacle = _classify(
+        pts.reshape(-1), f, 1.0 / lx, 1.0 / ly, 1.0 / lz, trav, traversable is not None
+    )
+    pv, cent, counts, keep, bounds = _accumulate(keys, pts, n_obstacle // 4, min_points)
+    return BandVoxels(
+        labels, pv, keep, cent, counts, bounds[:2].copy(), bounds[2:].copy(),
+        int(n_finite), int(n_ground), int(n_obstacle),
+    )  # fmt: skip
