@@ -1,0 +1,612 @@
+"""Euclidean cluster extraction (PCL ``EuclideanClusterExtraction`` semantics), compiled.
+
+Two points belong to one cluster when a chain of points, each within
+``tolerance`` of the next (distance ≤ tolerance), joins them: the clusters
+are the connected components of the fixed-radius neighbour graph.
+
+Points are bucketed into vertical columns of ``tolerance`` × ``tolerance``
+cells and sorted by z inside each column, so that every neighbour of a point
+lies in its own or one of the eight surrounding columns within a z window of
+± tolerance; columns are found through a dense 2D index (a hashed one when
+the cloud's footprint is too large). A union-find with path halving joins
+neighbours; whole column pairs whose points already share one root are
+skipped, so large connected surfaces cost little more than one pass.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba as nb
+import numpy as np
+import numpy.typing as npt
+
+from cloud2grid.errors import ConfigError
+from cloud2grid.kernels.spatial_hash import _slot_hash
+
+__all__ = ["Components", "cluster_footprints", "convex_hull", "euclidean_clusters", "group_by_label"]
+
+_DENSE_LIMIT = 1 << 22  # dense column index up to this many (i, j) columns
+_COORD_LIMIT = 1 << 30
+
+
+class Components(NamedTuple):
+    """Connected components of the neighbour graph.
+
+    Attributes:
+        labels: (M,) int32 component of each point, 0..C−1, numbered in order of
+            each component's first point.
+        sizes: (C,) int64 points per component.
+    """
+
+    labels: npt.NDArray[np.int32]
+    sizes: npt.NDArray[np.int64]
+
+
+@nb.njit(cache=True, inline="always")
+def _find(parent: npt.NDArray[np.int32], a: int) -> int:
+    while parent[a] != a:
+        parent[a] = parent[parent[a]]
+        a = parent[a]
+    return a
+
+
+@nb.njit(cache=True, inline="always")
+def _union(parent: npt.NDArray[np.int32], ra: int, b: int) -> int:
+    """Join root ``ra`` with ``b``'s tree; returns the new root (the smaller index)."""
+    rb = _find(parent, b)
+    if rb == ra:
+        return ra
+    if rb < ra:
+        parent[ra] = rb
+        return rb
+    parent[rb] = ra
+    return ra
+
+
+@nb.njit(cache=True, nogil=True)
+def _column_index(
+    ci: npt.NDArray[np.int64], cj: npt.NDArray[np.int64]
+) -> tuple[npt.NDArray[np.int64], int, npt.NDArray[np.int64], npt.NDArray[np.int64], int, int, int, int]:
+    """Compact column id per point, number of columns, and the lookup structure.
+
+    Returns (col, n_cols, dense_or_table_keys, table_vals, imin, jmin, nj, mode) where mode 0 =
+    dense grid (index (i − imin) · nj + (j − jmin)), 1 = hash table.
+    """
+    m = ci.shape[0]
+    imin = ci.min()
+    imax = ci.max()
+    jmin = cj.min()
+    jmax = cj.max()
+    ni = imax - imin + 1
+    nj = jmax - jmin + 1
+    col = np.empty(m, dtype=np.int64)
+    n_cols = 0
+    if ni * nj <= max(4 * m, 4096) and ni * nj <= _DENSE_LIMIT:
+        # ids in (i, j) raster order, so that neighbouring columns sit close in memory
+        dense = np.full(ni * nj, -1, dtype=np.int64)
+        for p in range(m):
+            dense[(ci[p] - imin) * nj + (cj[p] - jmin)] = 0
+        for g in range(ni * nj):
+            if dense[g] == 0:
+                dense[g] = n_cols
+                n_cols += 1
+            else:
+                dense[g] = -1
+        for p in range(m):
+            col[p] = dense[(ci[p] - imin) * nj + (cj[p] - jmin)]
+        return col, n_cols, dense, np.empty(0, np.int64), imin, jmin, nj, 0
+    size = 64
+    while size < 4 * m:
+        size *= 2
+    tmask = size - 1
+    keys = np.full(size, -1, dtype=np.int64)
+    vals = np.empty(size, dtype=np.int64)
+    for p in range(m):
+        key = (ci[p] - imin) * nj + (cj[p] - jmin)
+        s = _slot_hash(key, tmask)
+        while True:
+            k = keys[s]
+            if k == key:
+                col[p] = vals[s]
+                break
+            if k == -1:
+                keys[s] = key
+                vals[s] = n_cols
+                col[p] = n_cols
+                n_cols += 1
+                break
+            s = (s + 1) & tmask
+    return col, n_cols, keys, vals, imin, jmin, nj, 1
+
+
+@nb.njit(cache=True, nogil=True)
+def _lookup_column(
+    keys: npt.NDArray[np.int64],
+    vals: npt.NDArray[np.int64],
+    mode: int,
+    i: int,
+    j: int,
+    ni: int,
+    nj: int,
+) -> int:
+    """Compact id of column (i, j) (offsets from imin, jmin), −1 when empty or outside."""
+    if i < 0 or j < 0 or i >= ni or j >= nj:
+        return -1
+    key = i * nj + j
+    if mode == 0:
+        return keys[key]  # type: ignore[no-any-return]
+    tmask = keys.shape[0] - 1
+    s = _slot_hash(key, tmask)
+    while True:
+        k = keys[s]
+        if k == key:
+            return vals[s]  # type: ignore[no-any-return]
+        if k == -1:
+            return -1
+        s = (s + 1) & tmask
+
+
+@nb.njit(cache=True, inline="always")
+def _dist2(pts: npt.NDArray[np.float32], a: int, b: int) -> float:
+    """Squared distance of rows a and b, in float64 (exact for float32 inputs, as a float64 reference)."""
+    dx = np.float64(pts[b, 0]) - np.float64(pts[a, 0])
+    dy = np.float64(pts[b, 1]) - np.float64(pts[a, 1])
+    dz = np.float64(pts[b, 2]) - np.float64(pts[a, 2])
+    return float(dx * dx + dy * dy + dz * dz)
+
+
+@nb.njit(cache=True, nogil=True)
+def _sort_by_column(
+    xyz: npt.NDArray[np.float32], col: npt.NDArray[np.int64], n_cols: int, inv: float
+) -> tuple[
+    npt.NDArray[np.int64],
+    npt.NDArray[np.int64],
+    npt.NDArray[np.float32],
+]:
+    """Point order grouped by column and sorted by z inside each column, column starts,
+    and the points in that order as (M, 4) float32 rows [x, y, z, 0] (one cache line each)."""
+    m = xyz.shape[0]
+    # counting sort by z cell, then a stable counting sort by column: columns come out
+    # sorted by z cell, and an insertion sort finishes each (short) run of equal z cell
+    kz = np.empty(m, dtype=np.int64)
+    kmin = np.int64(1) << 62
+    kmax = -kmin
+    for p in range(m):
+        k = np.int64(math.floor(xyz[p, 2] * inv))
+        kz[p] = k
+        kmin = min(kmin, k)
+        kmax = max(kmax, k)
+    nk = kmax - kmin + 1
+    by_k = np.empty(m, dtype=np.int64)
+    if nk <= 4 * m + 1024:
+        kstart = np.zeros(nk + 1, dtype=np.int64)
+        for p in range(m):
+            kstart[kz[p] - kmin + 1] += 1
+        for k in range(nk):
+            kstart[k + 1] += kstart[k]
+        for p in range(m):
+            k = kz[p] - kmin
+            by_k[kstart[k]] = p
+            kstart[k] += 1
+    else:  # z spread too wide for a counting sort: fall back to a comparison sort
+        by_k[:] = np.argsort(kz, kind="mergesort")
+    start = np.zeros(n_cols + 1, dtype=np.int64)
+    for p in range(m):
+        start[col[p] + 1] += 1
+    for c in range(n_cols):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(m, dtype=np.int64)
+    for q in range(m):
+        p = by_k[q]
+        c = col[p]
+        order[fill[c]] = p
+        fill[c] += 1
+    pts = np.zeros((m, 4), dtype=np.float32)
+    for c in range(n_cols):
+        s, e = start[c], start[c + 1]
+        for a in range(s, e):
+            p = order[a]
+            zp = xyz[p, 2]
+            b = a
+            while b > s and pts[b - 1, 2] > zp:
+                pts[b, 2] = pts[b - 1, 2]
+                order[b] = order[b - 1]
+                b -= 1
+            pts[b, 2] = zp
+            order[b] = p
+        for a in range(s, e):
+            pts[a, 0] = xyz[order[a], 0]
+            pts[a, 1] = xyz[order[a], 1]
+    return order, start, pts
+
+
+@nb.njit(cache=True, nogil=True)
+def _join_within(
+    parent: npt.NDArray[np.int32],
+    start: npt.NDArray[np.int64],
+    pts: npt.NDArray[np.float32],
+    tol: float,
+) -> None:
+    """Join the neighbours inside each column (points sorted by z)."""
+    tol2 = tol * tol
+    for c in range(start.shape[0] - 1):
+        s, e = start[c], start[c + 1]
+        for a in range(s, e):
+            ra = _find(parent, a)
+            za = np.float64(pts[a, 2])
+            for b in range(a + 1, e):
+                if np.float64(pts[b, 2]) - za > tol:
+                    break
+                if parent[b] == ra:
+                    continue
+                if _dist2(pts, a, b) <= tol2:
+                    ra = _union(parent, ra, b)
+
+
+@nb.njit(cache=True, nogil=True)
+def _segments(
+    parent: npt.NDArray[np.int32], start: npt.NDArray[np.int64]
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """Split each column into segments: maximal z-runs of points with one root.
+
+    Returns (seg_start, col_seg): segment g holds points seg_start[g]:seg_start[g + 1];
+    column c holds segments col_seg[c]:col_seg[c + 1]. After this call every point's
+    parent is its root.
+    """
+    m = parent.shape[0]
+    n_cols = start.shape[0] - 1
+    for a in range(m):
+        parent[a] = _find(parent, a)
+    seg_start = np.empty(m + 1, dtype=np.int64)
+    col_seg = np.empty(n_cols + 1, dtype=np.int64)
+    g = 0
+    for c in range(n_cols):
+        col_seg[c] = g
+        s, e = start[c], start[c + 1]
+        for a in range(s, e):
+            if a == s or parent[a] != parent[a - 1]:
+                seg_start[g] = a
+                g += 1
+    col_seg[n_cols] = g
+    seg_start[g] = m
+    return seg_start[: g + 1].copy(), col_seg
+
+
+@nb.njit(cache=True, nogil=True)
+def _join_segments(
+    parent: npt.NDArray[np.int32],
+    s: int,
+    e: int,
+    ds: int,
+    de: int,
+    pts: npt.NDArray[np.float32],
+    tol: float,
+) -> None:
+    """Join two segments (each one tree, both sorted by z) if any pair of their points are
+    neighbours; one join suffices."""
+    tol2 = tol * tol
+    lo = ds
+    for a in range(s, e):
+        za = np.float64(pts[a, 2])
+        while lo < de and np.float64(pts[lo, 2]) < za - tol:
+            lo += 1
+        if lo == de:
+            return
+        for b in range(lo, de):
+            if np.float64(pts[b, 2]) - za > tol:
+                break
+            if _dist2(pts, a, b) <= tol2:
+                _union(parent, _find(parent, a), b)
+                return
+
+
+@nb.njit(cache=True, nogil=True)
+def _join_columns(
+    parent: npt.NDArray[np.int32],
+    seg_start: npt.NDArray[np.int64],
+    c_seg: tuple[int, int],
+    d_seg: tuple[int, int],
+    pts: npt.NDArray[np.float32],
+    tol: float,
+) -> None:
+    """Join the segments of two neighbouring columns whose z ranges come within ``tol``."""
+    h0 = d_seg[0]
+    for g in range(c_seg[0], c_seg[1]):
+        s, e = seg_start[g], seg_start[g + 1]
+        zlo = np.float64(pts[s, 2]) - tol
+        zhi = np.float64(pts[e - 1, 2]) + tol
+        # segments partition the z-sorted column: their z ranges rise monotonically
+        while h0 < d_seg[1] and np.float64(pts[seg_start[h0 + 1] - 1, 2]) < zlo:
+            h0 += 1
+        for h in range(h0, d_seg[1]):
+            ds, de = seg_start[h], seg_start[h + 1]
+            if np.float64(pts[ds, 2]) > zhi:
+                break
+            if _find(parent, s) != _find(parent, ds):
+                _join_segments(parent, s, e, ds, de, pts, tol)
+
+
+@nb.njit(cache=True, nogil=True)
+def _components(
+    xyz: npt.NDArray[np.float32], tol: float
+) -> tuple[npt.NDArray[np.int32], npt.NDArray[np.int64]]:
+    m = xyz.shape[0]
+    if m == 0:
+        return np.empty(0, dtype=np.int32), np.empty(0, dtype=np.int64)
+    inv = 1.0 / tol
+    ci = np.empty(m, dtype=np.int64)
+    cj = np.empty(m, dtype=np.int64)
+    for p in range(m):
+        ci[p] = math.floor(xyz[p, 0] * inv)
+        cj[p] = math.floor(xyz[p, 1] * inv)
+    col, n_cols, keys, vals, imin, jmin, nj, mode = _column_index(ci, cj)
+    ni = ci.max() - imin + 1
+    order, start, pts = _sort_by_column(xyz, col, n_cols, inv)
+
+    parent = np.arange(m).astype(np.int32)
+    _join_within(parent, start, pts, tol)
+    seg_start, col_seg = _segments(parent, start)
+    # the four forward neighbour columns; the other four see this column as forward
+    for c in range(n_cols):
+        p = order[start[c]]
+        i = ci[p] - imin
+        j = cj[p] - jmin
+        for k in range(4):
+            di = 0 if k == 0 else 1
+            dj = 1 if k == 0 else k - 2
+            d = _lookup_column(keys, vals, mode, i + di, j + dj, ni, nj)
+            if d >= 0:
+                _join_columns(
+                    parent,
+                    seg_start,
+                    (col_seg[c], col_seg[c + 1]),
+                    (col_seg[d], col_seg[d + 1]),
+                    pts,
+                    tol,
+                )
+
+    # compact labels in order of each component's first point (original indexing)
+    root_label = np.full(m, -1, dtype=np.int32)
+    labels = np.empty(m, dtype=np.int32)
+    for a in range(m):
+        parent[a] = _find(parent, a)
+    sizes = np.zeros(m, dtype=np.int64)
+    pos = np.empty(m, dtype=np.int64)
+    for a in range(m):
+        pos[order[a]] = a
+    n_comp = 0
+    for p in range(m):
+        r = parent[pos[p]]
+        lab = root_label[r]
+        if lab < 0:
+            lab = n_comp
+            root_label[r] = lab
+            n_comp += 1
+        labels[p] = lab
+        sizes[lab] += 1
+    return labels, sizes[:n_comp].copy()
+
+
+def euclidean_clusters(xyz: npt.NDArray[np.float32], tolerance: float) -> Components:
+    """Connected components of the graph joining points at most ``tolerance`` m apart.
+
+    Args:
+        xyz: (M, 3) finite points, m.
+        tolerance: PCL's cluster tolerance, m (> 0).
+
+    Raises:
+        ConfigError: non-positive tolerance, or a tolerance so small that cell indices
+            would overflow.
+    """
+    if not (math.isfinite(tolerance) and tolerance > 0):
+        raise ConfigError(f"cluster tolerance must be a positive number of metres, got {tolerance}")
+    pts = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1, 3)
+    if len(pts) and float(np.abs(pts[:, :2]).max()) / tolerance >= _COORD_LIMIT:
+        raise ConfigError(f"cluster tolerance {tolerance} m is too small for the cloud's extent")
+    labels, sizes = _components(pts, float(tolerance))
+    return Components(labels, sizes)
+
+
+@nb.njit(cache=True, nogil=True)
+def _group(labels: npt.NDArray[np.int32], n: int) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    start = np.zeros(n + 1, dtype=np.int64)
+    for v in labels:
+        if v >= 0:
+            start[v + 1] += 1
+    for c in range(n):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(start[n], dtype=np.int64)
+    for p in range(labels.shape[0]):
+        v = labels[p]
+        if v >= 0:
+            order[fill[v]] = p
+            fill[v] += 1
+    return order, start
+
+
+def group_by_label(
+    labels: npt.NDArray[np.int32], n: int
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """Counting sort: ``order[start[c]:start[c + 1]]`` are the indices with label c (0 ≤ c < n);
+    negative labels are left out."""
+    return _group(np.ascontiguousarray(labels, dtype=np.int32), int(n))
+
+
+# ---------------------------------------------------------------- footprints: hulls and rectangles
+
+
+@nb.njit(cache=True, nogil=True)
+def _lex_order(x: npt.NDArray[np.float64], y: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
+    """Indices sorting the points by (x, y): buckets along x, then an insertion sort of the
+    nearly sorted result; a merge sort when a bucket gets crowded (O(n log n) worst case)."""
+    n = x.shape[0]
+    xmin, xmax = x.min(), x.max()
+    nb_ = max(1, n // 2)
+    scale = nb_ / (xmax - xmin) if xmax > xmin else 0.0
+    bstart = np.zeros(nb_ + 1, dtype=np.int64)
+    bucket = np.empty(n, dtype=np.int64)
+    for p in range(n):
+        b = min(int((x[p] - xmin) * scale), nb_ - 1)
+        bucket[p] = b
+        bstart[b + 1] += 1
+    crowded = False
+    for b in range(nb_):
+        crowded |= bstart[b + 1] > 128
+        bstart[b + 1] += bstart[b]
+    if crowded:
+        by_y = np.argsort(y, kind="mergesort")
+        return by_y[np.argsort(x[by_y], kind="mergesort")]
+    order = np.empty(n, dtype=np.int64)
+    for p in range(n):
+        order[bstart[bucket[p]]] = p
+        bstart[bucket[p]] += 1
+    for a in range(1, n):
+        q = order[a]
+        xq, yq = x[q], y[q]
+        b = a
+        while b > 0:
+            r = order[b - 1]
+            if not (xq < x[r] or (xq == x[r] and yq < y[r])):
+                break
+            order[b] = r
+            b -= 1
+        order[b] = q
+    return order
+
+
+@nb.njit(cache=True, nogil=True)
+def _hull(x: npt.NDArray[np.float64], y: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
+    """Indices of the convex hull vertices in order around it (either orientation), collinear
+    points dropped (one index for coincident points, two for collinear ones)."""
+    n = x.shape[0]
+    if n == 0:
+        return np.empty(0, dtype=np.int64)
+    # sort along the longer extent (a wall seen face-on is thin in one axis); sweeping along y
+    # instead of x only mirrors the chain's orientation
+    order = _lex_order(y, x) if y.max() - y.min() > x.max() - x.min() else _lex_order(x, y)
+    # Andrew's monotone chain: lower hull left to right, then upper hull right to left
+    out = np.empty(2 * n + 1, dtype=np.int64)
+    k = 0
+    for a in range(n):
+        p = order[a]
+        xp, yp = x[p], y[p]
+        while k >= 2:
+            o, q = out[k - 2], out[k - 1]
+            if (x[q] - x[o]) * (yp - y[o]) - (y[q] - y[o]) * (xp - x[o]) > 0:
+                break
+            k -= 1
+        out[k] = p
+        k += 1
+    lower = k + 1
+    for a in range(n - 2, -1, -1):
+        p = order[a]
+        xp, yp = x[p], y[p]
+        while k >= lower:
+            o, q = out[k - 2], out[k - 1]
+            if (x[q] - x[o]) * (yp - y[o]) - (y[q] - y[o]) * (xp - x[o]) > 0:
+                break
+            k -= 1
+        out[k] = p
+        k += 1
+    k = max(k - 1, 1)  # the last point repeats the first
+    if k == 2 and x[out[0]] == x[out[1]] and y[out[0]] == y[out[1]]:
+        k = 1
+    hull: npt.NDArray[np.int64] = out[:k].copy()
+    return hull
+
+
+@nb.njit(cache=True, nogil=True)
+def _min_rect(
+    hx: npt.NDArray[np.float64], hy: npt.NDArray[np.float64]
+) -> tuple[float, float, float, float, float, float, float]:
+    """Minimum-area enclosing rectangle of a convex polygon (its sides include one polygon edge):
+    (centre x, centre y, extent along u, extent along v, ux, uy, area)."""
+    h = hx.shape[0]
+    best = (hx[0], hy[0], 0.0, 0.0, 1.0, 0.0, np.inf)
+    for e in range(h):
+        f = (e + 1) % h
+        ux = hx[f] - hx[e]
+        uy = hy[f] - hy[e]
+        norm = math.hypot(ux, uy)
+        if norm == 0.0:
+            if h > 1:
+                continue
+            ux, uy, norm = 1.0, 0.0, 1.0
+        ux /= norm
+        uy /= norm
+        lo_u = np.inf
+        hi_u = -np.inf
+        lo_v = np.inf
+        hi_v = -np.inf
+        for p in range(h):
+            pu = hx[p] * ux + hy[p] * uy
+            pv = -hx[p] * uy + hy[p] * ux
+            lo_u = min(lo_u, pu)
+            hi_u = max(hi_u, pu)
+            lo_v = min(lo_v, pv)
+            hi_v = max(hi_v, pv)
+        area = (hi_u - lo_u) * (hi_v - lo_v)
+        if area < best[6] or (h <= 2 and e == 0):
+            cu = 0.5 * (lo_u + hi_u)
+            cv = 0.5 * (lo_v + hi_v)
+            best = (cu * ux - cv * uy, cu * uy + cv * ux, hi_u - lo_u, hi_v - lo_v, ux, uy, area)
+    return best
+
+
+@nb.njit(cache=True, nogil=True)
+def _footprints(
+    xy: npt.NDArray[np.float64], order: npt.NDArray[np.int64], starts: npt.NDArray[np.int64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+    n = starts.shape[0] - 1
+    hull_start = np.zeros(n + 1, dtype=np.int64)
+    hulls = np.empty((order.shape[0], 2), dtype=np.float64)
+    rects = np.empty((n, 6), dtype=np.float64)
+    k = 0
+    for c in range(n):
+        idx = order[starts[c] : starts[c + 1]]
+        x = xy[idx, 0].copy()
+        y = xy[idx, 1].copy()
+        hi = _hull(x, y)
+        hx = x[hi]
+        hy = y[hi]
+        hulls[k : k + hi.shape[0], 0] = hx
+        hulls[k : k + hi.shape[0], 1] = hy
+        k += hi.shape[0]
+        hull_start[c + 1] = k
+        cx, cy, lu, lv, ux, uy, _ = _min_rect(hx, hy)
+        rects[c, 0] = cx
+        rects[c, 1] = cy
+        rects[c, 2] = lu
+        rects[c, 3] = lv
+        rects[c, 4] = ux
+        rects[c, 5] = uy
+    return hulls[:k].copy(), hull_start, rects
+
+
+def convex_hull(xy: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """(H, 2) convex hull vertices of (N, 2) points in order around it (H = 1 or 2 when degenerate)."""
+    p = np.ascontiguousarray(np.asarray(xy, dtype=np.float64).reshape(-1, 2))
+    idx = _hull(p[:, 0].copy(), p[:, 1].copy())
+    return p[idx]
+
+
+def cluster_footprints(
+    xy: npt.ArrayLike, order: npt.NDArray[np.int64], starts: npt.NDArray[np.int64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+    """Convex hull and minimum-area rectangle (cv2.minAreaRect's definition) of every group.
+
+    Args:
+        xy: (M, 2) points, m.
+        order, starts: the groups, as ``group_by_label`` returns them.
+
+    Returns:
+        hulls (H, 2) float64, hull of group c = ``hulls[hull_start[c]:hull_start[c + 1]]``
+        (in order around it; 1 or 2 vertices when degenerate); ``hull_start`` (C + 1,);
+        rects (C, 6): centre x, centre y, side along u, side across u, unit u (x, y).
+    """
+    p = np.ascontiguousarray(np.asarray(xy, dtype=np.float64).reshape(-1, 2))
+    return _footprints(p, np.ascontiguousarray(order, np.int64), np.ascontiguousarray(starts, np.int64))
