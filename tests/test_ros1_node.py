@@ -32,9 +32,15 @@ pytestmark = pytest.mark.skipif(
 
 
 def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    """11311 (ROS's default) when it is free, else any free port."""
+    for port in (11311, 0):
+        with socket.socket() as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return int(s.getsockname()[1])
+    raise RuntimeError("no free port")
 
 
 def _stop(proc: subprocess.Popen[bytes]) -> None:
@@ -176,3 +182,72 @@ def test_node_publishes_latched_grid_and_survives_malformed_messages(
     text = (tmp_path / "node.log").read_text()
     assert "skipped a cloud" in text and "no z field" in text
     assert "holds" in text  # the truncated message was reported too
+
+
+LATCHED = textwrap.dedent(
+    """
+    import json, sys, time
+    import numpy as np
+    import rospy
+    from nav_msgs.msg import OccupancyGrid
+    rospy.init_node("probe_latched")
+    got = {}
+    rospy.Subscriber("/grid", OccupancyGrid, lambda m: got.setdefault("grid", m))
+    deadline = time.time() + 30
+    while "grid" not in got and time.time() < deadline:
+        time.sleep(0.05)
+    g = got.get("grid")
+    print(json.dumps(None if g is None else {
+        "width": g.info.width, "height": g.info.height, "resolution": g.info.resolution, "frame": g.header.frame_id,
+        "origin": [g.info.origin.position.x, g.info.origin.position.y], "data": list(g.data),
+        "stamp": g.header.stamp.to_nsec()}))
+    """
+)
+
+
+@pytest.mark.shared
+def test_node_on_the_real_bag_played_by_rosbag(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """`rosbag play` of the Luminar bag into the node; the latched grid equals the offline conversion
+    of the bag's last cloud."""
+    bag = Path(__file__).resolve().parents[2] / "shared" / "data" / "bags" / "embag_test_luminar.bag"
+    if not bag.exists():
+        pytest.skip("../shared/data not present")
+    if shutil.which("rosbag") is None:
+        pytest.skip("rosbag (python3-rosbag) not installed")
+    params = {"resolution": 0.5, "ground_z": -3.2, "max_range": 80.0}
+    log = (tmp_path / "node.log").open("wb")
+    node = subprocess.Popen(
+        [sys.executable, "-m", "cloud2grid.ros.ros1_node", "points:=/luminar_pointcloud", "_method:=height",
+         *(f"_{k}:={v}" for k, v in params.items())],
+        env=ros_env, stdout=log, stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    try:
+        time.sleep(3.0)  # node up and subscribed before the bag plays
+        play = subprocess.run(["rosbag", "play", "-q", "-r", "0.25", str(bag)], env=ros_env, capture_output=True,
+                              timeout=120, text=True)  # fmt: skip
+        assert play.returncode == 0, play.stderr
+        time.sleep(2.0)
+        (tmp_path / "latched.py").write_text(LATCHED)
+        probe = subprocess.run([sys.executable, str(tmp_path / "latched.py")], env=ros_env, capture_output=True,
+                               timeout=60, text=True)  # fmt: skip
+        assert probe.returncode == 0, probe.stderr
+        out = json.loads(probe.stdout.strip().splitlines()[-1])
+        assert out is not None, (tmp_path / "node.log").read_text()
+        assert node.poll() is None
+    finally:
+        _stop(node)
+        log.close()
+    from rosbags.highlevel import AnyReader
+
+    from cloud2grid.pipeline import convert
+    from cloud2grid.ros.pointcloud2 import decode
+
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == "/luminar_pointcloud"]
+        msgs = [reader.deserialize(raw, c.msgtype) for c, _t, raw in reader.messages(connections=conns)]
+    last = decode(msgs[-1])
+    expected = convert(last, "height", **params)
+    assert out["frame"] == "luminar_lidar" and out["resolution"] == pytest.approx(0.5)
+    assert (out["width"], out["height"]) == (expected.spec.width, expected.spec.height)
+    assert out["stamp"] == last.stamp_ns
+    np.testing.assert_array_equal(np.array(out["data"], np.int8), expected.flat_data())

@@ -466,6 +466,9 @@ def evaluate(
     map_path: Annotated[
         Path | None, typer.Option("--map", help="Score this existing map.yaml instead of running a method.")
     ] = None,
+    preset: Annotated[
+        str | None, typer.Option("--preset", help="Sensor preset (frame, range, floor alignment).")
+    ] = None,
     format: Annotated[
         str | None, typer.Option("-f", "--format", help="Input format, overriding the suffix.")
     ] = None,
@@ -477,6 +480,7 @@ def evaluate(
     res = evaluate_file(
         input, labels, label_map, method=method, config=config, params={"resolution": resolution},
         option_args=tuple(ctx.args), map_path=map_path, format=format,
+        source={"preset": preset} if preset else None,
     )  # fmt: skip
     if as_json:
         print(json.dumps(res, indent=2))
