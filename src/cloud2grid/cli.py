@@ -21,6 +21,7 @@ from rich.console import Console
 from rich.table import Table
 
 from cloud2grid import __version__, cli_ros
+from cloud2grid.cli_options import METHOD_OPTIONS, ConfigOpt, FormatOpt, MethodOpt, ResolutionOpt
 from cloud2grid.errors import Cloud2GridError
 from cloud2grid.grid import OccupancyGrid
 
@@ -165,7 +166,7 @@ def _summary(grid: OccupancyGrid, written: list[Path], seconds: float | None = N
 
 
 @app.command(
-    context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+    context_settings=METHOD_OPTIONS,
     epilog="Method options: any parameter of the method as --name value (e.g. --ground-z -1.9); "
     "`cloud2grid methods NAME` lists them with units and defaults.",
 )
@@ -181,16 +182,10 @@ def convert(
     output: Annotated[
         Path | None, typer.Option("-o", "--output", help="Map YAML to write (image and preview beside it).")
     ] = None,
-    method: Annotated[
-        str | None, typer.Option("-m", "--method", help="Method name (default height).")
-    ] = None,
-    resolution: Annotated[float | None, typer.Option("-r", "--resolution", help="Cell size, m/cell.")] = None,
-    config: Annotated[
-        Path | None, typer.Option("-c", "--config", help="YAML config file of method parameters.")
-    ] = None,
-    format: Annotated[
-        str | None, typer.Option("-f", "--format", help="Input format, overriding the suffix.")
-    ] = None,
+    method: MethodOpt = None,
+    resolution: ResolutionOpt = None,
+    config: ConfigOpt = None,
+    format: FormatOpt = None,
     png: Annotated[bool, typer.Option("--png/--no-png", help="Write a PNG preview beside the map.")] = True,
     npz: Annotated[bool, typer.Option("--npz", help="Also write grid, spec and layers as .npz.")] = False,
     labelled_cloud: Annotated[
@@ -247,9 +242,7 @@ def convert(
 @_handle_errors
 def info(
     input: Annotated[Path, typer.Argument(help="Point cloud file.")],
-    format: Annotated[
-        str | None, typer.Option("-f", "--format", help="Input format, overriding the suffix.")
-    ] = None,
+    format: FormatOpt = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
     ground: Annotated[
         bool,
@@ -441,7 +434,7 @@ def config_dump(
 
 
 @app.command(
-    context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+    context_settings=METHOD_OPTIONS,
     epilog="Method options as for convert (e.g. --ground-z -1.73). Label maps: semantickitti (raw .label), "
     "semantickitti-learning (19 classes), asprs (LAS classes; default source: the file's classification), mask (0/1).",
 )
@@ -458,20 +451,16 @@ def evaluate(
     label_map: Annotated[
         str, typer.Option("--label-map", help="How label values map to ground.")
     ] = "semantickitti",
-    method: Annotated[
-        str | None, typer.Option("-m", "--method", help="Method to run (default height).")
-    ] = None,
-    resolution: Annotated[float | None, typer.Option("-r", "--resolution", help="Cell size, m/cell.")] = None,
-    config: Annotated[Path | None, typer.Option("-c", "--config", help="YAML config file.")] = None,
+    method: MethodOpt = None,
+    resolution: ResolutionOpt = None,
+    config: ConfigOpt = None,
     map_path: Annotated[
         Path | None, typer.Option("--map", help="Score this existing map.yaml instead of running a method.")
     ] = None,
     preset: Annotated[
         str | None, typer.Option("--preset", help="Sensor preset (frame, range, floor alignment).")
     ] = None,
-    format: Annotated[
-        str | None, typer.Option("-f", "--format", help="Input format, overriding the suffix.")
-    ] = None,
+    format: FormatOpt = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the scores as JSON.")] = False,
 ) -> None:
     """Score a method (or a map) against per-point ground-truth labels, cell by cell."""
@@ -515,12 +504,10 @@ def evaluate(
 
 app.command(
     "bag",
-    context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+    context_settings=METHOD_OPTIONS,
     epilog="Method options: any parameter of the method as --name value (e.g. --ground-z -1.9).",
 )(_handle_errors(cli_ros.bag_command))
-app.command("ros1", context_settings={"allow_extra_args": True, "ignore_unknown_options": True})(
-    _handle_errors(cli_ros.ros1_command)
-)
+app.command("ros1", context_settings=METHOD_OPTIONS)(_handle_errors(cli_ros.ros1_command))
 
 
 def main() -> None:

@@ -10,6 +10,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from cloud2grid.cli_options import ConfigOpt, MethodOpt, ResolutionOpt
 from cloud2grid.errors import ConfigError
 
 out = Console()
@@ -27,13 +28,9 @@ def bag_command(
     output: Annotated[
         Path | None, typer.Option("-o", "--output", help="Output directory (default out/<bag name>).")
     ] = None,
-    method: Annotated[
-        str | None, typer.Option("-m", "--method", help="Method name (default height).")
-    ] = None,
-    resolution: Annotated[float | None, typer.Option("-r", "--resolution", help="Cell size, m/cell.")] = None,
-    config: Annotated[
-        Path | None, typer.Option("-c", "--config", help="YAML config file of method parameters.")
-    ] = None,
+    method: MethodOpt = None,
+    resolution: ResolutionOpt = None,
+    config: ConfigOpt = None,
     every: Annotated[int, typer.Option("--every", min=1, help="Convert every Nth message.")] = 1,
     start: Annotated[
         float | None, typer.Option("--start", help="Skip messages before this, s after the bag's start.")
