@@ -34,7 +34,8 @@ pytest: $(STAMP)
 # (Debian: apt-get install libusb-1.0-0). Each script says which peers it could not import.
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[dev,bench]' || echo "bench peers could not be installed; timing cloud2grid alone"
-	for b in bench/bench_*.py; do echo "## $$b"; $(BIN)/python $$b || exit 1; done
+	$(BIN)/python bench/run_all.py --runs 20
+	for b in bench/bench_*.py; do echo "## $$b"; $(BIN)/python $$b --markdown bench/results/$$(basename $$b .py).md || exit 1; done
 
 clean:
 	rm -rf $(VENV) out build *.egg-info src/*.egg-info .pytest_cache .mypy_cache .ruff_cache
