@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -61,6 +62,41 @@ KITTI = {
     },
     "patchwork_height": 1.73,
 }
+AUTZEN = {
+    "name": "Autzen LAZ (ALS, ASPRS classes; units: international feet)",
+    "input": DATA / "als" / "laspy_autzen_trim.laz",
+    "labels": None,  # the file's own classification
+    "label_map": "asprs",
+    "source": {},
+    "patchwork_height": 1.73 / 0.3048,
+    "virtual_sensor": True,
+    "methods": {  # all lengths in feet, like the file
+        "height": {
+            "resolution": 3.0,
+            "ground_z": 0.0,
+            "min_obstacle_height": 6.0,
+            "max_obstacle_height": 500.0,
+        },
+        "slope": {"resolution": 3.0, "search_radius": 10.0, "deviation": 35.0, "voxel_fraction": 0.0},
+        "fogg": {
+            "resolution": 3.0,
+            "range_mode": "euclidean",
+            "depth_max": 100000.0,
+            "raycast": False,
+            "ground_test": "normals",
+            "normal_radius": 10.0,
+            "ground_max_slope": 35.0,
+            "ground_max_height": 2000.0,
+            "max_obstacle_height": 2000.0,
+            "leaf_x": 3.0,
+            "leaf_y": 3.0,
+            "leaf_z": 1.5,
+            "cluster_tolerance": 6.0,
+            "min_cluster_size": 3,
+            "max_cluster_size": 100000,
+        },
+    },
+}
 ISPRS = [
     {
         "name": f"ISPRS {s} (ALS, {theme})",
@@ -68,6 +104,8 @@ ISPRS = [
         "labels": DATA / "als" / f"isprs_{s}-utm.ground_mask.npy",
         "label_map": "mask",
         "source": {},
+        "patchwork_height": 1.73,
+        "virtual_sensor": True,
         "methods": {
             "height": {
                 "resolution": 1.0,
@@ -76,6 +114,23 @@ ISPRS = [
                 "max_obstacle_height": 200.0,
             },
             "slope": {"resolution": 1.0, "search_radius": 3.0, "deviation": 35.0, "voxel_fraction": 0.0},
+            "fogg": {
+                "resolution": 1.0,
+                "range_mode": "euclidean",
+                "depth_max": 100000.0,
+                "raycast": False,
+                "ground_test": "normals",
+                "normal_radius": 3.0,
+                "ground_max_slope": 35.0,
+                "ground_max_height": 500.0,
+                "max_obstacle_height": 500.0,
+                "leaf_x": 1.0,
+                "leaf_y": 1.0,
+                "leaf_z": 0.5,
+                "cluster_tolerance": 2.0,
+                "min_cluster_size": 3,
+                "max_cluster_size": 100000,
+            },
         },
     }
     for s, theme, gz in (
@@ -105,21 +160,45 @@ def patchwork_row(ds: dict[str, Any]) -> dict[str, Any] | None:
         return None
     cfg = resolve_config("height", None, ds["methods"]["height"], (), ds["source"])
     raw, cloud, _ = load_cloud(ds["input"], cfg.source)
-    classes = point_classes(load_labels(ds["labels"], raw, ds["label_map"]), ds["label_map"])
+    lab_path = None if ds["labels"] is None else Path(ds["labels"])
+    classes = point_classes(load_labels(lab_path, raw, ds["label_map"]), ds["label_map"])
     params = pw.Parameters()
     params.sensor_height = ds["patchwork_height"]
     seg = pw.patchworkpp(params)
-    xyz = raw.xyz.astype(np.float64)  # Patchwork++ works in the sensor frame
+    # Patchwork++ works in the sensor frame: the raw scan; same point order as the aligned cloud
+    xyz = (cloud if ds.get("virtual_sensor") else raw).xyz.astype(np.float64)
+    if ds.get("virtual_sensor"):  # ALS has no sensor: put one 1.73 m above the lowest ground at the centre
+        lo, hi = xyz.min(axis=0), xyz.max(axis=0)
+        xyz = xyz - [
+            (lo[0] + hi[0]) / 2,
+            (lo[1] + hi[1]) / 2,
+            np.percentile(xyz[:, 2], 2) + ds["patchwork_height"],
+        ]
     seg.estimateGround(np.hstack([xyz, np.zeros((len(xyz), 1))]))
     labels = np.full(len(xyz), PointLabel.OBSTACLE, dtype=np.uint8)
     labels[np.asarray(seg.getGroundIndices(), dtype=np.int64)] = PointLabel.GROUND
     grid = cfg.method.run(cloud, cfg.params, None)  # only for its grid geometry
-    band = cfg.params.max_obstacle_height  # type: ignore[attr-defined]
+    band = None if ds.get("virtual_sensor") else cfg.params.max_obstacle_height  # type: ignore[attr-defined]
     pw_classes = np.where(labels == PointLabel.GROUND, 1, 0).astype(np.int8)
     pred = ground_truth_grid(cloud, pw_classes, grid.spec, ground_z=0.0, max_obstacle_height=band)
     gt = ground_truth_grid(cloud, classes, grid.spec, ground_z=0.0, max_obstacle_height=band)
     res = {"cells": score_grid(pred, gt), "ground_segmentation": score_points(labels, classes)}
     return _row(ds, "Patchwork++ + height projection", res, {"sensor_height": ds["patchwork_height"]})
+
+
+def local_copy(ds: dict[str, Any], tmp: Path) -> dict[str, Any]:
+    """The scan shifted to a local origin (float64 → float32 after the shift) as .npy + .npy labels,
+    so no sensor pose is invented for a top-down ALS scan."""
+    from cloud2grid.io.readers import read_cloud
+
+    cloud = read_cloud(ds["input"])
+    lo, _ = cloud.bounds()
+    xyz = cloud.xyz.astype(np.float64) - np.floor(lo.astype(np.float64))
+    name = Path(ds["input"]).stem
+    np.save(tmp / f"{name}.npy", xyz.astype(np.float32))
+    labels = load_labels(None if ds["labels"] is None else Path(ds["labels"]), cloud, ds["label_map"])
+    np.save(tmp / f"{name}_labels.npy", np.asarray(labels).astype(np.int64))
+    return {**ds, "input": tmp / f"{name}.npy", "labels": tmp / f"{name}_labels.npy", "source": {}}
 
 
 def main() -> int:
@@ -128,16 +207,13 @@ def main() -> int:
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
     rows: list[dict[str, Any]] = []
-    for ds in [KITTI, *ISPRS]:
+    tmp = Path(tempfile.mkdtemp())
+    for ds in [KITTI, AUTZEN, *ISPRS]:
         if not Path(ds["input"]).exists():
             print(f"(skipped {ds['name']}: {ds['input']} not found)", file=sys.stderr)
             continue
-        if ds["label_map"] == "mask":  # UTM coordinates: move to a local origin first (MANIFEST)
-            from cloud2grid.io.readers import read_cloud
-
-            lo, _ = read_cloud(ds["input"]).bounds()
-            dx, dy, dz = (-float(np.floor(v)) for v in lo)
-            ds["source"] = {"sensor_pose": f"{dx},{dy},{dz},0,0,0"}
+        if ds["label_map"] in ("mask", "asprs"):  # map coordinates: move to a local origin first (MANIFEST)
+            ds = local_copy(ds, tmp)
         for method, params in ds["methods"].items():
             res = evaluate_file(ds["input"], ds["labels"], ds["label_map"], method=method, params=params,
                                 source=ds["source"] or None)  # fmt: skip
