@@ -119,3 +119,29 @@ def test_evaluate_cli_errors(tmp_path: Path) -> None:
         res = runner.invoke(app, ["evaluate", str(pts), *args])
         assert res.exit_code == code, (args, res.output)
         assert msg in res.stderr
+
+
+def test_evaluate_an_existing_map(tmp_path: Path) -> None:
+    pts, labels = _labelled_scene(tmp_path)
+    out = tmp_path / "m.yaml"
+    conv = runner.invoke(app, ["convert", str(pts), "-o", str(out), "-r", "0.1", "--extent", "0,0,2,1"])
+    assert conv.exit_code == 0, conv.output
+    res = runner.invoke(
+        app,
+        [
+            "evaluate",
+            str(pts),
+            "-l",
+            str(labels),
+            "--label-map",
+            "semantickitti-learning",
+            "--map",
+            str(out),
+            "--json",
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["method"].startswith("map ") and doc["ground_segmentation"] is None
+    assert doc["grid"] == {"width": 20, "height": 10, "resolution": 0.1}
+    assert doc["cells"]["false_free_rate"] == 0.0 and doc["cells"]["occupied"]["recall"] == 1.0
