@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Generic, TypeVar
+from typing import Any, ClassVar, Generic, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -29,6 +29,10 @@ class MethodParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
+    #: name of a method-specific field that may stand in for ``resolution`` (the reference
+    #: node's own name, e.g. ``cell_resolution``); it replaces ``resolution`` on validation.
+    resolution_alias: ClassVar[str | None] = None
+
     resolution: float = Field(0.05, gt=0, description="cell edge length, m/cell")
     margin: float = Field(
         0.0, ge=0, description="border added around the cloud's extent when the grid is fitted, m"
@@ -44,6 +48,21 @@ class MethodParams(BaseModel):
     max_range: float | None = Field(
         None, gt=0, description="ignore points farther than this from the sensor, m; unset = no limit"
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _apply_resolution_alias(cls, data: Any) -> Any:
+        alias = cls.resolution_alias
+        if alias is None or not isinstance(data, dict) or data.get(alias) is None:
+            return data
+        data = dict(data)
+        value = data.pop(alias)
+        given = data.get("resolution")
+        default = MethodParams.model_fields["resolution"].default
+        if given is not None and given != default and given != value:
+            raise ValueError(f"resolution {given} and {alias} {value} disagree: set one of them")
+        data["resolution"] = value
+        return data
 
     @model_validator(mode="after")
     def _check_extent(self) -> MethodParams:

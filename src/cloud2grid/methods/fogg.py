@@ -57,7 +57,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -76,11 +76,11 @@ from cloud2grid.methods.base import Method, MethodParams
 
 __all__ = ["FoggParams", "run_fogg"]
 
-_DEFAULT_RESOLUTION = MethodParams.model_fields["resolution"].default
-
 
 class FoggParams(MethodParams):
     """Parameters of the ``fogg`` method (metres unless stated). Reference = mit-drl/fogg's node parameters."""
+
+    resolution_alias: ClassVar[str | None] = "occ_resolution"
 
     occ_resolution: float | None = Field(
         None,
@@ -203,19 +203,6 @@ class FoggParams(MethodParams):
         True,
         description="mark cells free along 2D rays from the sensor to observed cells (needs the sensor pose)",
     )
-
-    @model_validator(mode="before")
-    @classmethod
-    def _occ_resolution_alias(cls, data: Any) -> Any:
-        if not isinstance(data, dict) or data.get("occ_resolution") is None:
-            return data
-        data = dict(data)
-        occ = data.pop("occ_resolution")
-        given = data.get("resolution")
-        if given is not None and given != _DEFAULT_RESOLUTION and given != occ:
-            raise ValueError(f"resolution {given} and occ_resolution {occ} disagree: set one of them")
-        data["resolution"] = occ
-        return data
 
     @model_validator(mode="after")
     def _check(self) -> FoggParams:

@@ -25,7 +25,7 @@ frame turned by the smallest rotation that takes g to +z (``extras
 from __future__ import annotations
 
 import math
-from typing import Any, Literal, NamedTuple
+from typing import Any, ClassVar, Literal, NamedTuple
 
 import numba as nb
 import numpy as np
@@ -49,11 +49,11 @@ from cloud2grid.methods.base import Method, MethodParams, fit_grid, range_mask
 
 __all__ = ["SlopeParams", "Votes", "levelling_rotation", "run_slope", "vote_slopes"]
 
-_DEFAULT_RESOLUTION = MethodParams.model_fields["resolution"].default
-
 
 class SlopeParams(MethodParams):
     """Parameters of the ``slope`` method. Reference = jacobhuesman/cloud_to_map's node parameters."""
+
+    resolution_alias: ClassVar[str | None] = "cell_resolution"
 
     cell_resolution: float | None = Field(
         None,
@@ -125,19 +125,6 @@ class SlopeParams(MethodParams):
         gt=0,
         description="organized normals: a range step above this x range per pixel is a discontinuity, m/m",
     )
-
-    @model_validator(mode="before")
-    @classmethod
-    def _cell_resolution_alias(cls, data: Any) -> Any:
-        if not isinstance(data, dict) or data.get("cell_resolution") is None:
-            return data
-        data = dict(data)
-        cell = data.pop("cell_resolution")
-        given = data.get("resolution")
-        if given is not None and given != _DEFAULT_RESOLUTION and given != cell:
-            raise ValueError(f"resolution {given} and cell_resolution {cell} disagree: set one of them")
-        data["resolution"] = cell
-        return data
 
     @field_validator("ground_normal")
     @classmethod
