@@ -3,7 +3,7 @@ labelled scans from ../shared/data (read from there, never committed: KITTI is C
 
     python bench/accuracy.py [--markdown out.md] [--json out.json]
 
-Every row is ``cloud2grid evaluate`` (cloud2grid.evaluate_pipeline.evaluate_file) with the
+Every row is ``cloud2grid evaluate`` (cloud2grid.pipelines.evaluate.evaluate_file) with the
 parameters printed beside it; Patchwork++'s ground points are projected with the same
 ground-truth rule the evaluation uses (cells with non-ground points within the clearance band
 occupied, ground-only cells free) on the height method's grid.
@@ -20,12 +20,12 @@ from typing import Any
 
 import numpy as np
 
-from cloud2grid.config import resolve_config
-from cloud2grid.evaluate_pipeline import evaluate_file, load_labels
-from cloud2grid.evaluation import ground_truth_grid, point_classes, score_grid, score_points
-from cloud2grid.labels import PointLabel
-from cloud2grid.optional import MissingDependencyError, require
-from cloud2grid.pipeline import load_cloud
+from cloud2grid.pipelines.config import resolve_config
+from cloud2grid.pipelines.evaluate import evaluate_file, load_labels
+from cloud2grid.pipelines.scoring import ground_truth_grid, point_classes, score_grid, score_points
+from cloud2grid.core.labels import PointLabel
+from cloud2grid.core.extras import MissingDependencyError, require
+from cloud2grid.pipelines.convert import load_cloud
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 

@@ -45,7 +45,7 @@ from _timing import Timing, measure
 from cloud2grid import PointCloud
 from cloud2grid.io.readers import read_cloud
 from cloud2grid.methods import get_method
-from cloud2grid.optional import require
+from cloud2grid.core.extras import require
 from cloud2grid.synthetic import kinect_frame
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"

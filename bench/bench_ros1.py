@@ -1,6 +1,6 @@
 """End-to-end latency and sustained rate of the live ROS 1 node on a 640×480 cloud (not a test).
 
-Starts roscore on loopback, the node (``python -m cloud2grid.ros.ros1_node``) and, in another
+Starts roscore on loopback, the node (``python -m cloud2grid.nodes.ros1``) and, in another
 process, a publisher/subscriber that sends synthetic 640×480 Kinect frames at ``--rate`` Hz
 and timestamps each grid as it arrives: latency = arrival time − cloud stamp (both wall clock),
 rate = grids received per second while publishing.
@@ -88,7 +88,7 @@ def run(
     method: str, frames: int, rate: float, params: list[str], env: dict[str, str], probe: Path
 ) -> dict[str, float]:
     node = subprocess.Popen(
-        [sys.executable, "-m", "cloud2grid.ros.ros1_node", "points:=/cloud", f"_method:={method}", *params],
+        [sys.executable, "-m", "cloud2grid.nodes.ros1", "points:=/cloud", f"_method:={method}", *params],
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
     try:

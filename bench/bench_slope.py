@@ -38,10 +38,10 @@ import _timing  # noqa: F401  (sets the single-thread environment first)
 from _timing import Timing, measure
 from cloud2grid import PointCloud
 from cloud2grid.io.readers import read_cloud
-from cloud2grid.kernels.normals import normal_field
+from cloud2grid.methods.normals import normal_field
 from cloud2grid.kernels.voxel import voxelize
 from cloud2grid.methods import get_method
-from cloud2grid.optional import require
+from cloud2grid.core.extras import require
 from cloud2grid.synthetic import kinect_frame
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -147,7 +147,7 @@ def jit_times() -> tuple[float, float]:
     organized and an unorganized frame: with an empty numba cache, then with that cache warm."""
     code = (
         "import time; t = time.perf_counter();"
-        "from cloud2grid.pipeline import convert; from cloud2grid.synthetic import kinect_frame;"
+        "from cloud2grid.pipelines.convert import convert; from cloud2grid.synthetic import kinect_frame;"
         "f = kinect_frame(width_px=64, height_px=48, fx=52.5, fy=52.5);"
         "convert(f, 'slope'); convert(f.valid(), 'slope');"
         "print(time.perf_counter() - t)"

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from cloud2grid.errors import OutputError
+from cloud2grid.core.errors import OutputError
 from cloud2grid.io import atomic
 from cloud2grid.io.atomic import atomic_group
 

@@ -9,8 +9,8 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from cloud2grid import GridSpec, OccupancyGrid, PointCloud
-from cloud2grid.errors import CorruptFileError, InputError
-from cloud2grid.pipeline import convert
+from cloud2grid.core.errors import CorruptFileError, InputError
+from cloud2grid.pipelines.convert import convert
 from cloud2grid.ros.bag import BagSelection, GridBagWriter, merge_grids, pointcloud_topics, read_frames
 from cloud2grid.ros.pointcloud2 import decode
 from cloud2grid.ros.tf import TransformLookupError

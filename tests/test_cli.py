@@ -164,7 +164,7 @@ def test_demo_map_loads_back_to_the_computed_grid(tmp_path: Path) -> None:
     """map.yaml + map.pgm, loaded with Nav2's map_io semantics, give exactly the grid the method made."""
     from importlib import resources
 
-    from cloud2grid.pipeline import convert_file
+    from cloud2grid.pipelines.convert import convert_file
 
     sample = resources.files("cloud2grid") / "data"
     with (

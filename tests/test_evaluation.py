@@ -12,8 +12,8 @@ from typer.testing import CliRunner
 
 from cloud2grid import GridSpec, PointCloud, PointLabel
 from cloud2grid.cli import app
-from cloud2grid.errors import ConfigError
-from cloud2grid.evaluation import ground_truth_grid, point_classes, score_grid, score_points
+from cloud2grid.core.errors import ConfigError
+from cloud2grid.pipelines.scoring import ground_truth_grid, point_classes, score_grid, score_points
 from tests.scenes import floor_box_wall_overhang
 
 runner = CliRunner()

@@ -16,9 +16,9 @@ from typer.testing import CliRunner
 
 from cloud2grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, PointCloud, PointLabel
 from cloud2grid.cli import app
-from cloud2grid.errors import ConfigError, EmptyCloudError
+from cloud2grid.core.errors import ConfigError, EmptyCloudError
 from cloud2grid.io.mapfile import read_map
-from cloud2grid.pipeline import convert
+from cloud2grid.pipelines.convert import convert
 
 # ---------------------------------------------------------------- scenes
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cloud2grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid, PointCloud
-from cloud2grid.errors import ConfigError, EmptyCloudError, GridTooLargeError, InputError
+from cloud2grid.core.errors import ConfigError, EmptyCloudError, GridTooLargeError, InputError
 from cloud2grid.kernels.binning import cell_indices
 
 

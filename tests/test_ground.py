@@ -11,8 +11,8 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-from cloud2grid.cloud import PointCloud
-from cloud2grid.ground import (
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.frames.floor import (
     CAMERA_GROUND,
     LIDAR_GROUND,
     GroundEstimate,
@@ -22,7 +22,7 @@ from cloud2grid.ground import (
 )
 from cloud2grid.io.readers import read_cloud
 from cloud2grid.synthetic import kinect_frame
-from cloud2grid.transforms import get_frame, make_transform, transform_cloud
+from cloud2grid.frames.transforms import get_frame, make_transform, transform_cloud
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 needs_shared = pytest.mark.skipif(not (SHARED / "MANIFEST.md").is_file(), reason="../shared/data not present")

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from cloud2grid import FREE, OCCUPIED, UNKNOWN, GridSpec, PointCloud, PointLabel
-from cloud2grid.errors import ConfigError, EmptyCloudError, GridTooLargeError
+from cloud2grid.core.errors import ConfigError, EmptyCloudError, GridTooLargeError
 from cloud2grid.methods import get_method
-from cloud2grid.pipeline import convert
+from cloud2grid.pipelines.convert import convert
 from tests.scenes import floor_box_wall_overhang, plane_xy
 
 EXTENT = (0.0, 0.0, 2.0, 1.0)

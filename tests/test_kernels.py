@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cloud2grid.errors import ConfigError
+from cloud2grid.core.errors import ConfigError
 from cloud2grid.kernels.spatial_hash import bucket_of, build, pack_key
 from cloud2grid.kernels.voxel import BandFilter, VoxelFrame, classify_voxelize, voxelize
 

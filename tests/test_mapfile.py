@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import yaml
 
-from cloud2grid.errors import ConfigError, CorruptFileError, InputError, InputNotFoundError, OutputError
-from cloud2grid.grid import GridSpec, OccupancyGrid
+from cloud2grid.core.errors import ConfigError, CorruptFileError, InputError, InputNotFoundError, OutputError
+from cloud2grid.core.grid import GridSpec, OccupancyGrid
 from cloud2grid.io.atomic import atomic_group
 from cloud2grid.io.mapfile import (
     SCALE_FREE_THRESH,

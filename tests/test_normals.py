@@ -12,8 +12,8 @@ from scipy.ndimage import distance_transform_cdt
 from scipy.spatial import cKDTree
 
 from cloud2grid import PointCloud
-from cloud2grid.errors import ConfigError
-from cloud2grid.kernels.normals import (
+from cloud2grid.core.errors import ConfigError
+from cloud2grid.methods.normals import (
     DEFAULT_IMAGE_BLOCK,
     DEFAULT_IMAGE_STRIDE,
     DEFAULT_VOXEL_FRACTION,

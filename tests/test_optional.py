@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from cloud2grid.optional import MissingDependencyError, require
+from cloud2grid.core.extras import MissingDependencyError, require
 
 
 def test_missing_optional_package_names_the_extra() -> None:
@@ -23,7 +23,7 @@ def test_present_package_is_returned() -> None:
 
 def test_core_and_cli_import_no_peer_or_ros_package() -> None:
     code = (
-        "import sys, cloud2grid, cloud2grid.cli, cloud2grid.pipeline, cloud2grid.methods;"
+        "import sys, cloud2grid, cloud2grid.cli, cloud2grid.pipelines.convert, cloud2grid.methods;"
         "cloud2grid.methods.available();"
         "bad = [m for m in ('open3d', 'pypatchworkpp', 'foxglove', 'rospy', 'rosbags') if m in sys.modules];"
         "print(','.join(bad))"

@@ -10,7 +10,7 @@ import pytest
 from rosbags.typesys import Stores, get_typestore
 
 from cloud2grid import PointCloud
-from cloud2grid.errors import CorruptFileError, MissingFieldsError
+from cloud2grid.core.errors import CorruptFileError, MissingFieldsError
 from cloud2grid.ros.pointcloud2 import DATATYPES, decode, encode
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"

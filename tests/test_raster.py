@@ -8,7 +8,7 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-from cloud2grid.grid import GridSpec
+from cloud2grid.core.grid import GridSpec
 from cloud2grid.kernels.raster import bin_labelled_points, fill_convex, fill_convex_polygons
 from cloud2grid.kernels.raycast import cast_free
 

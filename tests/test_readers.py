@@ -11,8 +11,8 @@ import numpy as np
 import plyfile
 import pytest
 
-from cloud2grid.cloud import PointCloud
-from cloud2grid.errors import (
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.errors import (
     CorruptFileError,
     EmptyCloudError,
     InputError,

@@ -156,7 +156,7 @@ def test_node_publishes_latched_grid_and_survives_malformed_messages(
     if shift is not None:
         args.append("_target_frame:=base_link")
     node = subprocess.Popen(
-        [sys.executable, "-m", "cloud2grid.ros.ros1_node", *args],
+        [sys.executable, "-m", "cloud2grid.nodes.ros1", *args],
         env=ros_env,
         stdout=log,
         stderr=subprocess.STDOUT,
@@ -217,7 +217,7 @@ def test_node_on_the_real_bag_played_by_rosbag(ros_env: dict[str, str], tmp_path
     params = {"resolution": 0.5, "ground_z": -3.2, "max_range": 80.0}
     log = (tmp_path / "node.log").open("wb")
     node = subprocess.Popen(
-        [sys.executable, "-m", "cloud2grid.ros.ros1_node", "points:=/luminar_pointcloud", "_method:=height",
+        [sys.executable, "-m", "cloud2grid.nodes.ros1", "points:=/luminar_pointcloud", "_method:=height",
          *(f"_{k}:={v}" for k, v in params.items())],
         env=ros_env, stdout=log, stderr=subprocess.STDOUT,
     )  # fmt: skip
@@ -239,7 +239,7 @@ def test_node_on_the_real_bag_played_by_rosbag(ros_env: dict[str, str], tmp_path
         log.close()
     from rosbags.highlevel import AnyReader
 
-    from cloud2grid.pipeline import convert
+    from cloud2grid.pipelines.convert import convert
     from cloud2grid.ros.pointcloud2 import decode
 
     with AnyReader([bag]) as reader:

@@ -13,12 +13,12 @@ from typer.testing import CliRunner
 
 from cloud2grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid, PointCloud, PointLabel
 from cloud2grid.cli import app
-from cloud2grid.errors import ConfigError, EmptyCloudError, MissingFieldsError
+from cloud2grid.core.errors import ConfigError, EmptyCloudError, MissingFieldsError
 from cloud2grid.io.mapfile import read_map
-from cloud2grid.kernels.normals import estimate_normals
+from cloud2grid.methods.normals import estimate_normals
 from cloud2grid.methods import get_method
 from cloud2grid.methods.slope import SlopeParams, levelling_rotation
-from cloud2grid.pipeline import convert
+from cloud2grid.pipelines.convert import convert
 from cloud2grid.synthetic import kinect_frame
 from tests.scenes import STEP, plane_xy, plane_yz
 

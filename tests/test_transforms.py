@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from cloud2grid.cloud import PointCloud
-from cloud2grid.errors import ConfigError
-from cloud2grid.transforms import (
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.errors import ConfigError
+from cloud2grid.frames.transforms import (
     FRAMES,
     body_frame_id,
     compose,

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from cloud2grid.cloud import PointCloud
-from cloud2grid.errors import Cloud2GridError
-from cloud2grid.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid
-from cloud2grid.labels import PointLabel
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.errors import Cloud2GridError
+from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid
+from cloud2grid.core.labels import PointLabel
 
 __version__ = "0.1.0"
 

@@ -9,7 +9,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import BinaryIO
 
-from cloud2grid.errors import OutputError
+from cloud2grid.core.errors import OutputError
 
 __all__ = ["AtomicGroup", "atomic_group", "atomic_write_bytes"]
 

@@ -49,8 +49,8 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
-from cloud2grid.errors import ConfigError, CorruptFileError, InputNotFoundError, OutputError
-from cloud2grid.grid import GridSpec, OccupancyGrid
+from cloud2grid.core.errors import ConfigError, CorruptFileError, InputNotFoundError, OutputError
+from cloud2grid.core.grid import GridSpec, OccupancyGrid
 from cloud2grid.io.atomic import AtomicGroup, atomic_group
 
 __all__ = [

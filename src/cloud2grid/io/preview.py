@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.errors import ConfigError, OutputError
-from cloud2grid.grid import GridSpec, OccupancyGrid
+from cloud2grid.core.errors import ConfigError, OutputError
+from cloud2grid.core.grid import GridSpec, OccupancyGrid
 from cloud2grid.io.atomic import AtomicGroup, atomic_write_bytes
 from cloud2grid.io.mapfile import check_output_target
 

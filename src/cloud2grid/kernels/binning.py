@@ -8,7 +8,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.grid import GridSpec
+from cloud2grid.core.grid import GridSpec
 
 __all__ = ["cell_indices", "scatter_max", "scatter_min"]
 

@@ -22,7 +22,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.errors import ConfigError
+from cloud2grid.core.errors import ConfigError
 from cloud2grid.kernels.spatial_hash import _slot_hash
 
 __all__ = ["Components", "cluster_footprints", "convex_hull", "euclidean_clusters", "group_by_label"]

@@ -24,7 +24,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.errors import ConfigError
+from cloud2grid.core.errors import ConfigError
 from cloud2grid.kernels.normals_pca import normal_from_moments
 
 __all__ = ["radius_normals"]

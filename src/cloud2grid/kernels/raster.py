@@ -14,7 +14,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.grid import GridSpec
+from cloud2grid.core.grid import GridSpec
 
 __all__ = ["CellCounts", "bin_labelled_points", "fill_convex", "fill_convex_polygons"]
 

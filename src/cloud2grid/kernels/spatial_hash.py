@@ -16,7 +16,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.errors import ConfigError
+from cloud2grid.core.errors import ConfigError
 
 __all__ = ["CellHash", "bucket_of", "build", "pack_key"]
 

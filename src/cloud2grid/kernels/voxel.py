@@ -26,7 +26,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.errors import ConfigError
+from cloud2grid.core.errors import ConfigError
 from cloud2grid.kernels.spatial_hash import _OFFSET, _slot_hash, pack_key
 
 __all__ = [

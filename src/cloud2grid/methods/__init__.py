@@ -6,7 +6,7 @@ import importlib
 import pkgutil
 from typing import Any
 
-from cloud2grid.errors import ConfigError
+from cloud2grid.core.errors import ConfigError
 from cloud2grid.methods.base import Method, MethodParams, fit_grid
 
 __all__ = ["METHODS", "Method", "MethodParams", "fit_grid", "get_method", "register_method"]

@@ -17,9 +17,9 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from cloud2grid.cloud import PointCloud
-from cloud2grid.errors import ConfigError, EmptyCloudError
-from cloud2grid.grid import DEFAULT_MAX_CELLS, GridSpec, OccupancyGrid
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.errors import ConfigError, EmptyCloudError
+from cloud2grid.core.grid import DEFAULT_MAX_CELLS, GridSpec, OccupancyGrid
 
 __all__ = ["Method", "MethodParams", "fit_grid", "range_mask", "validate_params"]
 

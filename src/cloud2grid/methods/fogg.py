@@ -14,7 +14,7 @@ the sensor's pose in it (the frame origin, axes unrotated, when unknown).
    or, with ``ground_test: normals``, points whose surface normal is within
    ``ground_max_slope`` of vertical and that lie at most ``ground_max_height``
    above ``ground_z`` (ramps, uneven floors; normals from
-   ``cloud2grid.kernels.normals``, the slope method's estimator); points more
+   ``cloud2grid.methods.normals``, the slope method's estimator); points more
    than ``max_obstacle_height`` above ground and points below the ground band are
    ignored; the rest are obstacle points.
 3. **Voxel grid** (PCL VoxelGrid): obstacle points → one centroid per voxel of
@@ -63,14 +63,14 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import Field, model_validator
 
-from cloud2grid.cloud import PointCloud
-from cloud2grid.errors import EmptyCloudError
-from cloud2grid.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.errors import EmptyCloudError
+from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid
 from cloud2grid.kernels.clusters import cluster_footprints, convex_hull, euclidean_clusters, group_by_label
 from cloud2grid.kernels.raster import bin_labelled_points, fill_convex_polygons
 from cloud2grid.kernels.raycast import cast_free
 from cloud2grid.kernels.voxel import CLOUD_FRAME, BandFilter, BandVoxels, VoxelFrame, classify_voxelize
-from cloud2grid.labels import PointLabel
+from cloud2grid.core.labels import PointLabel
 from cloud2grid.methods import register_method
 from cloud2grid.methods.base import Method, MethodParams
 
@@ -233,10 +233,10 @@ def _sensor(
 
 def _traversable(cloud: PointCloud, params: FoggParams) -> npt.NDArray[np.uint8] | None:
     """Per point 1 = surface no steeper than ground_max_slope, 0 = steeper, 2 = no normal; None for
-    the plane test. Normals from ``cloud2grid.kernels.normals`` (image windows on H × W frames)."""
+    the plane test. Normals from ``cloud2grid.methods.normals`` (image windows on H × W frames)."""
     if params.ground_test != "normals":
         return None
-    from cloud2grid.kernels.normals import estimate_normals
+    from cloud2grid.methods.normals import estimate_normals
 
     nz = np.abs(estimate_normals(cloud, params.normal_radius)[:, 2])
     flat = nz >= np.float32(math.cos(math.radians(params.ground_max_slope)))

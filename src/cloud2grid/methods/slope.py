@@ -1,7 +1,7 @@
 """``slope``: Cloud_To_Map done right — surface slope per point, one vote per point, per cell.
 
 1. Every point gets a surface normal from its neighbours within ``search_radius``
-   (``cloud2grid.kernels.normals``: image-space windows on H × W frames, PCL radius
+   (``cloud2grid.methods.normals``: image-space windows on H × W frames, PCL radius
    search on a voxel grid otherwise, or the cloud's own ``normal_x/y/z``).
 2. Its slope is the angle between normal and ground normal g, ``acos(|n · g|)``
    — the absolute value makes it independent of the normal's sign, so clouds with
@@ -32,10 +32,10 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import Field, field_validator, model_validator
 
-from cloud2grid.cloud import PointCloud
-from cloud2grid.errors import EmptyCloudError, MissingFieldsError
-from cloud2grid.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid
-from cloud2grid.kernels.normals import (
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.errors import EmptyCloudError, MissingFieldsError
+from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid
+from cloud2grid.methods.normals import (
     DEFAULT_IMAGE_BLOCK,
     DEFAULT_IMAGE_STRIDE,
     DEFAULT_MAX_DEPTH_JUMP,
@@ -43,7 +43,7 @@ from cloud2grid.kernels.normals import (
     NormalField,
     normal_field_of,
 )
-from cloud2grid.labels import PointLabel
+from cloud2grid.core.labels import PointLabel
 from cloud2grid.methods import register_method
 from cloud2grid.methods.base import Method, MethodParams, fit_grid, range_mask
 

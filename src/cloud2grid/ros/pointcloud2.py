@@ -16,8 +16,8 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.cloud import PointCloud
-from cloud2grid.errors import CorruptFileError, MissingFieldsError, UnsupportedDtypeError
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.errors import CorruptFileError, MissingFieldsError, UnsupportedDtypeError
 
 __all__ = ["DATATYPES", "Field", "PointCloud2Data", "decode", "encode", "stamp_ns"]
 

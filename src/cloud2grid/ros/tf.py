@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.errors import InputError
-from cloud2grid.transforms import compose, invert, quaternion_to_matrix
+from cloud2grid.core.errors import InputError
+from cloud2grid.frames.transforms import compose, invert, quaternion_to_matrix
 
 __all__ = ["TransformBuffer", "TransformLookupError"]
 

@@ -3,7 +3,7 @@
 ``read_cloud(path)`` picks the reader from the suffix (``format=`` overrides),
 passes it the reader options it declares (``read_cloud("d.png", intrinsics=...)``;
 an option the reader does not take is a ``ConfigError``), wraps every failure
-into the typed errors of ``cloud2grid.errors`` naming the file, drops
+into the typed errors of ``cloud2grid.core.errors`` naming the file, drops
 non-finite points of unorganized clouds (counting them) and keeps them as NaN
 in organized ones, and rejects empty or all-invalid clouds.
 """
@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from cloud2grid.cloud import PointCloud
-from cloud2grid.errors import (
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.errors import (
     Cloud2GridError,
     ConfigError,
     CorruptFileError,
@@ -36,7 +36,7 @@ class ReaderSpec:
 
     ``read`` takes the path (and, as keywords, any of the ``options`` it declares)
     and returns the cloud as stored (non-finite points included); it raises
-    ``cloud2grid.errors.InputError`` subclasses for problems it recognises (and
+    ``cloud2grid.core.errors.InputError`` subclasses for problems it recognises (and
     ``ConfigError`` for unusable options). Anything else it raises is reported as
     corrupt data.
     """

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.errors import CorruptFileError, MissingFieldsError, UnsupportedDtypeError
+from cloud2grid.core.errors import CorruptFileError, MissingFieldsError, UnsupportedDtypeError
 
 __all__ = [
     "XYZ",

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cloud2grid.cloud import PointCloud
-from cloud2grid.errors import CorruptFileError
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.errors import CorruptFileError
 from cloud2grid.io.readers import ReaderSpec, register_reader
 from cloud2grid.io.readers._common import file_size
 

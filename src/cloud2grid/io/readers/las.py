@@ -25,8 +25,8 @@ import laspy
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.cloud import PointCloud
-from cloud2grid.errors import CorruptFileError
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.errors import CorruptFileError
 from cloud2grid.io.readers import ReaderSpec, register_reader
 from cloud2grid.io.readers._common import file_size, stack_xyz
 

@@ -23,8 +23,8 @@ from typing import IO
 
 import numpy as np
 
-from cloud2grid.cloud import PointCloud
-from cloud2grid.errors import CorruptFileError, MissingFieldsError, UnsupportedDtypeError
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.errors import CorruptFileError, MissingFieldsError, UnsupportedDtypeError
 from cloud2grid.io.readers import ReaderSpec, register_reader
 from cloud2grid.io.readers._common import file_size, native, split_structured, stack_xyz
 

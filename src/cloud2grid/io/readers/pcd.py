@@ -26,8 +26,8 @@ import numpy as np
 from pypcd4.pypcd4 import Encoding, MetaData
 from pypcd4.pypcd4 import PointCloud as PcdCloud
 
-from cloud2grid.cloud import PointCloud
-from cloud2grid.errors import CorruptFileError, UnsupportedDtypeError
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.errors import CorruptFileError, UnsupportedDtypeError
 from cloud2grid.io.readers import ReaderSpec, register_reader
 from cloud2grid.io.readers._common import XYZ, file_size, missing_xyz, native, pose_from_viewpoint, stack_xyz
 

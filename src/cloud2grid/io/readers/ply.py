@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import plyfile
 
-from cloud2grid.cloud import PointCloud
-from cloud2grid.errors import CorruptFileError, MissingFieldsError, UnsupportedDtypeError
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.errors import CorruptFileError, MissingFieldsError, UnsupportedDtypeError
 from cloud2grid.io.readers import ReaderSpec, register_reader
 from cloud2grid.io.readers._common import XYZ, file_size, split_structured
 

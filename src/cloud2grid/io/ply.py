@@ -21,7 +21,7 @@ import numpy as np
 import numpy.typing as npt
 from plyfile import PlyData, PlyElement
 
-from cloud2grid.cloud import PointCloud
+from cloud2grid.core.cloud import PointCloud
 from cloud2grid.io.atomic import AtomicGroup, atomic_write_bytes
 from cloud2grid.io.mapfile import check_output_target
 

@@ -21,14 +21,14 @@ from typing import Any
 
 import numpy as np
 
-from cloud2grid.errors import ConfigError, CorruptFileError, InputNotFoundError
-from cloud2grid.grid import GridSpec, OccupancyGrid
+from cloud2grid.core.errors import ConfigError, CorruptFileError, InputNotFoundError
+from cloud2grid.core.grid import GridSpec, OccupancyGrid
 from cloud2grid.io.atomic import AtomicGroup, atomic_write_bytes
 from cloud2grid.io.mapfile import check_output_target
 
 __all__ = ["FORMAT", "VERSION", "grid_to_npz_bytes", "read_npz", "write_npz"]
 
-FORMAT = "cloud2grid.grid"
+FORMAT = "cloud2grid.core.grid"
 VERSION = 1
 
 

@@ -6,7 +6,7 @@ module does the I/O around it for the CLI and for Python users.
 Frames come first: ``prepare_cloud`` turns the cloud as read into the z-up frame
 the methods assume — frame convention → body axes (optical: x right, y down,
 z forward becomes x forward, y left, z up), then the sensor-to-base extrinsic,
-then (``align_ground``) the floor found by ``cloud2grid.ground`` becomes z = 0
+then (``align_ground``) the floor found by ``cloud2grid.frames.floor`` becomes z = 0
 with +z up. Methods therefore never see a tilted camera: the height method's
 ``ground_z`` default of 0 and the slope method's +z ground normal hold as they are.
 """
@@ -22,13 +22,13 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.cloud import PointCloud
-from cloud2grid.config import SourceOptions, resolve_config
-from cloud2grid.grid import GridSpec, OccupancyGrid
-from cloud2grid.ground import GroundEstimate, GroundParams, estimate_ground
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.pipelines.config import SourceOptions, resolve_config
+from cloud2grid.core.grid import GridSpec, OccupancyGrid
+from cloud2grid.frames.floor import GroundEstimate, GroundParams, estimate_ground
 from cloud2grid.methods import MethodParams, get_method
-from cloud2grid.presets import Preset
-from cloud2grid.transforms import body_frame_id, convention_of, get_frame, to_body, transform_cloud
+from cloud2grid.frames.presets import Preset
+from cloud2grid.frames.transforms import body_frame_id, convention_of, get_frame, to_body, transform_cloud
 
 __all__ = [
     "ConversionResult",
@@ -225,7 +225,7 @@ def convert_file(
     config file's; ``color`` is a registered colour image for a depth image.
     All outputs are written atomically as one group: either all appear or none.
     """
-    from cloud2grid.io.writers import write_outputs
+    from cloud2grid.io.outputs import write_outputs
 
     t0 = time.perf_counter()
     cfg = resolve_config(method, config, params, option_args, source)

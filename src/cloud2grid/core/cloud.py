@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.errors import EmptyCloudError, InputError
+from cloud2grid.core.errors import EmptyCloudError, InputError
 from cloud2grid.kernels.points import finite_bounds, finite_rows
 
 __all__ = ["PointCloud"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-from cloud2grid.errors import ConfigError
+from cloud2grid.core.errors import ConfigError
 
 __all__ = ["MissingDependencyError", "require"]
 

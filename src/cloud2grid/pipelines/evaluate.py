@@ -8,10 +8,10 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.cloud import PointCloud
-from cloud2grid.config import resolve_config
-from cloud2grid.errors import CorruptFileError, InputError, InputNotFoundError
-from cloud2grid.evaluation import ground_truth_grid, point_classes, score_grid, score_points
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.pipelines.config import resolve_config
+from cloud2grid.core.errors import CorruptFileError, InputError, InputNotFoundError
+from cloud2grid.pipelines.scoring import ground_truth_grid, point_classes, score_grid, score_points
 
 __all__ = ["evaluate_file", "load_labels"]
 
@@ -57,7 +57,7 @@ def evaluate_file(
     """Scores as a JSON-ready dict: cell-level per state, false-free rate, coverage, and
     point-level ground segmentation when the method labels points (not with ``map_path``)."""
     from cloud2grid.io.mapfile import read_map
-    from cloud2grid.pipeline import load_cloud
+    from cloud2grid.pipelines.convert import load_cloud
 
     cfg = resolve_config(method, config, params, option_args, source)
     raw, cloud, _prep = load_cloud(input_path, cfg.source, format=format)

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.errors import ConfigError, GridTooLargeError, InputError
+from cloud2grid.core.errors import ConfigError, GridTooLargeError, InputError
 from cloud2grid.kernels.points import finite_bounds
 
 __all__ = [

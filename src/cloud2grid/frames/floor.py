@@ -35,9 +35,9 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from cloud2grid.cloud import PointCloud
-from cloud2grid.kernels.ground import grid_normals, plane_counts, polish_plane, ransac_floor, sample_points
-from cloud2grid.transforms import (
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.kernels.floor import grid_normals, plane_counts, polish_plane, ransac_floor, sample_points
+from cloud2grid.frames.transforms import (
     FrameConvention,
     get_frame,
     matrix_to_rpy,

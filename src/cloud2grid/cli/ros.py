@@ -10,8 +10,8 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from cloud2grid.cli_options import ConfigOpt, MethodOpt, ResolutionOpt
-from cloud2grid.errors import ConfigError
+from cloud2grid.cli.options import ConfigOpt, MethodOpt, ResolutionOpt
+from cloud2grid.core.errors import ConfigError
 
 out = Console()
 err = Console(stderr=True)
@@ -60,7 +60,7 @@ def bag_command(
     ] = "none",
 ) -> None:
     """Convert the PointCloud2 messages of a bag into map files (and an output bag)."""
-    from cloud2grid.bag_pipeline import check_topic, convert_bag, default_output_bag
+    from cloud2grid.pipelines.bag import check_topic, convert_bag, default_output_bag
     from cloud2grid.ros.bag import BagSelection
 
     if compression not in ("none", "bz2"):
@@ -103,7 +103,7 @@ def ros1_command(
     ctx: typer.Context,
 ) -> None:
     """Run the live ROS 1 node (rospy): remaps and _params as with rosrun, e.g. points:=/cam/points _method:=slope."""
-    from cloud2grid.ros.ros1_node import main
+    from cloud2grid.nodes.ros1 import main
 
     code = main(["cloud2grid", *ctx.args])
     if code:

@@ -24,8 +24,8 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.cloud import PointCloud
-from cloud2grid.errors import ConfigError
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.errors import ConfigError
 from cloud2grid.kernels.normals_organized import estimate_pitch, organized_normals, pixel_blocks
 from cloud2grid.kernels.normals_radius import radius_normals
 from cloud2grid.kernels.voxel import voxelize

@@ -22,7 +22,7 @@ from typing import Any
 
 import yaml
 
-from cloud2grid.errors import ConfigError
+from cloud2grid.core.errors import ConfigError
 
 __all__ = [
     "INTRINSICS_PRESETS",

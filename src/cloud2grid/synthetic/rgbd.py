@@ -7,7 +7,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.cloud import PointCloud
+from cloud2grid.core.cloud import PointCloud
 
 __all__ = ["Box", "kinect_frame"]
 

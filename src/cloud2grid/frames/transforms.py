@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.cloud import PointCloud
-from cloud2grid.errors import ConfigError
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.errors import ConfigError
 from cloud2grid.kernels.rigid import transform_points
 
 __all__ = [

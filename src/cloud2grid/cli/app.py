@@ -20,10 +20,11 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from cloud2grid import __version__, cli_ros
-from cloud2grid.cli_options import METHOD_OPTIONS, ConfigOpt, FormatOpt, MethodOpt, ResolutionOpt
-from cloud2grid.errors import Cloud2GridError
-from cloud2grid.grid import OccupancyGrid
+from cloud2grid import __version__
+from cloud2grid.cli import ros as cli_ros
+from cloud2grid.cli.options import METHOD_OPTIONS, ConfigOpt, FormatOpt, MethodOpt, ResolutionOpt
+from cloud2grid.core.errors import Cloud2GridError
+from cloud2grid.core.grid import OccupancyGrid
 
 app = typer.Typer(
     name="cloud2grid",
@@ -132,7 +133,7 @@ def _source(
 
 def _preparation_lines(prep: Any) -> list[str]:
     """Human-readable lines about the frame handling (a ``pipeline.Preparation``)."""
-    from cloud2grid.config import describe_pose
+    from cloud2grid.pipelines.config import describe_pose
 
     lines = []
     if prep.convention != "body" or prep.convention_from != "default":
@@ -212,7 +213,7 @@ def convert(
     ] = None,
 ) -> None:
     """Convert a point cloud file (or a depth image) into map.yaml + map.pgm (+ map.png)."""
-    from cloud2grid.pipeline import convert_file
+    from cloud2grid.pipelines.convert import convert_file
 
     target = output if output is not None else Path(input.stem + ".yaml")
     res = convert_file(
@@ -261,8 +262,8 @@ def info(
 ) -> None:
     """Print point count, fields, organized shape, bounds and non-finite count of a cloud file
     (or a depth image); with --ground, the floor's height below the sensor and its tilt."""
-    from cloud2grid.config import resolve_config
-    from cloud2grid.pipeline import load_cloud
+    from cloud2grid.pipelines.config import resolve_config
+    from cloud2grid.pipelines.convert import load_cloud
 
     src = resolve_config(
         None, config, None, (), _source(preset, frame, sensor_pose, ground, intrinsics, camera, depth_scale)
@@ -343,7 +344,7 @@ def demo(
     ] = Path("out/demo"),
 ) -> None:
     """Convert the packaged sample cloud (a PCL room scan) into out/demo/map.{yaml,pgm,png}."""
-    from cloud2grid.pipeline import convert_file
+    from cloud2grid.pipelines.convert import convert_file
 
     sample = resources.files("cloud2grid") / "data"
     with (
@@ -398,7 +399,7 @@ def presets(
     name: Annotated[str | None, typer.Argument(help="Show everything this preset sets.")] = None,
 ) -> None:
     """List the sensor presets and what each sets (frame, range, intrinsics, ground search, defaults)."""
-    from cloud2grid.presets import PRESETS, get_preset
+    from cloud2grid.frames.presets import PRESETS, get_preset
 
     if name is None:
         t = Table("preset", "sensor", "frame", "range", "sets")
@@ -426,9 +427,9 @@ def config_dump(
     ] = None,
 ) -> None:
     """Print a method's default parameters (and the input keys) as YAML that --config accepts back."""
-    from cloud2grid.config import dump_config
+    from cloud2grid.pipelines.config import dump_config
     from cloud2grid.methods import get_method
-    from cloud2grid.presets import get_preset
+    from cloud2grid.frames.presets import get_preset
 
     sys.stdout.write(dump_config(get_method(method), preset=get_preset(preset) if preset else None))
 
@@ -464,7 +465,7 @@ def evaluate(
     as_json: Annotated[bool, typer.Option("--json", help="Print the scores as JSON.")] = False,
 ) -> None:
     """Score a method (or a map) against per-point ground-truth labels, cell by cell."""
-    from cloud2grid.evaluate_pipeline import evaluate_file
+    from cloud2grid.pipelines.evaluate import evaluate_file
 
     res = evaluate_file(
         input, labels, label_map, method=method, config=config, params={"resolution": resolution},

@@ -1,0 +1,1 @@
+"""The data model: point clouds, grids, labels and errors (numpy only, no I/O)."""

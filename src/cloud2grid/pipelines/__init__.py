@@ -1,0 +1,1 @@
+"""Pipelines that tie inputs, methods and outputs together (file / bag in, map files out)."""

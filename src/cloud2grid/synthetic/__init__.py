@@ -1,0 +1,7 @@
+"""Synthetic scenes whose correct grid is known cell by cell (tests, benchmarks, demos)."""
+
+from __future__ import annotations
+
+from cloud2grid.synthetic.rgbd import DEFAULT_BOXES, Box, frame_stats, kinect_frame
+
+__all__ = ["DEFAULT_BOXES", "Box", "frame_stats", "kinect_frame"]
