@@ -20,12 +20,12 @@ from typing import Any
 
 import numpy as np
 
+from cloud2grid.core.extras import MissingDependencyError, require
+from cloud2grid.core.labels import PointLabel
 from cloud2grid.pipelines.config import resolve_config
+from cloud2grid.pipelines.convert import load_cloud
 from cloud2grid.pipelines.evaluate import evaluate_file, load_labels
 from cloud2grid.pipelines.scoring import ground_truth_grid, point_classes, score_grid, score_points
-from cloud2grid.core.labels import PointLabel
-from cloud2grid.core.extras import MissingDependencyError, require
-from cloud2grid.pipelines.convert import load_cloud
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 

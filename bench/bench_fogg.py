@@ -43,9 +43,9 @@ import numpy as np
 import _timing  # noqa: F401  (sets the single-thread environment first)
 from _timing import Timing, measure
 from cloud2grid import PointCloud
+from cloud2grid.core.extras import require
 from cloud2grid.io.readers import read_cloud
 from cloud2grid.methods import get_method
-from cloud2grid.core.extras import require
 from cloud2grid.synthetic import kinect_frame
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"

@@ -21,10 +21,10 @@ import _timing  # noqa: F401  (sets single-thread environment first)
 from _timing import Timing, measure, table
 from cloud2grid import PointCloud
 from cloud2grid.frames.floor import CAMERA_GROUND, LIDAR_GROUND, GroundParams, align_ground, estimate_ground
+from cloud2grid.frames.transforms import get_frame, invert, make_transform, transform_cloud
 from cloud2grid.io.readers import read_cloud
 from cloud2grid.kernels.depth import backproject
 from cloud2grid.synthetic import kinect_frame
-from cloud2grid.frames.transforms import get_frame, invert, make_transform, transform_cloud
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 

@@ -28,10 +28,10 @@ import numpy as np
 import _timing  # noqa: F401  (single-thread environment first)
 from _timing import Timing, measure
 from cloud2grid import PointCloud
+from cloud2grid.core.extras import MissingDependencyError, require
 from cloud2grid.frames.floor import LIDAR_GROUND, estimate_ground
 from cloud2grid.io.readers import read_cloud
 from cloud2grid.methods import get_method
-from cloud2grid.core.extras import MissingDependencyError, require
 from cloud2grid.pipelines.convert import prepare_cloud
 from cloud2grid.synthetic import kinect_frame
 

@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from cloud2grid.frames.camera import INTRINSICS_PRESETS, Intrinsics, load_camera_info, parse_intrinsics
 from cloud2grid.core.errors import ConfigError, CorruptFileError, InputNotFoundError, UnsupportedDtypeError
+from cloud2grid.frames.camera import INTRINSICS_PRESETS, Intrinsics, load_camera_info, parse_intrinsics
 from cloud2grid.io.readers import format_for, read_cloud
 
 DATA = Path(__file__).parent / "data"

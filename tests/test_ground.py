@@ -20,9 +20,9 @@ from cloud2grid.frames.floor import (
     align_ground,
     estimate_ground,
 )
+from cloud2grid.frames.transforms import get_frame, make_transform, transform_cloud
 from cloud2grid.io.readers import read_cloud
 from cloud2grid.synthetic import kinect_frame
-from cloud2grid.frames.transforms import get_frame, make_transform, transform_cloud
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 needs_shared = pytest.mark.skipif(not (SHARED / "MANIFEST.md").is_file(), reason="../shared/data not present")

@@ -13,6 +13,9 @@ from scipy.spatial import cKDTree
 
 from cloud2grid import PointCloud
 from cloud2grid.core.errors import ConfigError
+from cloud2grid.kernels.normals_organized import estimate_pitch
+from cloud2grid.kernels.normals_pca import DEGENERATE, smallest_eigenvector
+from cloud2grid.kernels.normals_radius import radius_normals
 from cloud2grid.methods.normals import (
     DEFAULT_IMAGE_BLOCK,
     DEFAULT_IMAGE_STRIDE,
@@ -20,9 +23,6 @@ from cloud2grid.methods.normals import (
     estimate_normals,
     normal_field,
 )
-from cloud2grid.kernels.normals_organized import estimate_pitch
-from cloud2grid.kernels.normals_pca import DEGENERATE, smallest_eigenvector
-from cloud2grid.kernels.normals_radius import radius_normals
 from cloud2grid.synthetic import DEFAULT_BOXES, kinect_frame
 from tests.scenes import plane_xy, plane_yz
 

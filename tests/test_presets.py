@@ -14,14 +14,14 @@ from typer.testing import CliRunner
 from cloud2grid import FREE, OCCUPIED
 from cloud2grid.cli import app
 from cloud2grid.core.cloud import PointCloud
-from cloud2grid.pipelines.config import resolve_config
 from cloud2grid.frames.floor import CAMERA_GROUND, LIDAR_GROUND
+from cloud2grid.frames.presets import PRESETS, get_preset
+from cloud2grid.frames.transforms import get_frame, invert, transform_cloud
 from cloud2grid.io.mapfile import read_map
 from cloud2grid.methods import available, get_method
+from cloud2grid.pipelines.config import resolve_config
 from cloud2grid.pipelines.convert import convert_file, prepare_cloud
-from cloud2grid.frames.presets import PRESETS, get_preset
 from cloud2grid.synthetic import kinect_frame
-from cloud2grid.frames.transforms import get_frame, invert, transform_cloud
 
 runner = CliRunner()
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"

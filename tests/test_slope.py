@@ -15,8 +15,8 @@ from cloud2grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid, PointCl
 from cloud2grid.cli import app
 from cloud2grid.core.errors import ConfigError, EmptyCloudError, MissingFieldsError
 from cloud2grid.io.mapfile import read_map
-from cloud2grid.methods.normals import estimate_normals
 from cloud2grid.methods import get_method
+from cloud2grid.methods.normals import estimate_normals
 from cloud2grid.methods.slope import SlopeParams, levelling_rotation
 from cloud2grid.pipelines.convert import convert
 from cloud2grid.synthetic import kinect_frame

@@ -16,12 +16,12 @@ from plyfile import PlyData
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import ConfigError, CorruptFileError, InputNotFoundError, OutputError
 from cloud2grid.core.grid import GridSpec, OccupancyGrid
-from cloud2grid.io.npz import read_npz, write_npz
-from cloud2grid.io.ply import cloud_rgb, write_labelled_ply
-from cloud2grid.io.mapfile import read_map
-from cloud2grid.io.preview import BAR_COLOUR, auto_scale, render_preview, scale_bar_length, write_png
-from cloud2grid.io.outputs import WRITERS, write_outputs
 from cloud2grid.core.labels import PointLabel
+from cloud2grid.io.mapfile import read_map
+from cloud2grid.io.npz import read_npz, write_npz
+from cloud2grid.io.outputs import WRITERS, write_outputs
+from cloud2grid.io.ply import cloud_rgb, write_labelled_ply
+from cloud2grid.io.preview import BAR_COLOUR, auto_scale, render_preview, scale_bar_length, write_png
 
 DATA = np.array(
     [

@@ -427,9 +427,9 @@ def config_dump(
     ] = None,
 ) -> None:
     """Print a method's default parameters (and the input keys) as YAML that --config accepts back."""
-    from cloud2grid.pipelines.config import dump_config
-    from cloud2grid.methods import get_method
     from cloud2grid.frames.presets import get_preset
+    from cloud2grid.methods import get_method
+    from cloud2grid.pipelines.config import dump_config
 
     sys.stdout.write(dump_config(get_method(method), preset=get_preset(preset) if preset else None))
 

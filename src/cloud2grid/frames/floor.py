@@ -36,7 +36,6 @@ import numpy.typing as npt
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from cloud2grid.core.cloud import PointCloud
-from cloud2grid.kernels.floor import grid_normals, plane_counts, polish_plane, ransac_floor, sample_points
 from cloud2grid.frames.transforms import (
     FrameConvention,
     get_frame,
@@ -45,6 +44,7 @@ from cloud2grid.frames.transforms import (
     to_body,
     transform_cloud,
 )
+from cloud2grid.kernels.floor import grid_normals, plane_counts, polish_plane, ransac_floor, sample_points
 
 __all__ = [
     "CAMERA_GROUND",

@@ -14,8 +14,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from cloud2grid.frames.camera import INTRINSICS_PRESETS, Intrinsics
 from cloud2grid.core.errors import ConfigError
+from cloud2grid.frames.camera import INTRINSICS_PRESETS, Intrinsics
 from cloud2grid.frames.floor import CAMERA_GROUND, LIDAR_GROUND, GroundParams
 
 __all__ = ["PRESETS", "Preset", "get_preset"]

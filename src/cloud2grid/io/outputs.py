@@ -14,9 +14,9 @@ from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import ConfigError
 from cloud2grid.core.grid import OccupancyGrid
 from cloud2grid.io.atomic import AtomicGroup, atomic_group
+from cloud2grid.io.mapfile import check_output_target, map_files, write_map
 from cloud2grid.io.npz import write_npz
 from cloud2grid.io.ply import write_labelled_ply
-from cloud2grid.io.mapfile import check_output_target, map_files, write_map
 from cloud2grid.io.preview import auto_scale, write_png
 
 __all__ = ["WRITERS", "WriteFn", "WriterSpec", "write_outputs"]

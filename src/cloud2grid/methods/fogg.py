@@ -66,11 +66,11 @@ from pydantic import Field, model_validator
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import EmptyCloudError
 from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid
+from cloud2grid.core.labels import PointLabel
 from cloud2grid.kernels.clusters import cluster_footprints, convex_hull, euclidean_clusters, group_by_label
 from cloud2grid.kernels.raster import bin_labelled_points, fill_convex_polygons
 from cloud2grid.kernels.raycast import cast_free
 from cloud2grid.kernels.voxel import CLOUD_FRAME, BandFilter, BandVoxels, VoxelFrame, classify_voxelize
-from cloud2grid.core.labels import PointLabel
 from cloud2grid.methods import register_method
 from cloud2grid.methods.base import Method, MethodParams
 

@@ -22,9 +22,9 @@ from pydantic import Field, model_validator
 
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid
+from cloud2grid.core.labels import PointLabel
 from cloud2grid.kernels.binning import cell_indices
 from cloud2grid.kernels.height import classify_height
-from cloud2grid.core.labels import PointLabel
 from cloud2grid.methods import register_method
 from cloud2grid.methods.base import Method, MethodParams, fit_grid, range_mask
 

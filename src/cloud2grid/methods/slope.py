@@ -35,6 +35,9 @@ from pydantic import Field, field_validator, model_validator
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import EmptyCloudError, MissingFieldsError
 from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid
+from cloud2grid.core.labels import PointLabel
+from cloud2grid.methods import register_method
+from cloud2grid.methods.base import Method, MethodParams, fit_grid, range_mask
 from cloud2grid.methods.normals import (
     DEFAULT_IMAGE_BLOCK,
     DEFAULT_IMAGE_STRIDE,
@@ -43,9 +46,6 @@ from cloud2grid.methods.normals import (
     NormalField,
     normal_field_of,
 )
-from cloud2grid.core.labels import PointLabel
-from cloud2grid.methods import register_method
-from cloud2grid.methods.base import Method, MethodParams, fit_grid, range_mask
 
 __all__ = ["SlopeParams", "Votes", "levelling_rotation", "run_slope", "vote_slopes"]
 

@@ -27,12 +27,12 @@ from typing import Any
 
 import numpy as np
 
-from cloud2grid.pipelines.config import resolve_params
 from cloud2grid.core.errors import Cloud2GridError
 from cloud2grid.core.grid import OccupancyGrid
-from cloud2grid.methods import Method, MethodParams
-from cloud2grid.ros.pointcloud2 import decode, encode
 from cloud2grid.frames.transforms import matrix_to_quaternion, quaternion_to_matrix, transform_cloud
+from cloud2grid.methods import Method, MethodParams
+from cloud2grid.pipelines.config import resolve_params
+from cloud2grid.ros.pointcloud2 import decode, encode
 
 __all__ = ["Node", "main"]
 

@@ -8,11 +8,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cloud2grid.pipelines.config import resolve_params
 from cloud2grid.core.errors import Cloud2GridError, ConfigError, CorruptFileError
 from cloud2grid.core.grid import OccupancyGrid
-from cloud2grid.io.preview import write_png
 from cloud2grid.io.outputs import write_outputs
+from cloud2grid.io.preview import write_png
+from cloud2grid.pipelines.config import resolve_params
 from cloud2grid.pipelines.convert import output_paths
 from cloud2grid.ros.bag import (
     BagSelection,

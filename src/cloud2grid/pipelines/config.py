@@ -33,12 +33,12 @@ import numpy.typing as npt
 import yaml
 from pydantic import ValidationError
 
-from cloud2grid.frames.camera import CameraInfo, Intrinsics, load_camera_info, parse_intrinsics
 from cloud2grid.core.errors import ConfigError
+from cloud2grid.frames.camera import CameraInfo, Intrinsics, load_camera_info, parse_intrinsics
 from cloud2grid.frames.floor import CAMERA_GROUND, LIDAR_GROUND, GroundParams
-from cloud2grid.methods import Method, MethodParams, get_method
 from cloud2grid.frames.presets import Preset, get_preset
 from cloud2grid.frames.transforms import get_frame, matrix_to_rpy, parse_transform
+from cloud2grid.methods import Method, MethodParams, get_method
 
 __all__ = [
     "SOURCE_KEYS",

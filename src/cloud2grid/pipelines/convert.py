@@ -23,12 +23,12 @@ import numpy as np
 import numpy.typing as npt
 
 from cloud2grid.core.cloud import PointCloud
-from cloud2grid.pipelines.config import SourceOptions, resolve_config
 from cloud2grid.core.grid import GridSpec, OccupancyGrid
 from cloud2grid.frames.floor import GroundEstimate, GroundParams, estimate_ground
-from cloud2grid.methods import MethodParams, get_method
 from cloud2grid.frames.presets import Preset
 from cloud2grid.frames.transforms import body_frame_id, convention_of, get_frame, to_body, transform_cloud
+from cloud2grid.methods import MethodParams, get_method
+from cloud2grid.pipelines.config import SourceOptions, resolve_config
 
 __all__ = [
     "ConversionResult",

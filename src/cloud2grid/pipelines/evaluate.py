@@ -9,8 +9,8 @@ import numpy as np
 import numpy.typing as npt
 
 from cloud2grid.core.cloud import PointCloud
-from cloud2grid.pipelines.config import resolve_config
 from cloud2grid.core.errors import CorruptFileError, InputError, InputNotFoundError
+from cloud2grid.pipelines.config import resolve_config
 from cloud2grid.pipelines.scoring import ground_truth_grid, point_classes, score_grid, score_points
 
 __all__ = ["evaluate_file", "load_labels"]

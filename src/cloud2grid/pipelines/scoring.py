@@ -17,8 +17,8 @@ import numpy.typing as npt
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import ConfigError
 from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN, GridSpec
-from cloud2grid.kernels.binning import cell_indices
 from cloud2grid.core.labels import PointLabel
+from cloud2grid.kernels.binning import cell_indices
 
 __all__ = ["LABEL_MAPS", "LabelMap", "ground_truth_grid", "point_classes", "score_grid", "score_points"]
 

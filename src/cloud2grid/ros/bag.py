@@ -24,10 +24,10 @@ import numpy as np
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import CorruptFileError, InputError, InputNotFoundError, OutputError
 from cloud2grid.core.grid import GridSpec, OccupancyGrid
+from cloud2grid.frames.transforms import matrix_to_quaternion, transform_cloud
 from cloud2grid.ros.bag1_scan import ScannedConnection, ScanStoppedError, scan_ros1
 from cloud2grid.ros.pointcloud2 import decode, encode
 from cloud2grid.ros.tf import TransformBuffer
-from cloud2grid.frames.transforms import matrix_to_quaternion, transform_cloud
 
 __all__ = [
     "BagFrame",

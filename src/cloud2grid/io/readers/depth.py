@@ -25,9 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from cloud2grid.frames.camera import INTRINSICS_PRESETS, Intrinsics, parse_intrinsics
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import ConfigError, CorruptFileError, InputNotFoundError, UnsupportedDtypeError
+from cloud2grid.frames.camera import INTRINSICS_PRESETS, Intrinsics, parse_intrinsics
 from cloud2grid.io.readers import ReaderSpec, register_reader
 from cloud2grid.io.readers._common import file_size
 from cloud2grid.kernels.depth import backproject
