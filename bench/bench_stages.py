@@ -62,7 +62,7 @@ def bench_cloud(label: str, cloud: PointCloud, path: Path | None, ground_z: floa
         t.append(measure(f"read {path.name}", lambda: read_cloud(path), runs))
     t.append(measure("finite mask", cloud.finite_mask, runs))
     t.append(measure("fit grid to extent", lambda: GridSpec.fit(cloud.xyz, 0.05), runs))
-    t.append(measure("bin points to cells", lambda: cell_indices(cloud.xyz, spec), runs))
+    t.append(measure("bin points to cells", lambda: cell_indices(cloud.xyz, *spec.raster()), runs))
     t.append(measure("height method (total)", lambda: method(cloud, params), runs))
     t.append(
         measure(

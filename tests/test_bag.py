@@ -10,8 +10,9 @@ from rosbags.highlevel import AnyReader
 
 from cloud2grid import GridSpec, OccupancyGrid, PointCloud
 from cloud2grid.core.errors import CorruptFileError, InputError
+from cloud2grid.core.grid import merge_grids
 from cloud2grid.pipelines.convert import convert
-from cloud2grid.ros.bag import BagSelection, GridBagWriter, merge_grids, pointcloud_topics, read_frames
+from cloud2grid.ros.bag import BagSelection, GridBagWriter, pointcloud_topics, read_frames
 from cloud2grid.ros.pointcloud2 import decode
 from cloud2grid.ros.tf import TransformLookupError
 from tests.bagutil import write_bag

@@ -9,7 +9,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from cloud2grid.core.errors import ConfigError
+from cloud2grid.kernels import KernelLimitError
 from cloud2grid.kernels.clusters import euclidean_clusters, group_by_label
 
 
@@ -78,9 +78,9 @@ def test_duplicates_vertical_stacks_and_wide_extent() -> None:
 def test_empty_and_errors() -> None:
     comps = euclidean_clusters(np.empty((0, 3), np.float32), 0.1)
     assert len(comps.labels) == 0 and len(comps.sizes) == 0
-    with pytest.raises(ConfigError, match="positive"):
+    with pytest.raises(KernelLimitError, match="positive"):
         euclidean_clusters(np.zeros((3, 3), np.float32), 0.0)
-    with pytest.raises(ConfigError, match="too small"):
+    with pytest.raises(KernelLimitError, match="too small"):
         euclidean_clusters(np.array([[1e6, 0, 0]], np.float32), 1e-6)
 
 

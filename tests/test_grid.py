@@ -27,7 +27,7 @@ def test_kernel_binning_matches_world_to_cell() -> None:
     spec = GridSpec(0.1, 30, 20, origin_x=-1.0, origin_y=0.5, origin_yaw=0.3)
     pts = rng.uniform(-3, 4, size=(5000, 3)).astype(np.float32)
     pts[::97] = np.nan
-    idx = cell_indices(pts, spec)
+    idx = cell_indices(pts, *spec.raster())
     ij = spec.world_to_cell(pts[:, :2].astype(np.float64))
     inside = spec.contains(ij) & np.isfinite(pts).all(axis=1)
     expected = np.where(inside, ij[:, 1] * spec.width + ij[:, 0], -1)
@@ -41,7 +41,7 @@ def test_fit_contains_every_point(res: float) -> None:
     pts[0, :2] = (-7.3, -7.3)
     pts[1, :2] = (5.1, 5.1)
     spec = GridSpec.fit(pts, res)
-    assert np.all(cell_indices(pts, spec) >= 0)
+    assert np.all(cell_indices(pts, *spec.raster()) >= 0)
     assert spec.origin_x == pytest.approx(round(spec.origin_x / res) * res)
     xs = pts[:, 0].astype(np.float64)
     assert spec.origin_x <= xs.min() and spec.origin_x + spec.width * res > xs.max()

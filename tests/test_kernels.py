@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cloud2grid.core.errors import ConfigError
+from cloud2grid.kernels import KernelLimitError
 from cloud2grid.kernels.spatial_hash import bucket_of, build, pack_key
 from cloud2grid.kernels.voxel import BandFilter, VoxelFrame, classify_voxelize, voxelize
 
@@ -42,9 +42,9 @@ def test_voxelize_min_points_and_mask() -> None:
     assert vox.point_voxel.tolist() == [0, 0, -1, -1]
     vox = voxelize(pts, 0.1, mask=np.array([False, True, True, False]))
     assert len(vox.centroids) == 2 and vox.point_voxel.tolist() == [-1, 0, 1, -1]
-    with pytest.raises(ConfigError, match="positive"):
+    with pytest.raises(KernelLimitError, match="positive"):
         voxelize(pts, 0.0)
-    with pytest.raises(ConfigError, match="overflow"):
+    with pytest.raises(KernelLimitError, match="overflow"):
         voxelize(np.array([[1e6, 0, 0]], np.float32), 0.001)
 
 

@@ -20,6 +20,7 @@ from cloud2grid.methods.normals import (
     DEFAULT_IMAGE_BLOCK,
     DEFAULT_IMAGE_STRIDE,
     DEFAULT_VOXEL_FRACTION,
+    NormalOptions,
     estimate_normals,
     normal_field,
 )
@@ -294,7 +295,9 @@ def _organized_case(cloud: PointCloud, **kw: int) -> tuple[npt.NDArray[np.float3
     assert cloud.shape is not None
     origin = cloud.sensor_origin if cloud.sensor_origin is not None else np.zeros(3)
     pitch = estimate_pitch(cloud.xyz, cloud.finite_mask(), cloud.shape, origin)
-    field = normal_field(cloud, 0.06, image_block=block, image_stride=stride, pixel_pitch=pitch)
+    field = normal_field(
+        cloud, NormalOptions(0.06, image_block=block, image_stride=stride, pixel_pitch=pitch)
+    )
     ref = ref_organized(
         cloud.xyz, cloud.shape, origin, block=block, stride=stride, radius=0.06, pitch=pitch, jump=0.05
     )

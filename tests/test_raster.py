@@ -148,7 +148,7 @@ def test_bin_labelled_points_counts_and_clusters() -> None:
     labels = np.array([1, 2, 2, 2, 2, 0], np.uint8)
     point_voxel = np.array([-1, 0, 1, 2, 3, -1], np.int32)
     voxel_cluster = np.array([4, 4, -1, 7], np.int32)
-    c = bin_labelled_points(xyz, labels, point_voxel, voxel_cluster, spec)
+    c = bin_labelled_points(xyz, labels, point_voxel, voxel_cluster, *spec.raster())
     assert c.cluster.tolist() == [-1, 4, 4, -1, 7, -1]
     assert c.ground.reshape(3, 4)[0, 0] == 1
     assert c.obstacle.reshape(3, 4)[2, 2] == 2

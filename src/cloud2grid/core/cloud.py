@@ -9,7 +9,6 @@ import numpy as np
 import numpy.typing as npt
 
 from cloud2grid.core.errors import EmptyCloudError, InputError
-from cloud2grid.kernels.points import finite_bounds, finite_rows
 
 __all__ = ["PointCloud"]
 
@@ -84,7 +83,7 @@ class PointCloud:
 
     def finite_mask(self) -> npt.NDArray[np.bool_]:
         """(N,) True where all three coordinates are finite."""
-        return finite_rows(self.xyz)
+        return np.asarray(np.isfinite(self.xyz).all(axis=1))
 
     @property
     def n_valid(self) -> int:
@@ -120,10 +119,10 @@ class PointCloud:
 
     def bounds(self) -> tuple[FloatArray, FloatArray]:
         """(min, max) of the finite coordinates; raises EmptyCloudError when none are finite."""
-        lo, hi, count = finite_bounds(self.xyz)
-        if count == 0:
+        pts = self.xyz[self.finite_mask()]
+        if len(pts) == 0:
             raise EmptyCloudError("cloud has no finite points")
-        return lo.astype(np.float32), hi.astype(np.float32)
+        return pts.min(axis=0), pts.max(axis=0)
 
     @classmethod
     def from_arrays(

@@ -16,7 +16,6 @@ import numpy as np
 import numpy.typing as npt
 
 from cloud2grid.core.errors import ConfigError, GridTooLargeError, InputError
-from cloud2grid.kernels.points import finite_bounds
 
 __all__ = [
     "DEFAULT_MAX_CELLS",
@@ -25,6 +24,7 @@ __all__ = [
     "UNKNOWN",
     "GridSpec",
     "OccupancyGrid",
+    "merge_grids",
 ]
 
 FREE = 0
@@ -87,6 +87,20 @@ class GridSpec:
     def check_cells(self, max_cells: int = DEFAULT_MAX_CELLS) -> None:
         """Raise ``GridTooLargeError`` when the grid exceeds ``max_cells``."""
         _check_cap(self.width, self.height, self.resolution, max_cells)
+
+    def raster(self) -> tuple[npt.NDArray[np.float64], int, int]:
+        """The grid as the kernels take it: ``geom`` (5,) = [origin_x, origin_y, cos yaw, sin yaw,
+        1 / resolution], width, height (see ``cloud2grid.kernels.binning``)."""
+        geom = np.array(
+            [
+                self.origin_x,
+                self.origin_y,
+                math.cos(self.origin_yaw),
+                math.sin(self.origin_yaw),
+                1.0 / self.resolution,
+            ]
+        )
+        return geom, self.width, self.height
 
     def world_to_grid(self, xy: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """(N, 2) world x, y (m) → continuous grid coordinates in cells (float)."""
@@ -164,9 +178,39 @@ class GridSpec:
         The origin is snapped down to a multiple of ``resolution`` (grids of one
         resolution share cell borders); a point on the upper border gets its own cell.
         """
-        lo, hi, count = finite_bounds(np.asarray(xyz, dtype=np.float32).reshape(-1, 3), mask)
-        if count == 0:
+        pts = np.asarray(xyz, dtype=np.float32).reshape(-1, 3)
+        ok = np.isfinite(pts).all(axis=1)
+        if mask is not None:
+            ok &= mask
+        if not ok.any():
             raise InputError("cannot fit a grid: the cloud has no finite points")
+        sel = pts[ok]
+        return cls.from_bounds(
+            sel.min(axis=0),
+            sel.max(axis=0),
+            resolution,
+            margin=margin,
+            frame_id=frame_id,
+            max_cells=max_cells,
+        )
+
+    @classmethod
+    def from_bounds(
+        cls,
+        lo: npt.ArrayLike,
+        hi: npt.ArrayLike,
+        resolution: float,
+        *,
+        margin: float = 0.0,
+        frame_id: str = "",
+        max_cells: int = DEFAULT_MAX_CELLS,
+    ) -> GridSpec:
+        """The smallest axis-aligned grid holding the box [lo, hi] (x, y of (2,) or (3,), m) plus
+        ``margin``; the snapping rules of ``fit``."""
+        lo = np.asarray(lo, dtype=np.float64)[:2]
+        hi = np.asarray(hi, dtype=np.float64)[:2]
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+            raise InputError(f"cannot fit a grid to non-finite bounds {lo.tolist()}, {hi.tolist()}")
         if not (math.isfinite(margin) and margin >= 0):
             raise ConfigError(f"grid margin must be >= 0 m, got {margin}")
         lo = lo - margin
@@ -276,3 +320,28 @@ class OccupancyGrid:
     def flat_data(self) -> npt.NDArray[np.int8]:
         """Row-major int8 data from cell (0, 0): ``nav_msgs/OccupancyGrid.data``."""
         return self.data.reshape(-1)
+
+
+def merge_grids(acc: OccupancyGrid | None, grid: OccupancyGrid) -> OccupancyGrid:
+    """Accumulate ``grid`` into ``acc``: occupied wins over free, unknown only where never observed.
+
+    Both grids must share resolution and yaw (fitted grids snap their origins to
+    multiples of the resolution, so their cells line up); the result covers both.
+    """
+    if acc is None:
+        return OccupancyGrid(grid.spec, grid.data.copy(), method=grid.method)
+    a, b = acc.spec, grid.spec
+    if not np.isclose(a.resolution, b.resolution) or not np.isclose(a.origin_yaw, b.origin_yaw):
+        raise InputError("cannot merge grids of different resolution or yaw")
+    res = a.resolution
+    ox, oy = min(a.origin_x, b.origin_x), min(a.origin_y, b.origin_y)
+    ex = max(a.origin_x + a.width * res, b.origin_x + b.width * res)
+    ey = max(a.origin_y + a.height * res, b.origin_y + b.height * res)
+    spec = GridSpec(res, round((ex - ox) / res), round((ey - oy) / res), ox, oy, a.origin_yaw, a.frame_id)
+    data = np.full(spec.shape, -1, dtype=np.int8)
+    for g in (acc, grid):
+        i0 = round((g.spec.origin_x - ox) / res)
+        j0 = round((g.spec.origin_y - oy) / res)
+        view = data[j0 : j0 + g.spec.height, i0 : i0 + g.spec.width]
+        np.maximum(view, g.data, out=view)  # −1 < 0 (free) < 1..99 < 100 (occupied)
+    return OccupancyGrid(spec, data, method=grid.method)

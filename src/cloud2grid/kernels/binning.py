@@ -1,61 +1,60 @@
-"""Point → cell binning and per-cell reductions."""
+"""Point → cell binning and per-cell reductions.
+
+A grid reaches the kernels as plain numbers: ``geom`` = (5,) float64 [origin_x, origin_y,
+cos yaw, sin yaw, 1 / resolution] and its ``width`` × ``height`` in cells
+(``GridSpec.raster()`` gives all three). Cell (i, j) is [i, i + 1) × [j, j + 1) in grid
+units; flat index ``j * width + i``.
+"""
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.core.grid import GridSpec
+__all__ = ["cell_indices", "cell_of", "scatter_max", "scatter_min"]
 
-__all__ = ["cell_indices", "scatter_max", "scatter_min"]
+
+@nb.njit(cache=True, inline="always")
+def cell_of(
+    x: float | np.floating[Any],
+    y: float | np.floating[Any],
+    geom: npt.NDArray[np.float64],
+    width: int,
+    height: int,
+) -> int:
+    """Flat cell index of the point (x, y), m; −1 outside the grid or for non-finite input."""
+    dx = x - geom[0]
+    dy = y - geom[1]
+    gx = (geom[2] * dx + geom[3] * dy) * geom[4]
+    gy = (-geom[3] * dx + geom[2] * dy) * geom[4]
+    if not (gx >= 0.0 and gy >= 0.0 and gx < width and gy < height):  # NaN fails every test
+        return -1
+    return int(gy) * width + int(gx)  # both >= 0 here: truncation is floor
 
 
 @nb.njit(cache=True, nogil=True)
 def _cell_indices(
-    xyz: npt.NDArray[np.float32],
-    ox: float,
-    oy: float,
-    c: float,
-    s: float,
-    inv_res: float,
-    width: int,
-    height: int,
+    xyz: npt.NDArray[np.float32], geom: npt.NDArray[np.float64], width: int, height: int
 ) -> npt.NDArray[np.int64]:
     n = xyz.shape[0]
     out = np.empty(n, dtype=np.int64)
     for k in range(n):
-        x = xyz[k, 0]
-        y = xyz[k, 1]
-        z = xyz[k, 2]
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-            out[k] = -1
-            continue
-        dx = x - ox
-        dy = y - oy
-        gx = math.floor((c * dx + s * dy) * inv_res)
-        gy = math.floor((-s * dx + c * dy) * inv_res)
-        if gx < 0 or gy < 0 or gx >= width or gy >= height:
-            out[k] = -1
+        if math.isfinite(xyz[k, 2]):
+            out[k] = cell_of(xyz[k, 0], xyz[k, 1], geom, width, height)
         else:
-            out[k] = int(gy) * width + int(gx)
+            out[k] = -1
     return out
 
 
-def cell_indices(xyz: npt.NDArray[np.float32], spec: GridSpec) -> npt.NDArray[np.int64]:
+def cell_indices(
+    xyz: npt.NDArray[np.float32], geom: npt.NDArray[np.float64], width: int, height: int
+) -> npt.NDArray[np.int64]:
     """(N,) flat cell index ``j * width + i`` of each point; −1 for non-finite or outside the grid."""
-    return _cell_indices(
-        np.ascontiguousarray(xyz, dtype=np.float32),
-        spec.origin_x,
-        spec.origin_y,
-        math.cos(spec.origin_yaw),
-        math.sin(spec.origin_yaw),
-        1.0 / spec.resolution,
-        spec.width,
-        spec.height,
-    )
+    return _cell_indices(np.ascontiguousarray(xyz, dtype=np.float32), geom, width, height)
 
 
 @nb.njit(cache=True, nogil=True)

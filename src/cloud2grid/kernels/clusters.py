@@ -22,7 +22,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.core.errors import ConfigError
+from cloud2grid.kernels import KernelLimitError
 from cloud2grid.kernels.spatial_hash import _slot_hash
 
 __all__ = ["Components", "cluster_footprints", "convex_hull", "euclidean_clusters", "group_by_label"]
@@ -398,14 +398,14 @@ def euclidean_clusters(xyz: npt.NDArray[np.float32], tolerance: float) -> Compon
         tolerance: PCL's cluster tolerance, m (> 0).
 
     Raises:
-        ConfigError: non-positive tolerance, or a tolerance so small that cell indices
+        KernelLimitError: non-positive tolerance, or a tolerance so small that cell indices
             would overflow.
     """
     if not (math.isfinite(tolerance) and tolerance > 0):
-        raise ConfigError(f"cluster tolerance must be a positive number of metres, got {tolerance}")
+        raise KernelLimitError(f"cluster tolerance must be a positive number of metres, got {tolerance}")
     pts = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1, 3)
     if len(pts) and float(np.abs(pts[:, :2]).max()) / tolerance >= _COORD_LIMIT:
-        raise ConfigError(f"cluster tolerance {tolerance} m is too small for the cloud's extent")
+        raise KernelLimitError(f"cluster tolerance {tolerance} m is too small for the cloud's extent")
     labels, sizes = _components(pts, float(tolerance))
     return Components(labels, sizes)
 

@@ -24,7 +24,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.core.errors import ConfigError
+from cloud2grid.kernels import KernelLimitError
 from cloud2grid.kernels.normals_pca import normal_from_moments
 
 __all__ = ["radius_normals"]
@@ -387,17 +387,15 @@ def radius_normals(
         (M, 3) float32 unit normals (arbitrary sign, NaN where undefined) and (M,) int32
         neighbour counts (the point itself included).
     """
-    if not (math.isfinite(radius) and radius > 0):
-        raise ConfigError(f"search radius must be a positive number of metres, got {radius}")
-    if max_nn is not None and max_nn < 3:
-        raise ConfigError(f"max_nn must be at least 3 (a plane needs 3 points), got {max_nn}")
+    if not (math.isfinite(radius) and radius > 0) or (max_nn is not None and max_nn < 3):
+        raise KernelLimitError(f"need a positive search radius and max_nn >= 3, got {radius} m, {max_nn}")
     p = np.ascontiguousarray(pts, dtype=np.float32)
     if max_nn is None:  # two kernels: the sorting path compiles only when used
         normals, counts, overflow = _radius_normals(p, float(radius))
     else:
         normals, counts, overflow = _radius_normals_nearest(p, float(radius), int(max_nn))
     if overflow:
-        raise ConfigError(
+        raise KernelLimitError(
             f"search radius {radius} m is too small for the cloud's extent (more than 2^20 cells from "
             "the origin); crop the cloud or use a larger radius"
         )

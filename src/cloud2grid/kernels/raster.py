@@ -2,7 +2,8 @@
 into cells (conservatively).
 
 Grid coordinates are continuous cell units: cell (i, j) is the half-open square
-[i, i + 1) × [j, j + 1); ``GridSpec.world_to_grid`` gives them for world points.
+[i, i + 1) × [j, j + 1); ``GridSpec.world_to_grid`` gives them for world points. Grids come
+as ``geom, width, height`` (see ``cloud2grid.kernels.binning``).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.core.grid import GridSpec
+from cloud2grid.kernels.binning import cell_of
 
 __all__ = ["CellCounts", "bin_labelled_points", "fill_convex", "fill_convex_polygons"]
 
@@ -22,7 +23,7 @@ _GROUND, _OBSTACLE, _IGNORED = 1, 2, 3
 
 
 class CellCounts(NamedTuple):
-    """Result of ``bin_labelled_points`` (flat arrays of ``spec.n_cells``, row-major).
+    """Result of ``bin_labelled_points`` (flat arrays of width × height cells, row-major).
 
     Attributes:
         ground: ground points per cell.
@@ -49,7 +50,6 @@ def _bin(
     width: int,
     height: int,
 ) -> tuple[npt.NDArray[np.int32], npt.NDArray[np.int32], npt.NDArray[np.int32], npt.NDArray[np.int32], int]:
-    ox, oy, c, s, inv = g[0], g[1], g[2], g[3], g[4]
     n = xyz.shape[0]
     ground = np.zeros(width * height, dtype=np.int32)
     obstacle = np.zeros(width * height, dtype=np.int32)
@@ -64,15 +64,11 @@ def _bin(
         cluster[p] = cl
         if lab != _GROUND and lab != _OBSTACLE:
             continue
-        dx = xyz[p, 0] - ox
-        dy = xyz[p, 1] - oy
-        gi = math.floor((c * dx + s * dy) * inv)
-        gj = math.floor((-s * dx + c * dy) * inv)
-        if gi < 0 or gj < 0 or gi >= width or gj >= height:
+        k = cell_of(xyz[p, 0], xyz[p, 1], g, width, height)
+        if k < 0:
             labels[p] = _IGNORED
             outside += 1
             continue
-        k = gj * width + gi
         if lab == _GROUND:
             ground[k] += 1
         elif cl >= 0:
@@ -87,7 +83,9 @@ def bin_labelled_points(
     labels: npt.NDArray[np.uint8],
     point_voxel: npt.NDArray[np.int32],
     voxel_cluster: npt.NDArray[np.int32],
-    spec: GridSpec,
+    geom: npt.NDArray[np.float64],
+    width: int,
+    height: int,
 ) -> CellCounts:
     """Count ground, clustered-obstacle and noise points per cell, and give every point its cluster.
 
@@ -97,25 +95,16 @@ def bin_labelled_points(
             relabelled IGNORED in place.
         point_voxel: (N,) voxel id of each OBSTACLE point (indexes ``voxel_cluster``).
         voxel_cluster: (V,) cluster id per voxel, −1 for voxels that belong to no cluster.
-        spec: the grid.
+        geom, width, height: the grid (``GridSpec.raster()``).
     """
-    g = np.array(
-        [
-            spec.origin_x,
-            spec.origin_y,
-            math.cos(spec.origin_yaw),
-            math.sin(spec.origin_yaw),
-            1.0 / spec.resolution,
-        ]
-    )
     ground, obstacle, noise, cluster, outside = _bin(
         np.ascontiguousarray(xyz, dtype=np.float32),
         labels,
         point_voxel,
         voxel_cluster,
-        g,
-        spec.width,
-        spec.height,
+        geom,
+        width,
+        height,
     )
     return CellCounts(ground, obstacle, noise, cluster, int(outside))
 

@@ -16,7 +16,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.core.errors import ConfigError
+from cloud2grid.kernels import KernelLimitError
 
 __all__ = ["CellHash", "bucket_of", "build", "pack_key"]
 
@@ -155,14 +155,14 @@ def _build(
 def build(xyz: npt.NDArray[np.float32], cell: float, mask: npt.NDArray[np.bool_] | None = None) -> CellHash:
     """Hash the finite points (those with ``mask`` True, if given) into cubic cells of edge ``cell`` m."""
     if not (math.isfinite(cell) and cell > 0):
-        raise ConfigError(f"neighbour-search cell size must be a positive number of metres, got {cell}")
+        raise KernelLimitError(f"neighbour-search cell size must be a positive number of metres, got {cell}")
     inv = 1.0 / cell
     m = np.ascontiguousarray(mask, dtype=np.bool_) if mask is not None else np.empty(0, np.bool_)
     keys, bucket, starts, order, ijk, pb, overflow = _build(
         np.ascontiguousarray(xyz, dtype=np.float32), m, mask is not None, inv
     )
     if overflow:
-        raise ConfigError(
+        raise KernelLimitError(
             f"cell size {cell} m is too small for the cloud's extent (more than 2^20 cells from the origin); "
             "crop the cloud or use a larger radius"
         )

@@ -26,7 +26,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.core.errors import ConfigError
+from cloud2grid.kernels import KernelLimitError
 from cloud2grid.kernels.spatial_hash import _OFFSET, _slot_hash, pack_key
 
 __all__ = [
@@ -237,14 +237,14 @@ def _keys(
 def _check_leaf(leaf: float | tuple[float, float, float], min_points: int) -> tuple[float, float, float]:
     lx, ly, lz = (leaf, leaf, leaf) if isinstance(leaf, (int, float)) else leaf
     if not all(math.isfinite(v) and v > 0 for v in (lx, ly, lz)):
-        raise ConfigError(f"voxel leaf sizes must be positive metres, got {(lx, ly, lz)}")
+        raise KernelLimitError(f"voxel leaf sizes must be positive metres, got {(lx, ly, lz)}")
     if min_points < 1:
-        raise ConfigError(f"min_points per voxel must be >= 1, got {min_points}")
+        raise KernelLimitError(f"min_points per voxel must be >= 1, got {min_points}")
     return float(lx), float(ly), float(lz)
 
 
-def _overflow_error(leaf: tuple[float, float, float]) -> ConfigError:
-    return ConfigError(
+def _overflow_error(leaf: tuple[float, float, float]) -> KernelLimitError:
+    return KernelLimitError(
         f"leaf size {leaf} m is too small for the cloud's extent (integer voxel indices "
         "would overflow); crop the cloud or use larger leaves"
     )

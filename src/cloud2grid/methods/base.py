@@ -9,7 +9,8 @@ parameter model inherits from ``MethodParams``.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, ClassVar, Generic, TypeVar
 
@@ -20,8 +21,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import ConfigError, EmptyCloudError
 from cloud2grid.core.grid import DEFAULT_MAX_CELLS, GridSpec, OccupancyGrid
+from cloud2grid.kernels import KernelLimitError
 
-__all__ = ["Method", "MethodParams", "fit_grid", "range_mask", "validate_params"]
+__all__ = ["Method", "MethodParams", "fit_grid", "kernel_limits", "range_mask", "validate_params"]
 
 
 class MethodParams(BaseModel):
@@ -80,21 +82,32 @@ P = TypeVar("P", bound=MethodParams)
 
 @dataclass(frozen=True)
 class Method(Generic[P]):
-    """A registered method: its name, parameter model and pure run function."""
+    """A method: its name, parameter model and pure function ``function(cloud, params, spec)``."""
 
     name: str
     params: type[P]
-    run: Callable[[PointCloud, P, GridSpec | None], OccupancyGrid]
+    function: Callable[[PointCloud, P, GridSpec | None], OccupancyGrid]
     summary: str
 
-    def make_params(self, values: dict[str, Any] | None = None) -> P:
+    def make_params(self, values: Mapping[str, Any] | None = None) -> P:
         """Validate ``values`` into this method's parameter model (ConfigError on failure)."""
-        return validate_params(self.params, values or {}, self.name)
+        return validate_params(self.params, dict(values or {}), self.name)
 
-    def __call__(
-        self, cloud: PointCloud, params: P | None = None, spec: GridSpec | None = None
-    ) -> OccupancyGrid:
-        return self.run(cloud, params if params is not None else self.params(), spec)
+    def run(self, cloud: PointCloud, params: P | None = None, spec: GridSpec | None = None) -> OccupancyGrid:
+        """The grid of ``cloud``; a kernel's limit (e.g. a leaf too small for the extent) is a ConfigError."""
+        with kernel_limits(f"method {self.name!r}"):
+            return self.function(cloud, params if params is not None else self.params(), spec)
+
+    __call__ = run
+
+
+@contextmanager
+def kernel_limits(context: str) -> Iterator[None]:
+    """Report a kernel's ``KernelLimitError`` as a ConfigError prefixed with ``context``."""
+    try:
+        yield
+    except KernelLimitError as exc:
+        raise ConfigError(f"{context}: {exc}") from None
 
 
 def validate_params(model: type[P], values: dict[str, Any], method: str) -> P:
@@ -139,15 +152,15 @@ def fit_grid(
         return GridSpec.from_extent(
             xmin, ymin, xmax, ymax, params.resolution, frame_id=cloud.frame_id, max_cells=params.max_cells
         )
-    if keep is not None and not keep.any():
-        raise EmptyCloudError(
-            f"no points left within the range limits (min_range {params.min_range} m, max_range {params.max_range} m)"
-        )
-    return GridSpec.fit(
-        cloud.xyz,
-        params.resolution,
-        margin=params.margin,
-        frame_id=cloud.frame_id,
-        max_cells=params.max_cells,
-        mask=keep,
+    from cloud2grid.kernels.points import finite_bounds
+
+    lo, hi, count = finite_bounds(cloud.xyz, keep)
+    if count == 0:
+        if keep is not None:
+            raise EmptyCloudError(
+                f"no points left within the range limits (min_range {params.min_range} m, max_range {params.max_range} m)"
+            )
+        raise EmptyCloudError("cannot fit a grid: the cloud has no finite points")
+    return GridSpec.from_bounds(
+        lo, hi, params.resolution, margin=params.margin, frame_id=cloud.frame_id, max_cells=params.max_cells
     )

@@ -71,8 +71,7 @@ from cloud2grid.kernels.clusters import cluster_footprints, convex_hull, euclide
 from cloud2grid.kernels.raster import bin_labelled_points, fill_convex_polygons
 from cloud2grid.kernels.raycast import cast_free
 from cloud2grid.kernels.voxel import CLOUD_FRAME, BandFilter, BandVoxels, VoxelFrame, classify_voxelize
-from cloud2grid.methods import register_method
-from cloud2grid.methods.base import Method, MethodParams
+from cloud2grid.methods.base import Method, MethodParams, fit_grid
 
 __all__ = ["FoggParams", "run_fogg"]
 
@@ -396,40 +395,35 @@ def _grid(
     known: bool,
     yaw: float,
 ) -> GridSpec:
-    if spec is not None:
-        spec.check_cells(params.max_cells)
-        return spec
+    """``fit_grid`` over what the map must show (band points, footprints, the sensor), or the
+    reference's fixed occ_width × occ_height grid ahead of the sensor."""
+    fitted = spec is None and params.extent is None
     res = params.resolution
-    if params.extent is not None:
-        xmin, ymin, xmax, ymax = params.extent
-        return GridSpec.from_extent(
-            xmin, ymin, xmax, ymax, res, frame_id=cloud.frame_id, max_cells=params.max_cells
-        )
-    if params.occ_width is not None and params.occ_height is not None:
+    if fitted and params.occ_width is not None and params.occ_height is not None:
         width = max(1, math.ceil(params.occ_height / res - 1e-9))
         height = max(1, math.ceil(params.occ_width / res - 1e-9))
         c, s = math.cos(yaw), math.sin(yaw)
         half = height * res / 2.0
-        ox = float(origin[0]) + s * half
-        oy = float(origin[1]) - c * half
-        grid = GridSpec(res, width, height, ox, oy, yaw, cloud.frame_id)
+        grid = GridSpec(
+            res, width, height, float(origin[0]) + s * half, float(origin[1]) - c * half, yaw, cloud.frame_id
+        )
         grid.check_cells(params.max_cells)
         return grid
     corners = [bv.lo, bv.hi] if bv.n_ground + bv.n_obstacle > 0 else []
     corners += polygons
     if known:
         corners.append(origin[None, :2])
-    if not corners:
+    if fitted and not corners:
         raise EmptyCloudError(
             "no points left after the range filter and the height band "
             f"(depth {params.depth_min}..{params.depth_max} m, ground_z {params.ground_z} m, "
             f"band -{params.ground_tolerance}..{params.max_obstacle_height} m); "
             "check the frame (z up?), ground_z and depth_max"
         )
-    xy = np.concatenate([np.asarray(a, dtype=np.float64).reshape(-1, 2) for a in corners])
-    pts = np.zeros((len(xy), 3), dtype=np.float32)
-    pts[:, :2] = xy
-    return GridSpec.fit(pts, res, margin=params.margin, frame_id=cloud.frame_id, max_cells=params.max_cells)
+    pts = np.zeros((sum(np.asarray(a).size // 2 for a in corners), 3), dtype=np.float32)
+    if corners:
+        pts[:, :2] = np.concatenate([np.asarray(a, dtype=np.float64).reshape(-1, 2) for a in corners])
+    return fit_grid(PointCloud(pts, frame_id=cloud.frame_id), params, spec)
 
 
 def run_fogg(cloud: PointCloud, params: FoggParams, spec: GridSpec | None = None) -> OccupancyGrid:
@@ -465,7 +459,7 @@ def run_fogg(cloud: PointCloud, params: FoggParams, spec: GridSpec | None = None
     yaw = _heading(forward)
     grid = _grid(cloud, params, spec, bv, polygons, origin, known, yaw)
     labels = bv.labels
-    counts = bin_labelled_points(cloud.xyz, labels, bv.point_voxel, voxel_cluster, grid)
+    counts = bin_labelled_points(cloud.xyz, labels, bv.point_voxel, voxel_cluster, *grid.raster())
     t3 = time.perf_counter()
 
     shape = grid.shape
@@ -531,11 +525,9 @@ def run_fogg(cloud: PointCloud, params: FoggParams, spec: GridSpec | None = None
     return OccupancyGrid(grid, data, layers, labels, "fogg", stats, {"cluster": counts.cluster}, extras)
 
 
-FOGG = register_method(
-    Method(
-        "fogg",
-        FoggParams,
-        run_fogg,
-        "FOGG: range filter, ground cut, voxel grid, Euclidean clusters, footprints, rays (three states)",
-    )
+FOGG = Method(
+    "fogg",
+    FoggParams,
+    run_fogg,
+    "FOGG: range filter, ground cut, voxel grid, Euclidean clusters, footprints, rays (three states)",
 )

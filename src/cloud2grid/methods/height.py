@@ -25,7 +25,6 @@ from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGri
 from cloud2grid.core.labels import PointLabel
 from cloud2grid.kernels.binning import cell_indices
 from cloud2grid.kernels.height import classify_height
-from cloud2grid.methods import register_method
 from cloud2grid.methods.base import Method, MethodParams, fit_grid, range_mask
 
 __all__ = ["HeightParams", "run_height"]
@@ -60,7 +59,7 @@ def run_height(cloud: PointCloud, params: HeightParams, spec: GridSpec | None = 
     """Project ``cloud`` onto a grid by the height band; see the module docstring."""
     in_range = range_mask(cloud, params)
     spec = fit_grid(cloud, params, spec, in_range)
-    idx = cell_indices(cloud.xyz, spec)
+    idx = cell_indices(cloud.xyz, *spec.raster())
     hole = params.negative_obstacle_depth if params.negative_obstacle_depth is not None else math.inf
     labels, n_obstacle, n_ground, hmax, hmin = classify_height(
         cloud.xyz, idx, in_range, spec.n_cells, params.ground_z,
@@ -92,8 +91,6 @@ def run_height(cloud: PointCloud, params: HeightParams, spec: GridSpec | None = 
     return OccupancyGrid(spec, data.reshape(shape), layers, labels, "height", stats)
 
 
-HEIGHT = register_method(
-    Method(
-        "height", HeightParams, run_height, "height band above a flat ground (the naive projection baseline)"
-    )
+HEIGHT = Method(
+    "height", HeightParams, run_height, "height band above a flat ground (the naive projection baseline)"
 )

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -29,6 +29,7 @@ from cloud2grid.core.errors import ConfigError
 from cloud2grid.kernels.normals_organized import estimate_pitch, organized_normals, pixel_blocks
 from cloud2grid.kernels.normals_radius import radius_normals
 from cloud2grid.kernels.voxel import voxelize
+from cloud2grid.methods.base import kernel_limits
 
 __all__ = [
     "DEFAULT_IMAGE_BLOCK",
@@ -36,6 +37,7 @@ __all__ = [
     "DEFAULT_MAX_DEPTH_JUMP",
     "DEFAULT_VOXEL_FRACTION",
     "NormalField",
+    "NormalOptions",
     "estimate_normals",
     "normal_field",
     "normal_field_of",
@@ -88,110 +90,11 @@ class NormalField:
         return out
 
 
-def normal_field(
-    cloud: PointCloud | npt.ArrayLike,
-    search_radius: float = 0.06,
-    *,
-    max_nn: int | None = None,
-    voxel_fraction: float = DEFAULT_VOXEL_FRACTION,
-    organized: bool | Literal["auto"] = "auto",
-    image_block: int = DEFAULT_IMAGE_BLOCK,
-    image_stride: int = DEFAULT_IMAGE_STRIDE,
-    image_window: int | None = None,
-    max_depth_jump: float = DEFAULT_MAX_DEPTH_JUMP,
-    pixel_pitch: tuple[float, float] | None = None,
-    mask: npt.NDArray[np.bool_] | None = None,
-) -> NormalField:
-    """Normals of ``cloud`` per voxel / pixel block; arguments as in ``estimate_normals``."""
-    pc = cloud if isinstance(cloud, PointCloud) else PointCloud(np.asarray(cloud, dtype=np.float32))
-    use = pc.finite_mask()
-    if mask is not None:
-        m = np.asarray(mask, dtype=np.bool_)
-        if m.shape != (len(pc),):
-            raise ConfigError(f"normal mask has shape {m.shape}, the cloud has {len(pc)} points")
-        use &= m
-    return normal_field_of(
-        pc,
-        use,
-        search_radius,
-        max_nn=max_nn,
-        voxel_fraction=voxel_fraction,
-        organized=organized,
-        image_block=image_block,
-        image_stride=image_stride,
-        image_window=image_window,
-        max_depth_jump=max_depth_jump,
-        pixel_pitch=pixel_pitch,
-    )
+@dataclass(frozen=True)
+class NormalOptions:
+    """How normals are estimated (validated on construction; ConfigError on a bad value).
 
-
-def normal_field_of(
-    pc: PointCloud,
-    use: npt.NDArray[np.bool_],
-    search_radius: float,
-    *,
-    max_nn: int | None = None,
-    voxel_fraction: float = DEFAULT_VOXEL_FRACTION,
-    organized: bool | Literal["auto"] = "auto",
-    image_block: int = DEFAULT_IMAGE_BLOCK,
-    image_stride: int = DEFAULT_IMAGE_STRIDE,
-    image_window: int | None = None,
-    max_depth_jump: float = DEFAULT_MAX_DEPTH_JUMP,
-    pixel_pitch: tuple[float, float] | None = None,
-) -> NormalField:
-    """``normal_field`` for callers that already hold the selection: ``use`` (N,) must be True
-    only for finite points (not checked again)."""
-    _check(search_radius, max_nn, voxel_fraction, image_block, image_stride, image_window, max_depth_jump)
-    if organized == "auto":
-        organized = pc.shape is not None and min(pc.shape) > 1
-    if organized:
-        if pc.shape is None:
-            raise ConfigError(
-                "organized normals need an organized (H x W) cloud; this one has no image shape"
-            )
-        origin = pc.sensor_origin if pc.sensor_origin is not None else np.zeros(3)
-        pitch = pixel_pitch if pixel_pitch is not None else estimate_pitch(pc.xyz, use, pc.shape, origin)
-        normals = organized_normals(
-            pc.xyz,
-            use,
-            pc.shape,
-            origin,
-            block=image_block,
-            stride=image_stride,
-            radius=search_radius,
-            pitch=pitch,
-            window=image_window,
-            max_depth_jump=max_depth_jump,
-        )
-        return NormalField(normals, None, (pc.shape[0], pc.shape[1], image_block), use, "organized")
-    if voxel_fraction > 0:
-        vox = voxelize(pc.xyz, voxel_fraction * search_radius, mask=use)
-        normals, _ = radius_normals(vox.centroids, search_radius, max_nn)
-        return NormalField(normals, vox.point_voxel, None, use, "radius")
-    index = np.where(use, np.cumsum(use) - 1, -1).astype(np.int64)
-    normals, _ = radius_normals(pc.xyz[use], search_radius, max_nn)
-    return NormalField(normals, index, None, use, "radius")
-
-
-def estimate_normals(
-    cloud: PointCloud | npt.ArrayLike,
-    search_radius: float = 0.06,
-    *,
-    max_nn: int | None = None,
-    voxel_fraction: float = DEFAULT_VOXEL_FRACTION,
-    organized: bool | Literal["auto"] = "auto",
-    image_block: int = DEFAULT_IMAGE_BLOCK,
-    image_stride: int = DEFAULT_IMAGE_STRIDE,
-    image_window: int | None = None,
-    max_depth_jump: float = DEFAULT_MAX_DEPTH_JUMP,
-    pixel_pitch: tuple[float, float] | None = None,
-    mask: npt.NDArray[np.bool_] | None = None,
-    viewpoint: npt.ArrayLike | None = None,
-) -> npt.NDArray[np.float32]:
-    """(N, 3) float32 unit normals of ``cloud``, NaN where undefined.
-
-    Args:
-        cloud: a PointCloud, or (N, 3) points in metres (unorganized).
+    Attributes:
         search_radius: neighbourhood radius, m (PCL ``setRadiusSearch``).
         max_nn: radius path: use at most this many nearest neighbours within the radius.
         voxel_fraction: radius path: voxel leaf as a fraction of ``search_radius``
@@ -207,23 +110,104 @@ def estimate_normals(
             than this × range × pixels apart lie across a discontinuity (m per m per px).
         pixel_pitch: organized path: angle between neighbouring pixels' rays (along a row,
             along a column), rad; None = measured from the cloud and its sensor origin.
+    """
+
+    search_radius: float = 0.06
+    max_nn: int | None = None
+    voxel_fraction: float = DEFAULT_VOXEL_FRACTION
+    organized: bool | Literal["auto"] = "auto"
+    image_block: int = DEFAULT_IMAGE_BLOCK
+    image_stride: int = DEFAULT_IMAGE_STRIDE
+    image_window: int | None = None
+    max_depth_jump: float = DEFAULT_MAX_DEPTH_JUMP
+    pixel_pitch: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        r, jump, frac = self.search_radius, self.max_depth_jump, self.voxel_fraction
+        if not (math.isfinite(r) and r > 0):
+            raise ConfigError(f"search radius must be a positive number of metres, got {r}")
+        if self.max_nn is not None and self.max_nn < 3:
+            raise ConfigError(f"max_nn must be at least 3 (a plane needs 3 points), got {self.max_nn}")
+        if not (math.isfinite(frac) and frac >= 0):
+            raise ConfigError(f"voxel_fraction must be >= 0 (0 = no downsampling), got {frac}")
+        block, stride = self.image_block, self.image_stride
+        if block < 1 or stride < 1 or stride > block:
+            raise ConfigError(f"need 1 <= image_stride <= image_block, got stride {stride}, block {block}")
+        if self.image_window is not None and self.image_window < 0:
+            raise ConfigError(f"image_window must be >= 0 px, got {self.image_window}")
+        if not (math.isfinite(jump) and jump > 0):
+            raise ConfigError(f"max_depth_jump must be a positive number, got {jump}")
+
+
+def normal_field(
+    cloud: PointCloud | npt.ArrayLike,
+    options: NormalOptions | None = None,
+    mask: npt.NDArray[np.bool_] | None = None,
+) -> NormalField:
+    """Normals of ``cloud`` per voxel / pixel block (``mask`` (N,) False: leave a point out)."""
+    pc = cloud if isinstance(cloud, PointCloud) else PointCloud(np.asarray(cloud, dtype=np.float32))
+    use = pc.finite_mask()
+    if mask is not None:
+        m = np.asarray(mask, dtype=np.bool_)
+        if m.shape != (len(pc),):
+            raise ConfigError(f"normal mask has shape {m.shape}, the cloud has {len(pc)} points")
+        use &= m
+    return normal_field_of(pc, use, options or NormalOptions())
+
+
+def normal_field_of(pc: PointCloud, use: npt.NDArray[np.bool_], options: NormalOptions) -> NormalField:
+    """``normal_field`` for callers that already hold the selection: ``use`` (N,) must be True
+    only for finite points (not checked again)."""
+    with kernel_limits("normals"):
+        return _normal_field(pc, use, options)
+
+
+def _normal_field(pc: PointCloud, use: npt.NDArray[np.bool_], options: NormalOptions) -> NormalField:
+    o = options
+    organized = o.organized
+    if organized == "auto":
+        organized = pc.shape is not None and min(pc.shape) > 1
+    if organized:
+        if pc.shape is None:
+            raise ConfigError(
+                "organized normals need an organized (H x W) cloud; this one has no image shape"
+            )
+        origin = pc.sensor_origin if pc.sensor_origin is not None else np.zeros(3)
+        pitch = o.pixel_pitch if o.pixel_pitch is not None else estimate_pitch(pc.xyz, use, pc.shape, origin)
+        normals = organized_normals(
+            pc.xyz, use, pc.shape, origin, block=o.image_block, stride=o.image_stride,
+            radius=o.search_radius, pitch=pitch, window=o.image_window, max_depth_jump=o.max_depth_jump,
+        )  # fmt: skip
+        return NormalField(normals, None, (pc.shape[0], pc.shape[1], o.image_block), use, "organized")
+    if o.voxel_fraction > 0:
+        vox = voxelize(pc.xyz, o.voxel_fraction * o.search_radius, mask=use)
+        normals, _ = radius_normals(vox.centroids, o.search_radius, o.max_nn)
+        return NormalField(normals, vox.point_voxel, None, use, "radius")
+    index = np.where(use, np.cumsum(use) - 1, -1).astype(np.int64)
+    normals, _ = radius_normals(pc.xyz[use], o.search_radius, o.max_nn)
+    return NormalField(normals, index, None, use, "radius")
+
+
+def estimate_normals(
+    cloud: PointCloud | npt.ArrayLike,
+    search_radius: float = 0.06,
+    *,
+    mask: npt.NDArray[np.bool_] | None = None,
+    viewpoint: npt.ArrayLike | None = None,
+    **options: Any,
+) -> npt.NDArray[np.float32]:
+    """(N, 3) float32 unit normals of ``cloud``, NaN where undefined.
+
+    Args:
+        cloud: a PointCloud, or (N, 3) points in metres (unorganized).
+        search_radius: neighbourhood radius, m.
         mask: (N,) False for points to leave out (no normal, not a neighbour).
         viewpoint: (3,) point the normals should face (PCL's viewpoint flip), m; None =
             arbitrary sign.
+        options: the other ``NormalOptions`` fields (``voxel_fraction``, ``organized``,
+            ``image_block`` …).
     """
-    field = normal_field(
-        cloud,
-        search_radius,
-        max_nn=max_nn,
-        voxel_fraction=voxel_fraction,
-        organized=organized,
-        image_block=image_block,
-        image_stride=image_stride,
-        image_window=image_window,
-        max_depth_jump=max_depth_jump,
-        pixel_pitch=pixel_pitch,
-        mask=mask,
-    )
+    field = normal_field(cloud, NormalOptions(search_radius, **options), mask)
     out = field.per_point()
     if viewpoint is not None:
         xyz = cloud.xyz if isinstance(cloud, PointCloud) else np.asarray(cloud, dtype=np.float32)
@@ -232,26 +216,3 @@ def estimate_normals(
             away = np.einsum("ij,ij->i", out, vp - xyz) < 0
         out[away] *= -1
     return out
-
-
-def _check(
-    radius: float,
-    max_nn: int | None,
-    voxel_fraction: float,
-    block: int,
-    stride: int,
-    window: int | None,
-    jump: float,
-) -> None:
-    if not (math.isfinite(radius) and radius > 0):
-        raise ConfigError(f"search radius must be a positive number of metres, got {radius}")
-    if max_nn is not None and max_nn < 3:
-        raise ConfigError(f"max_nn must be at least 3 (a plane needs 3 points), got {max_nn}")
-    if not (math.isfinite(voxel_fraction) and voxel_fraction >= 0):
-        raise ConfigError(f"voxel_fraction must be >= 0 (0 = no downsampling), got {voxel_fraction}")
-    if block < 1 or stride < 1 or stride > block:
-        raise ConfigError(f"need 1 <= image_stride <= image_block, got stride {stride}, block {block}")
-    if window is not None and window < 0:
-        raise ConfigError(f"image_window must be >= 0 px, got {window}")
-    if not (math.isfinite(jump) and jump > 0):
-        raise ConfigError(f"max_depth_jump must be a positive number, got {jump}")

@@ -28,11 +28,11 @@ from typing import Any
 import numpy as np
 
 from cloud2grid.core.errors import Cloud2GridError
-from cloud2grid.core.grid import OccupancyGrid
-from cloud2grid.frames.transforms import matrix_to_quaternion, quaternion_to_matrix, transform_cloud
+from cloud2grid.frames.transforms import quaternion_to_matrix, transform_cloud
 from cloud2grid.methods import Method, MethodParams
 from cloud2grid.pipelines.config import resolve_params
-from cloud2grid.ros.pointcloud2 import decode, encode
+from cloud2grid.ros.messages import GRID_TYPE, grid_message, labelled_cloud_message
+from cloud2grid.ros.pointcloud2 import decode
 
 __all__ = ["Node", "main"]
 
@@ -84,8 +84,10 @@ class Node:
         except Exception as exc:  # a live node must survive whatever arrives
             self.rospy.logerr("cloud2grid: skipped a cloud (%s: %s)", type(exc).__name__, exc)
             return
-        self.grid_pub.publish(self._grid_msg(grid, msg.header))
-        self.cloud_pub.publish(self._cloud_msg(grid, cloud, msg.header))
+        self.grid_pub.publish(grid_message(grid, self._header(msg.header, grid.spec.frame_id), _make_ros1))
+        self.cloud_pub.publish(
+            labelled_cloud_message(grid, cloud, self._header(msg.header, cloud.frame_id), _make_ros1)
+        )
         self.rospy.logdebug(
             "cloud2grid: %d points -> %s in %.1f ms",
             len(cloud),
@@ -112,41 +114,20 @@ class Node:
         m[:3, 3] = (tr.x, tr.y, tr.z)
         return m
 
-    def _grid_msg(self, grid: OccupancyGrid, header: Any) -> Any:
-        from nav_msgs.msg import OccupancyGrid as GridMsg
+    def _header(self, header: Any, frame_id: str) -> Any:
+        from std_msgs.msg import Header
 
-        s = grid.spec
-        out = GridMsg()
-        out.header.stamp = header.stamp
-        out.header.frame_id = s.frame_id or header.frame_id
-        out.info.map_load_time = header.stamp
-        out.info.resolution = s.resolution
-        out.info.width, out.info.height = s.width, s.height
-        out.info.origin.position.x, out.info.origin.position.y = s.origin_x, s.origin_y
-        c, sn = np.cos(s.origin_yaw), np.sin(s.origin_yaw)
-        qx, qy, qz, qw = matrix_to_quaternion(np.array([[c, -sn, 0], [sn, c, 0], [0, 0, 1]]))
-        o = out.info.origin.orientation
-        o.x, o.y, o.z, o.w = qx, qy, qz, qw
-        out.data = grid.flat_data().tolist()  # OccupancyGrid.data rejects bytes
-        return out
+        return Header(stamp=header.stamp, frame_id=frame_id or header.frame_id)
 
-    def _cloud_msg(self, grid: OccupancyGrid, cloud: Any, header: Any) -> Any:
-        from sensor_msgs.msg import PointCloud2, PointField
 
-        extra = dict(grid.point_fields)
-        if grid.point_labels is not None:
-            extra["label"] = grid.point_labels
-        p = encode(cloud, extra)
-        out = PointCloud2()
-        out.header.stamp = header.stamp
-        out.header.frame_id = cloud.frame_id or header.frame_id
-        out.height, out.width = p.height, p.width
-        out.fields = [
-            PointField(name=f.name, offset=f.offset, datatype=f.datatype, count=f.count) for f in p.fields
-        ]
-        out.is_bigendian, out.point_step, out.row_step = p.is_bigendian, p.point_step, p.row_step
-        out.data, out.is_dense = p.data, p.is_dense
-        return out
+def _make_ros1(msgtype: str, **fields: Any) -> Any:
+    """A ``ros.messages`` factory over rospy's generated classes (OccupancyGrid.data must be a list)."""
+    import importlib
+
+    package, _, name = msgtype.split("/")
+    if msgtype == GRID_TYPE:
+        fields["data"] = fields["data"].tolist()
+    return getattr(importlib.import_module(f"{package}.msg"), name)(**fields)
 
 
 def _private_params(rospy: Any) -> dict[str, Any]:

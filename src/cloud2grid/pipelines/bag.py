@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from cloud2grid.core.errors import Cloud2GridError, ConfigError, CorruptFileError
-from cloud2grid.core.grid import OccupancyGrid
+from cloud2grid.core.grid import OccupancyGrid, merge_grids
 from cloud2grid.io.outputs import write_outputs
 from cloud2grid.io.preview import write_png
 from cloud2grid.pipelines.config import resolve_params
@@ -18,7 +18,6 @@ from cloud2grid.ros.bag import (
     BagSelection,
     GridBagWriter,
     is_ros1,
-    merge_grids,
     pointcloud_topics,
     read_frames,
 )

@@ -99,7 +99,7 @@ def ground_truth_grid(
     """(height, width) int8 ground-truth grid from per-point classes; see the module docstring."""
     if len(classes) != len(cloud):
         raise ConfigError(f"{len(classes)} labels for {len(cloud)} points")
-    idx = cell_indices(cloud.xyz, spec)
+    idx = cell_indices(cloud.xyz, *spec.raster())
     ok = idx >= 0
     non_ground = ok & (classes == NON_GROUND)
     if max_obstacle_height is not None:

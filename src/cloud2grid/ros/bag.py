@@ -19,26 +19,29 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-import numpy as np
-
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import CorruptFileError, InputError, InputNotFoundError, OutputError
-from cloud2grid.core.grid import GridSpec, OccupancyGrid
-from cloud2grid.frames.transforms import matrix_to_quaternion, transform_cloud
+from cloud2grid.core.grid import OccupancyGrid
+from cloud2grid.frames.transforms import transform_cloud
 from cloud2grid.ros.bag1_scan import ScannedConnection, ScanStoppedError, scan_ros1
-from cloud2grid.ros.pointcloud2 import decode, encode
+from cloud2grid.ros.messages import (
+    GRID_TYPE,
+    PC2_TYPE,
+    grid_message,
+    labelled_cloud_message,
+    typestore_factory,
+)
+from cloud2grid.ros.pointcloud2 import decode
 from cloud2grid.ros.tf import TransformBuffer
 
 __all__ = [
     "BagFrame",
     "BagSelection",
     "GridBagWriter",
-    "merge_grids",
     "pointcloud_topics",
     "read_frames",
 ]
 
-PC2_TYPE = "sensor_msgs/msg/PointCloud2"
 TF_TYPE = "tf2_msgs/msg/TFMessage"
 
 
@@ -247,31 +250,6 @@ def read_frames(
         src.close()
 
 
-def merge_grids(acc: OccupancyGrid | None, grid: OccupancyGrid) -> OccupancyGrid:
-    """Accumulate ``grid`` into ``acc``: occupied wins over free, unknown only where never observed.
-
-    Both grids must share resolution and yaw (fitted grids snap their origins to
-    multiples of the resolution, so their cells line up); the result covers both.
-    """
-    if acc is None:
-        return OccupancyGrid(grid.spec, grid.data.copy(), method=grid.method)
-    a, b = acc.spec, grid.spec
-    if not np.isclose(a.resolution, b.resolution) or not np.isclose(a.origin_yaw, b.origin_yaw):
-        raise InputError("cannot accumulate grids of different resolution or yaw")
-    res = a.resolution
-    ox, oy = min(a.origin_x, b.origin_x), min(a.origin_y, b.origin_y)
-    ex = max(a.origin_x + a.width * res, b.origin_x + b.width * res)
-    ey = max(a.origin_y + a.height * res, b.origin_y + b.height * res)
-    spec = GridSpec(res, round((ex - ox) / res), round((ey - oy) / res), ox, oy, a.origin_yaw, a.frame_id)
-    data = np.full(spec.shape, -1, dtype=np.int8)
-    for g in (acc, grid):
-        i0 = round((g.spec.origin_x - ox) / res)
-        j0 = round((g.spec.origin_y - oy) / res)
-        view = data[j0 : j0 + g.spec.height, i0 : i0 + g.spec.width]
-        np.maximum(view, g.data, out=view)  # −1 < 0 (free) < 1..99 < 100 (occupied)
-    return OccupancyGrid(spec, data, method=grid.method)
-
-
 class GridBagWriter:
     """Writes /grid (nav_msgs/OccupancyGrid) and /labelled_points (PointCloud2) into a new bag.
 
@@ -287,6 +265,7 @@ class GridBagWriter:
         self.ros1 = ros1
         self.tmp = self.path.with_name(f".{self.path.name}.tmp")
         self.ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+        self.make = typestore_factory(self.ts)
         if self.tmp.exists():
             shutil.rmtree(self.tmp) if self.tmp.is_dir() else self.tmp.unlink()
         try:
@@ -307,7 +286,7 @@ class GridBagWriter:
             self.writer.open()
         except OSError as exc:
             raise OutputError(f"cannot write bag: {exc}", self.path) from None
-        self.grid_conn = self.writer.add_connection("/grid", "nav_msgs/msg/OccupancyGrid", typestore=self.ts)
+        self.grid_conn = self.writer.add_connection("/grid", GRID_TYPE, typestore=self.ts)
         self.cloud_conn = self.writer.add_connection(
             "/labelled_points", "sensor_msgs/msg/PointCloud2", typestore=self.ts
         )
@@ -326,39 +305,9 @@ class GridBagWriter:
 
     def write(self, stamp_ns: int, grid: OccupancyGrid, cloud: PointCloud) -> None:
         """Add one grid and its labelled cloud at ``stamp_ns``."""
-        t = self.ts.types
-        s = grid.spec
-        qx, qy, qz, qw = matrix_to_quaternion(
-            np.array(
-                [
-                    [np.cos(s.origin_yaw), -np.sin(s.origin_yaw), 0],
-                    [np.sin(s.origin_yaw), np.cos(s.origin_yaw), 0],
-                    [0, 0, 1],
-                ]
-            )
-        )
-        pose = t["geometry_msgs/msg/Pose"](
-            position=t["geometry_msgs/msg/Point"](x=s.origin_x, y=s.origin_y, z=0.0),
-            orientation=t["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw),
-        )
-        header = self._header(stamp_ns, s.frame_id or cloud.frame_id)
-        info = t["nav_msgs/msg/MapMetaData"](
-            map_load_time=header.stamp, resolution=s.resolution, width=s.width, height=s.height, origin=pose
-        )
-        msg = t["nav_msgs/msg/OccupancyGrid"](header=header, info=info, data=grid.flat_data().copy())
-        self.writer.write(self.grid_conn, stamp_ns, self._serialize(msg, "nav_msgs/msg/OccupancyGrid"))
-        extra: dict[str, np.ndarray] = dict(grid.point_fields)
-        if grid.point_labels is not None:
-            extra["label"] = grid.point_labels
-        payload = encode(cloud, extra)
-        pf = t["sensor_msgs/msg/PointField"]
-        pc = t[PC2_TYPE](
-            header=self._header(stamp_ns, cloud.frame_id),
-            height=payload.height, width=payload.width,
-            fields=[pf(name=f.name, offset=f.offset, datatype=f.datatype, count=f.count) for f in payload.fields],
-            is_bigendian=False, point_step=payload.point_step, row_step=payload.row_step,
-            data=np.frombuffer(payload.data, np.uint8), is_dense=payload.is_dense,
-        )  # fmt: skip
+        grid_msg = grid_message(grid, self._header(stamp_ns, grid.spec.frame_id or cloud.frame_id), self.make)
+        self.writer.write(self.grid_conn, stamp_ns, self._serialize(grid_msg, GRID_TYPE))
+        pc = labelled_cloud_message(grid, cloud, self._header(stamp_ns, cloud.frame_id), self.make)
         self.writer.write(self.cloud_conn, stamp_ns, self._serialize(pc, PC2_TYPE))
 
     def commit(self) -> Path:
