@@ -23,7 +23,7 @@ import numpy as np
 from cloud2grid.core.extras import MissingDependencyError, require
 from cloud2grid.core.labels import PointLabel
 from cloud2grid.pipelines.config import resolve_config
-from cloud2grid.pipelines.convert import load_cloud
+from cloud2grid.pipelines.convert import Converter, load_cloud
 from cloud2grid.pipelines.evaluate import evaluate_file, load_labels
 from cloud2grid.pipelines.scoring import ground_truth_grid, point_classes, score_grid, score_points
 
@@ -159,7 +159,7 @@ def patchwork_row(ds: dict[str, Any]) -> dict[str, Any] | None:
         print(f"(skipped Patchwork++: {exc})", file=sys.stderr)
         return None
     cfg = resolve_config("height", None, ds["methods"]["height"], (), ds["source"])
-    raw, cloud, _ = load_cloud(ds["input"], cfg.source)
+    raw, cloud, _ = load_cloud(ds["input"], Converter(cfg))
     lab_path = None if ds["labels"] is None else Path(ds["labels"])
     classes = point_classes(load_labels(lab_path, raw, ds["label_map"]), ds["label_map"])
     params = pw.Parameters()

@@ -30,9 +30,9 @@ from _timing import Timing, measure
 from cloud2grid import PointCloud
 from cloud2grid.core.extras import MissingDependencyError, require
 from cloud2grid.frames.floor import LIDAR_GROUND, estimate_ground
+from cloud2grid.frames.prepare import prepare_cloud
 from cloud2grid.io.readers import read_cloud
 from cloud2grid.methods import get_method
-from cloud2grid.pipelines.convert import prepare_cloud
 from cloud2grid.synthetic import kinect_frame
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"

@@ -15,12 +15,13 @@ from cloud2grid import FREE, OCCUPIED
 from cloud2grid.cli import app
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.frames.floor import CAMERA_GROUND, LIDAR_GROUND
+from cloud2grid.frames.prepare import prepare_cloud
 from cloud2grid.frames.presets import PRESETS, get_preset
 from cloud2grid.frames.transforms import get_frame, invert, transform_cloud
 from cloud2grid.io.mapfile import read_map
 from cloud2grid.methods import available, get_method
 from cloud2grid.pipelines.config import resolve_config
-from cloud2grid.pipelines.convert import convert_file, prepare_cloud
+from cloud2grid.pipelines.convert import convert_file
 from cloud2grid.synthetic import kinect_frame
 
 runner = CliRunner()
@@ -279,7 +280,10 @@ def test_pairwise_frame_optical_align_ground_cli(tmp_path: Path) -> None:
     assert "aligned to the floor" in res.stdout
     grid = read_map(out).data
     assert (grid == FREE).sum() > 0 and (grid == OCCUPIED).sum() > 0
-    # the table-top scene: warned, not aligned, still converted
+    # the table-top scene: no floor, so no map with the floor at the sensor — an input error
+    # that says what to pass; with --ground-z given, the map is made and the warning says so
     src = SHARED / "rgbd" / "pcl_table_scene_mug_stereo_textured.pcd"
     res = runner.invoke(app, ["convert", str(src), "--preset", "kinect", "-o", str(out)])
-    assert res.exit_code == 0 and "no plausible floor" in res.stderr and "aligned" not in res.stdout
+    assert res.exit_code == 3 and "no plausible floor" in res.stderr and "--ground-z" in res.stderr
+    res = runner.invoke(app, ["convert", str(src), "--preset", "kinect", "--ground-z", "-0.9", "-o", str(out)])
+    assert res.exit_code == 0 and "ground_z = -0.9" in res.stderr and "aligned" not in res.stdout

@@ -262,13 +262,12 @@ def info(
 ) -> None:
     """Print point count, fields, organized shape, bounds and non-finite count of a cloud file
     (or a depth image); with --ground, the floor's height below the sensor and its tilt."""
-    from cloud2grid.pipelines.config import resolve_config
-    from cloud2grid.pipelines.convert import load_cloud
+    from cloud2grid.pipelines.convert import Converter, load_cloud
 
-    src = resolve_config(
+    converter = Converter.from_options(
         None, config, None, (), _source(preset, frame, sensor_pose, ground, intrinsics, camera, depth_scale)
-    ).source
-    cloud, _, prep = load_cloud(input, src, format=format)
+    )
+    cloud, _, prep = load_cloud(input, converter, format=format, strict=False)
     lo, hi = cloud.bounds()
     n_valid = cloud.n_valid
     fields = {

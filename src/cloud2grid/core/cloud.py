@@ -32,6 +32,9 @@ class PointCloud:
             (its translation is the sensor origin), if known.
         dropped_nonfinite: how many non-finite points a reader dropped
             (unorganized clouds only; organized ones keep them as NaN).
+        local_origin: (3,) float64 point of the file's frame that a reader subtracted from
+            its coordinates (large map coordinates such as UTM, kept precise in float32):
+            ``xyz = file coordinates − local_origin``; None when nothing was subtracted.
     """
 
     xyz: FloatArray
@@ -41,6 +44,7 @@ class PointCloud:
     stamp_ns: int | None = None
     sensor_pose: npt.NDArray[np.float64] | None = None
     dropped_nonfinite: int = 0
+    local_origin: npt.NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         xyz = np.asarray(self.xyz)
@@ -67,6 +71,11 @@ class PointCloud:
             if pose.shape != (4, 4):
                 raise InputError(f"sensor_pose must be 4x4, got {pose.shape}")
             self.sensor_pose = pose
+        if self.local_origin is not None:
+            origin = np.asarray(self.local_origin, dtype=np.float64).reshape(-1)
+            if origin.shape != (3,) or not np.isfinite(origin).all():
+                raise InputError(f"local_origin must be 3 finite numbers, got {self.local_origin!r}")
+            self.local_origin = origin
 
     def __len__(self) -> int:
         return len(self.xyz)
@@ -99,6 +108,7 @@ class PointCloud:
             self.frame_id,
             self.stamp_ns,
             self.sensor_pose,
+            local_origin=self.local_origin,
         )
 
     def valid(self) -> PointCloud:
@@ -115,6 +125,7 @@ class PointCloud:
             self.stamp_ns,
             self.sensor_pose,
             self.dropped_nonfinite,
+            self.local_origin,
         )
 
     def bounds(self) -> tuple[FloatArray, FloatArray]:

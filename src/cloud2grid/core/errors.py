@@ -18,6 +18,7 @@ __all__ = [
     "InputError",
     "InputNotFoundError",
     "MissingFieldsError",
+    "NoFloorError",
     "OutputError",
     "UnknownFormatError",
     "UnsupportedDtypeError",
@@ -69,6 +70,10 @@ class MissingFieldsError(InputError):
 
 class EmptyCloudError(InputError):
     """The cloud holds no points, or no finite ones."""
+
+
+class NoFloorError(InputError):
+    """Floor alignment was asked for, no plausible floor was found, and nothing else places the ground."""
 
 
 class GridTooLargeError(InputError):

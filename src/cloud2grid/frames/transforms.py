@@ -422,7 +422,12 @@ def transform_cloud(cloud: PointCloud, transform: npt.ArrayLike, frame_id: str |
 
 
 def to_body(cloud: PointCloud, frame: str | FrameConvention, frame_id: str | None = None) -> PointCloud:
-    """``cloud`` re-expressed in the body convention (x forward, y left, z up) from ``frame``."""
+    """``cloud`` re-expressed in the body convention (x forward, y left, z up) from ``frame``.
+
+    The sensor frame changes convention with the cloud: a pose P (sensor axes in ``frame``'s
+    convention) becomes C P C⁻¹, so the result's sensor pose has body axes too — its x column
+    is the sensor's viewing direction whatever the input convention (identity for a cloud
+    with no pose, whose sensor sits at the frame origin)."""
     conv = frame if isinstance(frame, FrameConvention) else get_frame(frame)
     if np.array_equal(conv.to_body, np.eye(3)):
         return (
@@ -430,4 +435,7 @@ def to_body(cloud: PointCloud, frame: str | FrameConvention, frame_id: str | Non
             if frame_id is None or frame_id == cloud.frame_id
             else transform_cloud(cloud, np.eye(4), frame_id)
         )
-    return transform_cloud(cloud, conv.transform, frame_id)
+    out = transform_cloud(cloud, conv.transform, frame_id)
+    pose = cloud.sensor_pose if cloud.sensor_pose is not None else np.eye(4)
+    out.sensor_pose = conv.transform @ pose @ conv.transform.T
+    return out

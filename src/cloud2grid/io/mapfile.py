@@ -220,6 +220,18 @@ def _yaml_text(image_name: str, mode: str, spec: GridSpec, occupied_thresh: floa
     )
 
 
+def _metadata_text(grid: OccupancyGrid) -> str:
+    """The ``cloud2grid:`` block (where the map lies: ``grid.extras['frame']``, the method);
+    map_server / Nav2 read only their own keys and ignore it."""
+    meta: dict[str, Any] = {"method": grid.method} if grid.method else {}
+    frame = grid.extras.get("frame")
+    if isinstance(frame, dict):
+        meta.update(frame)
+    if not meta:
+        return ""
+    return yaml.safe_dump({"cloud2grid": meta}, default_flow_style=None, sort_keys=False, width=1_000_000)
+
+
 def _check_thresholds(occupied_thresh: float, free_thresh: float) -> None:
     if not (math.isfinite(occupied_thresh) and math.isfinite(free_thresh)):
         raise ConfigError("map thresholds must be finite")
@@ -296,7 +308,7 @@ def write_map(
     check_output_target(yp)
     pixels = encode_pixels(grid.data, mode, occupied_thresh=occ_t, free_thresh=free_t)
     image_bytes = _pgm_bytes(pixels, grid.spec.resolution) if fmt == "pgm" else _png_bytes(pixels, image_path)
-    text = _yaml_text(image_path.name, mode, grid.spec, occ_t, free_t)
+    text = _yaml_text(image_path.name, mode, grid.spec, occ_t, free_t) + _metadata_text(grid)
 
     def _write(g: AtomicGroup) -> None:
         g.write_bytes(image_path, image_bytes)

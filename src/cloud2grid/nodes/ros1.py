@@ -29,8 +29,7 @@ import numpy as np
 
 from cloud2grid.core.errors import Cloud2GridError
 from cloud2grid.frames.transforms import quaternion_to_matrix, transform_cloud
-from cloud2grid.methods import Method, MethodParams
-from cloud2grid.pipelines.config import resolve_params
+from cloud2grid.nodes.common import converter_from_params
 from cloud2grid.ros.messages import GRID_TYPE, grid_message, labelled_cloud_message
 from cloud2grid.ros.pointcloud2 import decode
 
@@ -48,10 +47,9 @@ class Node:
 
         self.rospy = rospy
         private = {k.lstrip("~"): v for k, v in _private_params(rospy).items()}
-        method_values = {k: v for k, v in private.items() if k not in _RESERVED}
-        self.method: Method[Any]
-        self.params: MethodParams
-        self.method, self.params = resolve_params(private.get("method"), private.get("config"), method_values)
+        self.converter, warnings = converter_from_params(private, _RESERVED)
+        for w in warnings:
+            rospy.logwarn("cloud2grid: %s", w)
         self.target_frame: str | None = private.get("target_frame") or None
         self.tf_timeout = float(private.get("tf_timeout", 0.1))
         self.tf_buffer: Any = None
@@ -64,7 +62,7 @@ class Node:
         self.cloud_pub = rospy.Publisher("labelled_points", PointCloud2, queue_size=1)
         self.sub = rospy.Subscriber("points", PointCloud2, self.callback, queue_size=1, buff_size=1 << 24)
         rospy.loginfo(
-            "cloud2grid: method %s on %s -> %s, %s", self.method.name, self.sub.resolved_name,
+            "cloud2grid: method %s on %s -> %s, %s", self.converter.method.name, self.sub.resolved_name,
             self.grid_pub.resolved_name, self.cloud_pub.resolved_name,
         )  # fmt: skip
 
@@ -73,11 +71,15 @@ class Node:
         t0 = time.perf_counter()
         try:
             cloud = decode(msg)
-            if self.tf_buffer is not None and self.target_frame and cloud.frame_id != self.target_frame:
-                cloud = transform_cloud(
-                    cloud, self._lookup(cloud.frame_id, msg.header.stamp), self.target_frame
-                )
-            grid = self.method.run(cloud, self.params, None)
+            frame = None
+            if self.tf_buffer is not None and self.target_frame:
+                if cloud.frame_id != self.target_frame:
+                    cloud = transform_cloud(
+                        cloud, self._lookup(cloud.frame_id, msg.header.stamp), self.target_frame
+                    )
+                frame = "body"  # TF frames follow REP-103 body axes
+            result = self.converter.run(cloud, frame=frame)
+            cloud, grid = result.cloud, result.grid
         except Cloud2GridError as exc:
             self.rospy.logwarn("cloud2grid: skipped a cloud: %s", exc)
             return

@@ -12,8 +12,7 @@ from cloud2grid.core.errors import Cloud2GridError, ConfigError, CorruptFileErro
 from cloud2grid.core.grid import OccupancyGrid, merge_grids
 from cloud2grid.io.outputs import write_outputs
 from cloud2grid.io.preview import write_png
-from cloud2grid.pipelines.config import resolve_params
-from cloud2grid.pipelines.convert import output_paths
+from cloud2grid.pipelines.convert import Converter, output_paths
 from cloud2grid.ros.bag import (
     BagSelection,
     GridBagWriter,
@@ -68,6 +67,7 @@ def convert_bag(
     compression: str = "none",
     on_total: Callable[[int], None] | None = None,
     on_frame: Callable[[int], None] | None = None,
+    source: dict[str, Any] | None = None,
 ) -> BagResult:
     """Convert the selected PointCloud2 messages of a bag.
 
@@ -79,7 +79,9 @@ def convert_bag(
     t_start = time.perf_counter()
     bag = Path(bag)
     out = Path(out_dir)
-    m, p = resolve_params(method, config, params, option_args)
+    converter = Converter.from_options(method, config, params, option_args, source)
+    # a cloud moved into a TF frame is in that frame's (body) axes, whatever the sensor's were
+    frame = "body" if selection.target_frame else None
     writer = GridBagWriter(output_bag, ros1=is_ros1(bag), compression=compression) if output_bag else None
     result: OccupancyGrid | None = None
     frames = 0
@@ -88,7 +90,7 @@ def convert_bag(
     try:
         try:
             for f in read_frames(bag, selection, on_total=on_total):
-                grid = m.run(f.cloud, p, None)
+                grid = converter.run(f.cloud, frame=frame).grid
                 result = merge_grids(result, grid) if accumulate else grid
                 if frame_pngs:
                     written.append(write_png(grid, out / "frames" / f"frame_{f.index:05d}.png"))

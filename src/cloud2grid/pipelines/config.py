@@ -35,7 +35,8 @@ from pydantic import ValidationError
 
 from cloud2grid.core.errors import ConfigError
 from cloud2grid.frames.camera import CameraInfo, Intrinsics, load_camera_info, parse_intrinsics
-from cloud2grid.frames.floor import CAMERA_GROUND, LIDAR_GROUND, GroundParams
+from cloud2grid.frames.floor import CAMERA_GROUND, GroundParams
+from cloud2grid.frames.prepare import default_ground_params
 from cloud2grid.frames.presets import Preset, get_preset
 from cloud2grid.frames.transforms import get_frame, matrix_to_rpy, parse_transform
 from cloud2grid.methods import Method, MethodParams, get_method
@@ -86,17 +87,18 @@ def load_config_file(path: str | Path) -> dict[str, Any]:
     return {str(k): v for k, v in data.items()}
 
 
-def _field_names(method: Method[Any]) -> list[str]:
-    return list(method.params.model_fields)
+def did_you_mean(key: str, known: Sequence[str]) -> str:
+    """`` (did you mean a or b?)`` for the close matches of ``key`` among ``known``, else ``""``."""
+    close = difflib.get_close_matches(str(key), list(known), n=2)
+    return f" (did you mean {' or '.join(close)}?)" if close else ""
 
 
 def check_keys(method: Method[Any], values: Mapping[str, Any], source: str) -> None:
     """ConfigError for keys the method does not have, with close matches suggested."""
-    known = _field_names(method)
+    known = list(method.params.model_fields)
     for key in values:
         if key not in known:
-            close = difflib.get_close_matches(key, known, n=2)
-            hint = f" (did you mean {' or '.join(close)}?)" if close else ""
+            hint = did_you_mean(key, known)
             raise ConfigError(
                 f"{source}: method {method.name!r} has no parameter {key!r}{hint}; see `cloud2grid methods {method.name}`"
             )
@@ -171,12 +173,7 @@ class SourceOptions:
     def ground_params(self, convention: str) -> GroundParams:
         """Floor-search parameters: the preset's (else the camera profile for optical clouds and
         the LiDAR profile otherwise), with the explicit overrides on top."""
-        base = (
-            self.preset.ground
-            if self.preset is not None
-            else (CAMERA_GROUND if convention == "optical" else LIDAR_GROUND)
-        )
-        return _ground_params(base, self.ground_overrides, "ground")
+        return _ground_params(default_ground_params(self.preset, convention), self.ground_overrides, "ground")
 
     def reader_options(self, accepted: Sequence[str]) -> dict[str, Any]:
         """Options for the input's reader: explicit values always (a reader that does not take
@@ -195,11 +192,16 @@ class SourceOptions:
 
 @dataclass(frozen=True)
 class ResolvedConfig:
-    """A method, its validated parameters and the input options."""
+    """A method, its validated parameters and the input options.
+
+    ``explicit`` names the method parameters given explicitly (options, keywords, node
+    parameters) rather than by a default, a preset or a config file.
+    """
 
     method: Method[Any]
     params: MethodParams
     source: SourceOptions
+    explicit: frozenset[str] = frozenset()
 
 
 def _ground_params(base: GroundParams, overrides: Mapping[str, Any], where: str) -> GroundParams:
@@ -208,8 +210,7 @@ def _ground_params(base: GroundParams, overrides: Mapping[str, Any], where: str)
     known = list(GroundParams.model_fields)
     for key in overrides:
         if key not in known:
-            close = difflib.get_close_matches(str(key), known, n=2)
-            hint = f" (did you mean {' or '.join(close)}?)" if close else ""
+            hint = did_you_mean(key, known)
             raise ConfigError(f"{where}: ground has no parameter {key!r}{hint}; known: {', '.join(known)}")
     try:
         return GroundParams.model_validate({**base.model_dump(), **overrides})
@@ -299,9 +300,12 @@ def resolve_config(
         if src.preset is not None
         else {}
     )
-    values = {**preset_values, **method_file, **parse_option_args(method, option_args)}
-    values.update({k: v for k, v in (overrides or {}).items() if v is not None})
-    return ResolvedConfig(method, method.make_params(values), src)
+    explicit = {
+        **parse_option_args(method, option_args),
+        **{k: v for k, v in (overrides or {}).items() if v is not None},
+    }
+    values = {**preset_values, **method_file, **explicit}
+    return ResolvedConfig(method, method.make_params(values), src, frozenset(explicit))
 
 
 def resolve_params(

@@ -1,14 +1,11 @@
-"""Ties sources, methods and writers together: file in, map files out.
+"""Cloud in, grid out — and file in, map files out.
 
-The core (cloud, grid, methods, kernels) never reads files or prints; this
-module does the I/O around it for the CLI and for Python users.
-
-Frames come first: ``prepare_cloud`` turns the cloud as read into the z-up frame
-the methods assume — frame convention → body axes (optical: x right, y down,
-z forward becomes x forward, y left, z up), then the sensor-to-base extrinsic,
-then (``align_ground``) the floor found by ``cloud2grid.frames.floor`` becomes z = 0
-with +z up. Methods therefore never see a tilted camera: the height method's
-``ground_z`` default of 0 and the slope method's +z ground normal hold as they are.
+``Converter`` is the one configured conversion every entry point shares (``convert`` and
+``evaluate`` on files, ``bag``, the live ROS nodes, the Python API): it holds a resolved
+config (method, parameters, input options) and turns any cloud into a grid the same way —
+``frames.prepare.prepare_cloud`` first (frame convention, extrinsic, floor), then the
+method. The core (cloud, grid, methods, kernels) never reads files or prints; this module
+does the I/O around it.
 """
 
 from __future__ import annotations
@@ -19,30 +16,111 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import numpy.typing as npt
-
 from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.errors import NoFloorError
 from cloud2grid.core.grid import GridSpec, OccupancyGrid
-from cloud2grid.frames.floor import GroundEstimate, GroundParams, estimate_ground
-from cloud2grid.frames.presets import Preset
-from cloud2grid.frames.transforms import body_frame_id, convention_of, get_frame, to_body, transform_cloud
-from cloud2grid.methods import MethodParams, get_method
-from cloud2grid.pipelines.config import SourceOptions, resolve_config
+from cloud2grid.frames.prepare import Preparation, frame_convention, prepare_cloud
+from cloud2grid.methods import Method, MethodParams
+from cloud2grid.pipelines.config import SOURCE_KEYS, ResolvedConfig, SourceOptions, resolve_config
 
 __all__ = [
+    "Conversion",
     "ConversionResult",
-    "Preparation",
+    "Converter",
     "convert",
     "convert_file",
     "load_cloud",
     "output_paths",
-    "prepare_cloud",
 ]
 
-#: frame names given to the cloud after an extrinsic / a ground alignment (REP-105)
-BASE_FRAME = "base_link"
-GROUND_FRAME = "base_footprint"
+
+@dataclass
+class Conversion:
+    """One cloud converted: the cloud the method ran on (prepared, z up), the grid, and how
+    the cloud got into the map's frame."""
+
+    cloud: PointCloud
+    grid: OccupancyGrid
+    preparation: Preparation
+
+
+@dataclass(frozen=True)
+class Converter:
+    """A configured conversion: input handling (frames, floor) plus a method and its parameters."""
+
+    config: ResolvedConfig
+
+    @classmethod
+    def from_options(
+        cls,
+        method: str | None = None,
+        config: str | Path | None = None,
+        params: Mapping[str, Any] | None = None,
+        option_args: tuple[str, ...] = (),
+        source: Mapping[str, Any] | None = None,
+    ) -> Converter:
+        """Resolve defaults < preset < config file < explicit ``params`` / ``option_args`` / ``source``."""
+        return cls(resolve_config(method, config, params, option_args, source))
+
+    @property
+    def method(self) -> Method[Any]:
+        return self.config.method
+
+    @property
+    def params(self) -> MethodParams:
+        return self.config.params
+
+    @property
+    def source(self) -> SourceOptions:
+        return self.config.source
+
+    def prepare(
+        self, cloud: PointCloud, *, frame: str | None = None, strict: bool = True
+    ) -> tuple[PointCloud, Preparation]:
+        """``cloud`` in the methods' frame. ``frame`` overrides the configured convention (e.g.
+        ``body`` for a cloud already moved into a TF frame).
+
+        Raises:
+            NoFloorError: (``strict``) alignment was asked for, no plausible floor was found,
+                and neither an explicit ``ground_z`` nor a ``sensor_pose`` places the ground.
+        """
+        src = self.source
+        frame = frame or src.frame
+        conv, _ = frame_convention(cloud, frame, src.preset)
+        prepared, prep = prepare_cloud(
+            cloud,
+            frame=frame,
+            sensor_pose=src.sensor_pose,
+            align_ground=src.align_ground,
+            ground=src.ground_params(conv) if src.align_ground else None,
+            preset=src.preset,
+        )
+        if strict and src.align_ground and not prep.aligned:
+            self._floor_fallback(prep)
+        return prepared, prep
+
+    def _floor_fallback(self, prep: Preparation) -> None:
+        est = prep.ground
+        why = est.describe() if est is not None else "no floor"
+        if "ground_z" in self.config.explicit and "ground_z" in type(self.params).model_fields:
+            z = float(getattr(self.params, "ground_z", 0.0))
+            prep.warnings.append(f"no floor alignment ({why}); using the given ground_z = {z:g} m")
+            return
+        if self.source.sensor_pose is not None:
+            prep.warnings.append(f"no floor alignment ({why}); the sensor pose places the ground")
+            return
+        raise NoFloorError(
+            f"floor alignment found no plausible floor ({why}); pass --ground-z Z (the floor's height "
+            "in the cloud's frame, m) or --sensor-pose (the sensor's pose above the floor), "
+            "or --no-align-ground if the cloud is already level with the floor at z = 0"
+        )
+
+    def run(self, cloud: PointCloud, *, frame: str | None = None, spec: GridSpec | None = None) -> Conversion:
+        """Prepare ``cloud`` and run the method; the grid records where it lies (``extras['frame']``)."""
+        prepared, prep = self.prepare(cloud, frame=frame)
+        grid = self.method.run(prepared, self.params, spec)
+        grid.extras["frame"] = prep.metadata()
+        return Conversion(prepared, grid, prep)
 
 
 def convert(
@@ -52,114 +130,39 @@ def convert(
     spec: GridSpec | None = None,
     **values: Any,
 ) -> OccupancyGrid:
-    """Run a method on a cloud: ``convert(cloud, "height", ground_z=-1.9, resolution=0.1)``.
+    """The grid of a cloud: ``convert(cloud, "height", ground_z=-1.9, resolution=0.1)``.
 
-    Either pass a validated ``params`` model or parameter values as keywords.
+    Keywords are method parameters, or input keys (``preset``, ``frame``, ``sensor_pose``,
+    ``align_ground``, ``ground``); the cloud is prepared exactly as ``cloud2grid convert``
+    prepares a file (an ``*_optical_frame`` cloud is turned into body axes, and so on).
+    Pass a validated ``params`` model instead of method keywords if you have one.
     """
-    m = get_method(method)
-    if params is None:
-        params = m.make_params(values)
-    elif values:
-        params = m.make_params({**params.model_dump(), **values})
-    return m.run(cloud, params, spec)
-
-
-@dataclass
-class Preparation:
-    """What ``prepare_cloud`` did to put the cloud into the methods' z-up frame.
-
-    Attributes:
-        convention: frame convention the cloud was read in (``optical``, ``body`` …).
-        convention_from: where that came from: ``option`` (``--frame`` / config),
-            ``frame_id`` (a REP-103 ``*_optical_frame`` name), ``preset``, or ``default``.
-        sensor_pose: the extrinsic applied (sensor body frame in the base frame), if any.
-        ground: the floor estimate when alignment was asked for.
-        aligned: the floor was found and the cloud moved onto it.
-        warnings: things the user should know (e.g. no plausible floor).
-    """
-
-    convention: str
-    convention_from: str
-    sensor_pose: npt.NDArray[np.float64] | None = None
-    ground: GroundEstimate | None = None
-    aligned: bool = False
-    warnings: list[str] = field(default_factory=list)
-
-
-def _convention(cloud: PointCloud, frame: str | None, preset: Preset | None) -> tuple[str, str]:
-    if frame is not None:
-        return get_frame(frame).name, "option"
-    if convention_of(cloud.frame_id):
-        return "optical", "frame_id"
-    if preset is not None:
-        return preset.frame, "preset"
-    return "body", "default"
-
-
-def prepare_cloud(
-    cloud: PointCloud,
-    *,
-    frame: str | None = None,
-    sensor_pose: npt.ArrayLike | None = None,
-    align_ground: bool = False,
-    ground: GroundParams | None = None,
-    preset: Preset | None = None,
-) -> tuple[PointCloud, Preparation]:
-    """``cloud`` in a z-up body frame: convention → body axes, extrinsic, optional floor alignment.
-
-    The convention is ``frame`` if given, else ``optical`` for a REP-103 optical frame name,
-    else the preset's, else ``body``. ``ground`` defaults to the preset's floor search, or the
-    camera / LiDAR profile by convention. Without a plausible floor the cloud stays in the
-    frame reached before alignment and a warning says why.
-    """
-    conv, source = _convention(cloud, frame, preset)
-    prep = Preparation(conv, source)
-    out = to_body(cloud, conv, body_frame_id(cloud.frame_id) if conv == "optical" else None)
-    if sensor_pose is not None:
-        pose = np.asarray(sensor_pose, dtype=np.float64)
-        out = transform_cloud(out, pose, BASE_FRAME)
-        prep.sensor_pose = pose
-    if align_ground:
-        if ground is None:
-            ground = SourceOptions(preset=preset).ground_params(conv)
-        est = estimate_ground(out, ground, "body")
-        prep.ground = est
-        if est.transform is not None:
-            out = transform_cloud(out, est.transform, GROUND_FRAME)
-            prep.aligned = True
-        else:
-            prep.warnings.append(
-                f"{est.describe()}; the cloud stays in its given frame (body axes), not levelled"
-            )
-    return out, prep
+    source = {k: values.pop(k) for k in list(values) if k in SOURCE_KEYS}
+    if params is not None:
+        values = {**params.model_dump(exclude_unset=True), **values}
+    return Converter.from_options(method, params=values, source=source).run(cloud, spec=spec).grid
 
 
 def load_cloud(
     input_path: str | Path,
-    source: SourceOptions,
+    converter: Converter,
     *,
     format: str | None = None,
     color: str | Path | None = None,
+    strict: bool = True,
 ) -> tuple[PointCloud, PointCloud, Preparation]:
-    """Read a cloud with the reader options ``source`` implies and prepare it.
+    """Read a cloud with the reader options the converter's input keys imply, and prepare it.
 
     Returns (cloud as read, cloud prepared for the methods, what was done).
     """
     from cloud2grid.io.readers import read_cloud, reader_options
 
+    source = converter.source
     options: dict[str, Any] = source.reader_options(reader_options(input_path, format))
     if color is not None:
         options["color"] = color
     raw = read_cloud(input_path, format, **options)
-    convention, _ = _convention(raw, source.frame, source.preset)
-    prepared, prep = prepare_cloud(
-        raw,
-        frame=source.frame,
-        sensor_pose=source.sensor_pose,
-        align_ground=source.align_ground,
-        ground=source.ground_params(convention) if source.align_ground else None,
-        preset=source.preset,
-    )
+    prepared, prep = converter.prepare(raw, strict=strict)
     if source.camera is not None and "intrinsics" in options:
         prep.warnings.extend(f"camera file: {note}" for note in source.camera.notes)
     return raw, prepared, prep
@@ -228,12 +231,12 @@ def convert_file(
     from cloud2grid.io.outputs import write_outputs
 
     t0 = time.perf_counter()
-    cfg = resolve_config(method, config, params, option_args, source)
-    m, p = cfg.method, cfg.params
+    converter = Converter.from_options(method, config, params, option_args, source)
     t1 = time.perf_counter()
-    _, cloud, prep = load_cloud(input_path, cfg.source, format=format, color=color)
+    _, cloud, prep = load_cloud(input_path, converter, format=format, color=color)
     t2 = time.perf_counter()
-    grid = m.run(cloud, p, None)
+    grid = converter.method.run(cloud, converter.params, None)
+    grid.extras["frame"] = prep.metadata()
     t3 = time.perf_counter()
     outs = output_paths(
         Path(output_yaml), png=png, npz=npz, ply=ply, clusters=None if clusters is None else Path(clusters)

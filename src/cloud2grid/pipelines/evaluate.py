@@ -57,10 +57,10 @@ def evaluate_file(
     """Scores as a JSON-ready dict: cell-level per state, false-free rate, coverage, and
     point-level ground segmentation when the method labels points (not with ``map_path``)."""
     from cloud2grid.io.mapfile import read_map
-    from cloud2grid.pipelines.convert import load_cloud
+    from cloud2grid.pipelines.convert import Converter, load_cloud
 
     cfg = resolve_config(method, config, params, option_args, source)
-    raw, cloud, _prep = load_cloud(input_path, cfg.source, format=format)
+    raw, cloud, _prep = load_cloud(input_path, Converter(cfg), format=format)
     lab = load_labels(None if labels is None else Path(labels), raw, label_map)
     if len(lab) != len(cloud):
         dropped = (

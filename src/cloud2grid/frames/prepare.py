@@ -1,0 +1,146 @@
+"""Getting a cloud into the frame every method assumes: gravity-aligned, z up, body axes.
+
+``prepare_cloud`` is the one place this happens — for files, depth images, bags, live
+nodes and the Python API alike:
+
+1. frame convention → body axes (REP-103): an optical cloud (x right, y down, z forward)
+   becomes x forward, y left, z up, and so does its sensor pose, so "forward" is the
+   sensor pose's x axis after this step whatever the input was;
+2. the sensor-to-base extrinsic (``sensor_pose``), if given;
+3. with ``align_ground``, the floor found by ``frames.floor`` becomes z = 0 with +z up.
+
+``Preparation.input_to_map`` is the whole chain as one 4 × 4 transform from the input
+cloud's frame (as read, before any local-origin shift) to the frame the map lies in.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.frames.floor import CAMERA_GROUND, LIDAR_GROUND, GroundEstimate, GroundParams, estimate_ground
+from cloud2grid.frames.presets import Preset
+from cloud2grid.frames.transforms import body_frame_id, convention_of, get_frame, to_body, transform_cloud
+
+__all__ = [
+    "BASE_FRAME",
+    "GROUND_FRAME",
+    "Preparation",
+    "default_ground_params",
+    "frame_convention",
+    "prepare_cloud",
+]
+
+#: frame names given to the cloud after an extrinsic / a ground alignment (REP-105)
+BASE_FRAME = "base_link"
+GROUND_FRAME = "base_footprint"
+
+F64 = npt.NDArray[np.float64]
+
+
+@dataclass
+class Preparation:
+    """What ``prepare_cloud`` did to put the cloud into the methods' z-up frame.
+
+    Attributes:
+        convention: frame convention the cloud was read in (``optical``, ``body`` …).
+        convention_from: where that came from: ``option`` (``--frame`` / config),
+            ``frame_id`` (a REP-103 ``*_optical_frame`` name), ``preset``, or ``default``.
+        input_frame: the input cloud's frame name.
+        input_to_map: (4, 4) transform from the input cloud's frame (as in the file: a local
+            origin the reader subtracted is undone here) to the map's frame.
+        sensor_pose: the extrinsic applied (sensor body frame in the base frame), if any.
+        ground: the floor estimate when alignment was asked for.
+        aligned: the floor was found and the cloud moved onto it.
+        warnings: things the user should know (e.g. no plausible floor).
+    """
+
+    convention: str
+    convention_from: str
+    input_frame: str = ""
+    input_to_map: F64 = field(default_factory=lambda: np.eye(4))
+    sensor_pose: F64 | None = None
+    ground: GroundEstimate | None = None
+    aligned: bool = False
+    warnings: list[str] = field(default_factory=list)
+
+    def metadata(self) -> dict[str, object]:
+        """What a map file records about its frame (``cloud2grid:`` in the map yaml)."""
+        out: dict[str, object] = {
+            "input_frame": self.input_frame,
+            "input_to_map": [round(float(v), 9) + 0.0 for v in self.input_to_map.ravel()],
+            "frame_convention": self.convention,
+        }
+        if self.ground is not None and self.ground.found:
+            out["floor"] = {
+                "sensor_height_m": round(float(self.ground.sensor_height), 6),
+                "tilt_deg": round(float(self.ground.tilt_deg), 4),
+            }
+        return out
+
+
+def frame_convention(cloud: PointCloud, frame: str | None, preset: Preset | None) -> tuple[str, str]:
+    """(convention, where it came from): ``frame`` if given, else ``optical`` for a REP-103
+    optical frame name, else the preset's, else ``body``."""
+    if frame is not None:
+        return get_frame(frame).name, "option"
+    if convention_of(cloud.frame_id):
+        return "optical", "frame_id"
+    if preset is not None:
+        return preset.frame, "preset"
+    return "body", "default"
+
+
+def default_ground_params(preset: Preset | None, convention: str) -> GroundParams:
+    """The floor search of ``preset``, else the camera profile for optical clouds, else LiDAR's."""
+    if preset is not None:
+        return preset.ground
+    return CAMERA_GROUND if convention == "optical" else LIDAR_GROUND
+
+
+def prepare_cloud(
+    cloud: PointCloud,
+    *,
+    frame: str | None = None,
+    sensor_pose: npt.ArrayLike | None = None,
+    align_ground: bool = False,
+    ground: GroundParams | None = None,
+    preset: Preset | None = None,
+) -> tuple[PointCloud, Preparation]:
+    """``cloud`` in a z-up body frame: convention → body axes, extrinsic, optional floor alignment.
+
+    ``ground`` defaults to ``default_ground_params``. Without a plausible floor the cloud
+    stays in the frame reached before alignment, ``Preparation.aligned`` is False and a
+    warning says why (the caller decides whether that is acceptable).
+    """
+    conv, source = frame_convention(cloud, frame, preset)
+    prep = Preparation(conv, source, cloud.frame_id)
+    chain = get_frame(conv).transform
+    out = to_body(cloud, conv, body_frame_id(cloud.frame_id) if conv == "optical" else None)
+    if sensor_pose is not None:
+        pose = np.asarray(sensor_pose, dtype=np.float64)
+        out = transform_cloud(out, pose, BASE_FRAME)
+        prep.sensor_pose = pose
+        chain = pose @ chain
+    if align_ground:
+        est = estimate_ground(
+            out, ground if ground is not None else default_ground_params(preset, conv), "body"
+        )
+        prep.ground = est
+        if est.transform is not None:
+            out = transform_cloud(out, est.transform, GROUND_FRAME)
+            prep.aligned = True
+            chain = est.transform @ chain
+        else:
+            prep.warnings.append(
+                f"{est.describe()}; the cloud stays in its given frame (body axes), not levelled"
+            )
+    if cloud.local_origin is not None:
+        shift = np.eye(4)
+        shift[:3, 3] = -np.asarray(cloud.local_origin, dtype=np.float64)
+        chain = chain @ shift
+    prep.input_to_map = chain
+    return out, prep
