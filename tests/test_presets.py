@@ -285,5 +285,7 @@ def test_pairwise_frame_optical_align_ground_cli(tmp_path: Path) -> None:
     src = SHARED / "rgbd" / "pcl_table_scene_mug_stereo_textured.pcd"
     res = runner.invoke(app, ["convert", str(src), "--preset", "kinect", "-o", str(out)])
     assert res.exit_code == 3 and "no plausible floor" in res.stderr and "--ground-z" in res.stderr
-    res = runner.invoke(app, ["convert", str(src), "--preset", "kinect", "--ground-z", "-0.9", "-o", str(out)])
+    res = runner.invoke(
+        app, ["convert", str(src), "--preset", "kinect", "--ground-z", "-0.9", "-o", str(out)]
+    )
     assert res.exit_code == 0 and "ground_z = -0.9" in res.stderr and "aligned" not in res.stdout
