@@ -32,9 +32,9 @@ class PointCloud:
             (its translation is the sensor origin), if known.
         dropped_nonfinite: how many non-finite points a reader dropped
             (unorganized clouds only; organized ones keep them as NaN).
-        local_origin: (3,) float64 point of the file's frame that a reader subtracted from
-            its coordinates (large map coordinates such as UTM, kept precise in float32):
-            ``xyz = file coordinates − local_origin``; None when nothing was subtracted.
+        file_to_cloud: (4, 4) float64 affine map from the coordinates stored in the input
+            file (its CRS and units) to ``xyz`` (metres) — e.g. for a LAS tile in feet,
+            translate(−local origin) · scale(0.3048); None = identity.
     """
 
     xyz: FloatArray
@@ -44,7 +44,7 @@ class PointCloud:
     stamp_ns: int | None = None
     sensor_pose: npt.NDArray[np.float64] | None = None
     dropped_nonfinite: int = 0
-    local_origin: npt.NDArray[np.float64] | None = None
+    file_to_cloud: npt.NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         xyz = np.asarray(self.xyz)
@@ -71,11 +71,11 @@ class PointCloud:
             if pose.shape != (4, 4):
                 raise InputError(f"sensor_pose must be 4x4, got {pose.shape}")
             self.sensor_pose = pose
-        if self.local_origin is not None:
-            origin = np.asarray(self.local_origin, dtype=np.float64).reshape(-1)
-            if origin.shape != (3,) or not np.isfinite(origin).all():
-                raise InputError(f"local_origin must be 3 finite numbers, got {self.local_origin!r}")
-            self.local_origin = origin
+        if self.file_to_cloud is not None:
+            m = np.asarray(self.file_to_cloud, dtype=np.float64)
+            if m.shape != (4, 4) or not np.isfinite(m).all():
+                raise InputError(f"file_to_cloud must be a finite 4x4 matrix, got shape {m.shape}")
+            self.file_to_cloud = m
 
     def __len__(self) -> int:
         return len(self.xyz)
@@ -108,7 +108,7 @@ class PointCloud:
             self.frame_id,
             self.stamp_ns,
             self.sensor_pose,
-            local_origin=self.local_origin,
+            file_to_cloud=self.file_to_cloud,
         )
 
     def valid(self) -> PointCloud:
@@ -125,7 +125,7 @@ class PointCloud:
             self.stamp_ns,
             self.sensor_pose,
             self.dropped_nonfinite,
-            self.local_origin,
+            self.file_to_cloud,
         )
 
     def bounds(self) -> tuple[FloatArray, FloatArray]:

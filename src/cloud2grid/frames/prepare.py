@@ -50,8 +50,9 @@ class Preparation:
         convention_from: where that came from: ``option`` (``--frame`` / config),
             ``frame_id`` (a REP-103 ``*_optical_frame`` name), ``preset``, or ``default``.
         input_frame: the input cloud's frame name.
-        input_to_map: (4, 4) transform from the input cloud's frame (as in the file: a local
-            origin the reader subtracted is undone here) to the map's frame.
+        input_to_map: (4, 4) transform from the coordinates stored in the input file (before
+            any local origin or unit conversion of the reader, ``PointCloud.file_to_cloud``)
+            to the map's frame.
         sensor_pose: the extrinsic applied (sensor body frame in the base frame), if any.
         ground: the floor estimate when alignment was asked for.
         aligned: the floor was found and the cloud moved onto it.
@@ -138,9 +139,7 @@ def prepare_cloud(
             prep.warnings.append(
                 f"{est.describe()}; the cloud stays in its given frame (body axes), not levelled"
             )
-    if cloud.local_origin is not None:
-        shift = np.eye(4)
-        shift[:3, 3] = -np.asarray(cloud.local_origin, dtype=np.float64)
-        chain = chain @ shift
+    if cloud.file_to_cloud is not None:
+        chain = chain @ cloud.file_to_cloud
     prep.input_to_map = chain
     return out, prep
