@@ -84,7 +84,7 @@ def test_npz_and_labelled_cloud_outputs(tmp_path: Path) -> None:
         (["convert", "{dir}/missing.pcd"], 3, "missing.pcd: no such file"),
         (["convert", "{dir}/cloud.xyzq"], 3, "cloud.xyzq: cannot tell the format"),
         (["convert", "{dir}/empty.pcd"], 3, "empty.pcd"),
-        (["convert", "{scene}", "--method", "nope"], 2, "unknown method 'nope'"),
+        (["convert", "{scene}", "--method", "nope"], 2, "'nope' is not one of"),
         (["convert", "{scene}", "--ground-zz", "1"], 2, "no parameter 'ground_zz' (did you mean ground_z"),
         (["convert", "{scene}", "--resolution", "-1"], 2, "resolution"),
         (["convert", "{scene}", "--config", "{dir}/nope.yaml"], 2, "nope.yaml: config file not found"),
@@ -92,8 +92,8 @@ def test_npz_and_labelled_cloud_outputs(tmp_path: Path) -> None:
         (["convert", "{scene}", "stray"], 2, "unexpected argument 'stray'"),
         (["convert", "{scene}", "--format", "foo"], 3, "unknown format 'foo'"),
         (["info", "{dir}/missing.ply"], 3, "no such file"),
-        (["methods", "nope"], 2, "unknown method"),
-        (["config", "dump", "--method", "nope"], 2, "unknown method"),
+        (["methods", "nope"], 2, "'nope' is not one of"),
+        (["config", "dump", "--method", "nope"], 2, "'nope' is not one of"),
     ],
 )
 def test_errors_exit_codes_and_no_output(tmp_path: Path, args: list[str], code: int, message: str) -> None:
@@ -108,7 +108,8 @@ def test_errors_exit_codes_and_no_output(tmp_path: Path, args: list[str], code: 
     assert res.exit_code == code, res.output
     assert message in res.stderr
     assert "Traceback" not in res.output
-    assert len(res.stderr.strip().splitlines()) <= 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) <= 2 or (lines[0].startswith("Usage:") and len(lines) <= 8)  # click's usage error box
     assert not out.parent.exists() or not any(out.parent.iterdir())
 
 
@@ -177,3 +178,24 @@ def test_demo_map_loads_back_to_the_computed_grid(tmp_path: Path) -> None:
     assert loaded.spec.resolution == res.grid.spec.resolution
     assert (loaded.spec.origin_x, loaded.spec.origin_y) == (res.grid.spec.origin_x, res.grid.spec.origin_y)
     assert (loaded.spec.width, loaded.spec.height) == (res.grid.spec.width, res.grid.spec.height)
+
+
+def test_cli_choices_match_the_registries() -> None:
+    """The Enums --help shows are the library's own names, so the CLI cannot drift from it."""
+    from cloud2grid.cli.options import FrameName, LabelMapName, MethodName
+    from cloud2grid.frames.transforms import FRAMES
+    from cloud2grid.methods import available
+    from cloud2grid.pipelines.scoring import LABEL_MAPS
+
+    assert [m.value for m in MethodName] == available()
+    assert {f.value for f in FrameName} == set(FRAMES)
+    assert {m.value for m in LabelMapName} == set(LABEL_MAPS)
+
+
+def test_user_text_is_printed_without_markup(tmp_path: Path) -> None:
+    """Bracketed text in help tables and error messages survives (rich markup is off for user text)."""
+    res = runner.invoke(app, ["methods", "height"])
+    assert res.exit_code == 0 and "[xmin, ymin, xmax, ymax]" in res.stdout
+    scene = _scene_npy(tmp_path)
+    res = runner.invoke(app, ["convert", str(scene), "--extent", "1,1,0,0", "-o", str(tmp_path / "m.yaml")])
+    assert res.exit_code == 2 and "[xmin, ymin, xmax, ymax]" in res.stderr

@@ -110,7 +110,7 @@ def test_evaluate_cli_errors(tmp_path: Path) -> None:
     pts, labels = _labelled_scene(tmp_path)
     np.save(tmp_path / "short.npy", np.zeros(10, np.int32))
     cases = [
-        (["-l", str(labels), "--label-map", "nope"], 2, "unknown label map"),
+        (["-l", str(labels), "--label-map", "nope"], 2, "is not one of"),
         (["-l", str(tmp_path / "short.npy")], 3, "10 labels for"),
         (["-l", str(tmp_path / "missing.label")], 3, "no such labels file"),
         ([], 3, "no classification field"),

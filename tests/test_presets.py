@@ -258,7 +258,7 @@ def test_cli_errors_exit_2(tmp_path: Path) -> None:
     res = runner.invoke(app, ["convert", str(src), "--intrinsics", "primesense", "--sensor-pose", "1,2"])
     assert res.exit_code == 2 and "has 2 numbers" in res.stderr
     res = runner.invoke(app, ["convert", str(src), "--intrinsics", "primesense", "--frame", "camera"])
-    assert res.exit_code == 2 and "unknown frame convention" in res.stderr
+    assert res.exit_code == 2 and "is not one of" in res.stderr
     npy = tmp_path / "c.npy"
     np.save(npy, np.zeros((10, 3), np.float32))
     res = runner.invoke(app, ["convert", str(npy), "--intrinsics", "primesense"])

@@ -1,7 +1,9 @@
-"""The ``cloud2grid`` command line: a typer app split by command (adapters over the pipelines)."""
+"""The ``cloud2grid`` command line: one typer app (``app.py``), commands in sibling modules
+(``convert``, ``catalog``, ``evaluate``, ``ros``), shared option types in ``options``."""
 
 from __future__ import annotations
 
+from cloud2grid.cli import catalog, convert, evaluate, ros  # noqa: F401  (each registers its commands)
 from cloud2grid.cli.app import app, main
 
 __all__ = ["app", "main"]

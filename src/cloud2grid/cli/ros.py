@@ -1,4 +1,4 @@
-"""``cloud2grid bag`` and ``cloud2grid ros1``: the ROS-facing commands (registered by cli.py)."""
+"""``cloud2grid bag`` and ``cloud2grid ros1``: the ROS-facing commands."""
 
 from __future__ import annotations
 
@@ -7,17 +7,28 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from cloud2grid.cli.options import ConfigOpt, MethodOpt, ResolutionOpt
-from cloud2grid.core.errors import ConfigError
+from cloud2grid.cli.app import app, err, handle_errors, say
+from cloud2grid.cli.options import (
+    FRAMES,
+    METHOD_EPILOG,
+    METHOD_OPTIONS,
+    OUTPUT,
+    AlignGroundOpt,
+    Compression,
+    ConfigOpt,
+    MethodOpt,
+    PresetOpt,
+    ResolutionOpt,
+    SensorPoseOpt,
+    value,
+)
 
-out = Console()
-err = Console(stderr=True)
 
-
-def bag_command(
+@app.command("bag", context_settings=METHOD_OPTIONS, epilog=METHOD_EPILOG)
+@handle_errors
+def bag(
     ctx: typer.Context,
     input: Annotated[
         Path, typer.Argument(help="ROS 1 .bag, ROS 2 bag directory (sqlite3/mcap) or .mcap file.")
@@ -26,7 +37,10 @@ def bag_command(
         str | None, typer.Option("-t", "--topic", help="PointCloud2 topic (omit to list them).")
     ] = None,
     output: Annotated[
-        Path | None, typer.Option("-o", "--output", help="Output directory (default out/<bag name>).")
+        Path | None,
+        typer.Option(
+            "-o", "--output", help="Output directory (default out/<bag name>).", rich_help_panel=OUTPUT
+        ),
     ] = None,
     method: MethodOpt = None,
     resolution: ResolutionOpt = None,
@@ -40,39 +54,53 @@ def bag_command(
     ] = None,
     frame: Annotated[
         str | None,
-        typer.Option("--frame", help="Target frame: transform each cloud with the bag's /tf and /tf_static."),
+        typer.Option(
+            "--frame",
+            help="Target frame: transform each cloud with the bag's /tf and /tf_static.",
+            rich_help_panel=FRAMES,
+        ),
     ] = None,
+    preset: PresetOpt = None,
+    sensor_pose: SensorPoseOpt = None,
+    align_ground: AlignGroundOpt = None,
     accumulate: Annotated[
         bool,
         typer.Option(
-            "--accumulate", help="Merge all frames: occupied wins over free, unknown only where never seen."
+            "--accumulate",
+            help="Merge all frames: occupied wins over free, unknown only where never seen.",
+            rich_help_panel=OUTPUT,
         ),
     ] = False,
     frame_pngs: Annotated[
-        bool, typer.Option("--frame-pngs", help="Also write frames/frame_NNNNN.png per message.")
+        bool,
+        typer.Option(
+            "--frame-pngs", help="Also write frames/frame_NNNNN.png per message.", rich_help_panel=OUTPUT
+        ),
     ] = False,
     out_bag: Annotated[
         bool,
-        typer.Option("--out-bag/--no-out-bag", help="Write /grid and /labelled_points into an output bag."),
+        typer.Option(
+            "--out-bag/--no-out-bag",
+            help="Write /grid and /labelled_points into an output bag.",
+            rich_help_panel=OUTPUT,
+        ),
     ] = True,
     compression: Annotated[
-        str, typer.Option("--compression", help="ROS 1 output bag compression: none or bz2.")
-    ] = "none",
+        Compression,
+        typer.Option("--compression", help="ROS 1 output bag compression.", rich_help_panel=OUTPUT),
+    ] = Compression.none,
 ) -> None:
     """Convert the PointCloud2 messages of a bag into map files (and an output bag)."""
     from cloud2grid.pipelines.bag import check_topic, convert_bag, default_output_bag
     from cloud2grid.ros.bag import BagSelection
 
-    if compression not in ("none", "bz2"):
-        raise ConfigError(
-            f"--compression must be none or bz2 (LZ4 bags cannot be read by ROS's own tools), got {compression!r}"
-        )
     chosen = check_topic(input, topic)
     out_dir = output if output is not None else Path("out") / (input.stem if input.is_file() else input.name)
     selection = BagSelection(chosen, every=every, start=start, end=end, target_frame=frame)
+    source = {"preset": preset, "sensor_pose": sensor_pose, "align_ground": align_ground}
     t0 = time.perf_counter()
     with Progress(
-        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+        TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
         TextColumn("{task.fields[fps]:.1f} frames/s"), TimeElapsedColumn(), console=err, transient=False,
     ) as progress:  # fmt: skip
         task = progress.add_task(chosen, total=None, fps=0.0)
@@ -81,27 +109,25 @@ def bag_command(
             progress.update(task, completed=n, fps=n / max(time.perf_counter() - t0, 1e-9))
 
         res = convert_bag(
-            input, out_dir, selection, method=method, config=config, params={"resolution": resolution},
+            input, out_dir, selection, method=value(method), config=config, params={"resolution": resolution},
             option_args=tuple(ctx.args), accumulate=accumulate, frame_pngs=frame_pngs,
-            output_bag=default_output_bag(input, out_dir) if out_bag else None, compression=compression,
-            on_total=lambda n: progress.update(task, total=n), on_frame=on_frame,
+            output_bag=default_output_bag(input, out_dir) if out_bag else None, compression=compression.value,
+            on_total=lambda n: progress.update(task, total=n), on_frame=on_frame, source=source,
         )  # fmt: skip
     mode = "accumulated" if accumulate else "last"
-    out.print(f"{res.frames} frames from {chosen} in {res.seconds:.2f} s; map = {mode} grid", highlight=False)
+    say(f"{res.frames} frames from {chosen} in {res.seconds:.2f} s; map = {mode} grid")
     shown = [p for p in res.written if p.parent.name != "frames"]
     for p in shown:
-        out.print(f"  wrote {p}", highlight=False)
+        say(f"  wrote {p}")
     if len(shown) < len(res.written):
-        out.print(
-            f"  wrote {len(res.written) - len(shown)} frame PNGs in {out_dir / 'frames'}", highlight=False
-        )
+        say(f"  wrote {len(res.written) - len(shown)} frame PNGs in {out_dir / 'frames'}")
     if res.error is not None:
         raise res.error
 
 
-def ros1_command(
-    ctx: typer.Context,
-) -> None:
+@app.command("ros1", context_settings=METHOD_OPTIONS)
+@handle_errors
+def ros1(ctx: typer.Context) -> None:
     """Run the live ROS 1 node (rospy): remaps and _params as with rosrun, e.g. points:=/cam/points _method:=slope."""
     from cloud2grid.nodes.ros1 import main
 

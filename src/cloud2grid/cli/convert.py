@@ -1,0 +1,287 @@
+"""``cloud2grid convert``, ``info`` and ``demo``: files in, map files (or a summary) out."""
+
+from __future__ import annotations
+
+import json
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.table import Table
+
+from cloud2grid.cli.app import app, handle_errors, out, say, warn
+from cloud2grid.cli.options import (
+    INPUT,
+    METHOD_EPILOG,
+    METHOD_OPTIONS,
+    OUTPUT,
+    AlignGroundOpt,
+    CameraOpt,
+    ConfigOpt,
+    DepthScaleOpt,
+    FormatOpt,
+    FrameName,
+    FrameOpt,
+    IntrinsicsOpt,
+    MethodOpt,
+    PresetOpt,
+    ResolutionOpt,
+    SensorPoseOpt,
+    value,
+)
+from cloud2grid.core.grid import OccupancyGrid
+
+__all__ = ["preparation_lines", "source_keys", "summary"]
+
+
+def source_keys(
+    preset: str | None,
+    frame: FrameName | None,
+    sensor_pose: str | None,
+    align_ground: bool | None,
+    intrinsics: str | None = None,
+    camera: Path | None = None,
+    depth_scale: float | None = None,
+) -> dict[str, Any]:
+    """The input keys of the config model from the options (None = not given)."""
+    return {
+        "preset": preset,
+        "frame": value(frame),
+        "sensor_pose": sensor_pose,
+        "align_ground": align_ground,
+        "intrinsics": intrinsics,
+        "camera_info": camera,
+        "depth_scale": depth_scale,
+    }
+
+
+def preparation_lines(prep: Any) -> list[str]:
+    """Human-readable lines about the frame handling (a ``frames.prepare.Preparation``)."""
+    from cloud2grid.pipelines.config import describe_pose
+
+    lines = []
+    if prep.convention != "body" or prep.convention_from != "default":
+        lines.append(f"frame: {prep.convention} (from {prep.convention_from.replace('_', ' ')})")
+    if prep.sensor_pose is not None:
+        lines.append(f"sensor pose: {describe_pose(prep.sensor_pose)}")
+    est = prep.ground
+    if est is not None and est.found:
+        roll, pitch, _ = est.sensor_rpy_deg
+        lines.append(
+            f"aligned to the floor: sensor {est.sensor_height:.3f} m above it, tilt {est.tilt_deg:.1f}° "
+            f"(pitch {pitch:.1f}°, roll {roll:.1f}°); floor is z = 0"
+        )
+    return lines
+
+
+def summary(grid: OccupancyGrid, written: list[Path], seconds: float | None = None) -> None:
+    """One line about the grid, then the files written."""
+    c = grid.counts()
+    n = grid.data.size
+    s = grid.spec
+    pct = {k: 100.0 * v / n for k, v in c.items()}
+    say(
+        f"{grid.method}: {s.width} x {s.height} cells at {s.resolution:g} m "
+        f"({s.size_m[0]:.1f} x {s.size_m[1]:.1f} m, origin {s.origin_x:.3f}, {s.origin_y:.3f}): "
+        f"{pct['occupied']:.1f}% occupied, {pct['free']:.1f}% free, {pct['unknown']:.1f}% unknown"
+        + (f" in {seconds:.2f} s" if seconds is not None else "")
+    )
+    for p in written:
+        say(f"  wrote {p}")
+
+
+@app.command(context_settings=METHOD_OPTIONS, epilog=METHOD_EPILOG)
+@handle_errors
+def convert(
+    ctx: typer.Context,
+    input: Annotated[
+        Path,
+        typer.Argument(
+            help="Point cloud file (pcd, ply, las/laz, npy/npz, xyz/csv/txt, bin) or depth image (png/tif/pgm)."
+        ),
+    ],
+    output: Annotated[
+        Path | None,
+        typer.Option(
+            "-o", "--output", help="Map YAML to write (image and preview beside it).", rich_help_panel=OUTPUT
+        ),
+    ] = None,
+    method: MethodOpt = None,
+    resolution: ResolutionOpt = None,
+    config: ConfigOpt = None,
+    format: FormatOpt = None,
+    png: Annotated[
+        bool,
+        typer.Option("--png/--no-png", help="Write a PNG preview beside the map.", rich_help_panel=OUTPUT),
+    ] = True,
+    npz: Annotated[
+        bool, typer.Option("--npz", help="Also write grid, spec and layers as .npz.", rich_help_panel=OUTPUT)
+    ] = False,
+    labelled_cloud: Annotated[
+        bool,
+        typer.Option(
+            "--labelled-cloud",
+            help="Also write the per-point labels as <map>_labelled.ply.",
+            rich_help_panel=OUTPUT,
+        ),
+    ] = False,
+    clusters_out: Annotated[
+        Path | None,
+        typer.Option(
+            "--clusters-out", help="Write per-cluster footprints as JSON (fogg).", rich_help_panel=OUTPUT
+        ),
+    ] = None,
+    preset: PresetOpt = None,
+    frame: FrameOpt = None,
+    sensor_pose: SensorPoseOpt = None,
+    align_ground: AlignGroundOpt = None,
+    intrinsics: IntrinsicsOpt = None,
+    camera: CameraOpt = None,
+    depth_scale: DepthScaleOpt = None,
+    color: Annotated[
+        Path | None,
+        typer.Option(
+            "--color", help="Depth images: registered colour image (becomes rgb).", rich_help_panel=INPUT
+        ),
+    ] = None,
+) -> None:
+    """Convert a point cloud file (or a depth image) into map.yaml + map.pgm (+ map.png)."""
+    from cloud2grid.pipelines.convert import convert_file
+
+    target = output if output is not None else Path(input.stem + ".yaml")
+    res = convert_file(
+        input, target, method=value(method), config=config, params={"resolution": resolution},
+        option_args=tuple(ctx.args), format=format, png=png, npz=npz, ply=labelled_cloud, clusters=clusters_out,
+        source=source_keys(preset, frame, sensor_pose, align_ground, intrinsics, camera, depth_scale), color=color,
+    )  # fmt: skip
+    if res.preparation is not None:
+        for line in preparation_lines(res.preparation):
+            say(line)
+        for w in res.preparation.warnings:
+            warn(w)
+    summary(res.grid, res.written, sum(res.timings_ms.values()) / 1e3)
+
+
+@app.command()
+@handle_errors
+def info(
+    input: Annotated[Path, typer.Argument(help="Point cloud file.")],
+    format: FormatOpt = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+    ground: Annotated[
+        bool,
+        typer.Option("--ground", help="Also find the floor: sensor height and tilt, or why there is none."),
+    ] = False,
+    preset: PresetOpt = None,
+    frame: FrameOpt = None,
+    sensor_pose: SensorPoseOpt = None,
+    intrinsics: IntrinsicsOpt = None,
+    camera: CameraOpt = None,
+    depth_scale: DepthScaleOpt = None,
+    config: Annotated[
+        Path | None,
+        typer.Option("-c", "--config", help="Config file whose input keys (preset, frame …) apply."),
+    ] = None,
+) -> None:
+    """Print point count, fields, organized shape, bounds and non-finite count of a cloud file
+    (or a depth image); with --ground, the floor's height below the sensor and its tilt."""
+    import numpy as np
+
+    from cloud2grid.pipelines.convert import Converter, load_cloud
+
+    converter = Converter.from_options(
+        None,
+        config,
+        None,
+        (),
+        source_keys(preset, frame, sensor_pose, ground, intrinsics, camera, depth_scale),
+    )
+    cloud, _, prep = load_cloud(input, converter, format=format, strict=False)
+    lo, hi = cloud.bounds()
+    n_valid = cloud.n_valid
+    fields = {
+        "x,y,z": "float32",
+        **{k: str(v.dtype) + (f"x{v.shape[1]}" if v.ndim > 1 else "") for k, v in cloud.fields.items()},
+    }
+    origin = cloud.sensor_origin
+    data: dict[str, Any] = {
+        "file": str(input),
+        "points": len(cloud),
+        "valid_points": n_valid,
+        "non_finite": len(cloud) - n_valid + cloud.dropped_nonfinite,
+        "organized": list(cloud.shape) if cloud.shape is not None else None,
+        "fields": fields,
+        "bounds_min": [round(float(v), 6) for v in lo],
+        "bounds_max": [round(float(v), 6) for v in hi],
+        "frame_id": cloud.frame_id,
+        "sensor_origin": None if origin is None else [round(float(v), 6) for v in origin],
+        "frame_convention": prep.convention,
+    }
+    est = prep.ground if ground else None
+    if est is not None:
+        data["ground"] = {
+            "found": est.found,
+            "sensor_height_m": None if np.isnan(est.sensor_height) else round(est.sensor_height, 4),
+            "tilt_deg": None if np.isnan(est.tilt_deg) else round(est.tilt_deg, 3),
+            "normal": None if np.isnan(est.normal).any() else [round(float(v), 6) for v in est.normal],
+            "offset_m": None if np.isnan(est.offset) else round(est.offset, 4),
+            "inlier_fraction": round(est.inlier_fraction, 4),
+            "below_fraction": round(est.below_fraction, 4),
+            "sampled_points": est.sampled,
+            "reason": est.reason,
+        }
+    if as_json:
+        print(json.dumps(data, indent=2))
+        return
+    t = Table(show_header=False, box=None, pad_edge=False)
+    t.add_column(style="bold")
+    t.add_column()
+    t.add_row("file", str(input))
+    t.add_row("points", f"{len(cloud):,} ({n_valid:,} finite)")
+    t.add_row("non-finite", f"{data['non_finite']:,}" + (" (dropped)" if cloud.dropped_nonfinite else ""))
+    t.add_row(
+        "organized", "no" if cloud.shape is None else f"{cloud.shape[0]} x {cloud.shape[1]} (height x width)"
+    )
+    t.add_row("fields", ", ".join(f"{k} ({v})" for k, v in fields.items()))
+    t.add_row("bounds min", "  ".join(f"{v:.3f}" for v in lo))
+    t.add_row("bounds max", "  ".join(f"{v:.3f}" for v in hi))
+    t.add_row("extent", "  ".join(f"{v:.3f}" for v in (hi - lo)))
+    if cloud.frame_id:
+        t.add_row("frame", cloud.frame_id)
+    if origin is not None:
+        t.add_row("sensor origin", "  ".join(f"{v:.3f}" for v in origin))
+    t.add_row("frame convention", f"{prep.convention} (from {prep.convention_from.replace('_', ' ')})")
+    if est is not None:
+        if est.found:
+            roll, pitch, _ = est.sensor_rpy_deg or (0.0, 0.0, 0.0)
+            t.add_row(
+                "floor",
+                f"sensor {est.sensor_height:.3f} m above it, tilt {est.tilt_deg:.1f}° "
+                f"(pitch {pitch:.1f}°, roll {roll:.1f}°), {100 * est.inlier_fraction:.0f}% of sampled points on it",
+            )
+        else:
+            t.add_row("floor", f"no plausible floor: {est.reason}")
+    out.print(t, markup=False)
+
+
+@app.command()
+@handle_errors
+def demo(
+    output: Annotated[
+        Path, typer.Option("-o", "--output", help="Directory for map.yaml, map.pgm, map.png.")
+    ] = Path("out/demo"),
+) -> None:
+    """Convert the packaged sample cloud (a PCL room scan) into out/demo/map.{yaml,pgm,png}."""
+    from cloud2grid.pipelines.convert import convert_file
+
+    sample = resources.files("cloud2grid") / "data"
+    with (
+        resources.as_file(sample / "room_scan1.pcd") as cloud_path,
+        resources.as_file(sample / "room_scan1.yaml") as config_path,
+    ):
+        res = convert_file(cloud_path, output / "map.yaml", config=config_path)
+    say(
+        f"sample: {res.cloud.n_valid:,} points from the PCL room scan (BSD-3-Clause, see data/LICENSE.room_scan1)"
+    )
+    summary(res.grid, res.written, sum(res.timings_ms.values()) / 1e3)
