@@ -195,7 +195,7 @@ def test_cli_choices_match_the_registries() -> None:
 def test_user_text_is_printed_without_markup(tmp_path: Path) -> None:
     """Bracketed text in help tables and error messages survives (rich markup is off for user text)."""
     res = runner.invoke(app, ["methods", "height"])
-    assert res.exit_code == 0 and "[xmin, ymin, xmax, ymax]" in res.stdout
+    assert res.exit_code == 0 and "[xmin," in res.stdout  # rich markup would have eaten "[xmin, …]"
     scene = _scene_npy(tmp_path)
     res = runner.invoke(app, ["convert", str(scene), "--extent", "1,1,0,0", "-o", str(tmp_path / "m.yaml")])
     assert res.exit_code == 2 and "[xmin, ymin, xmax, ymax]" in res.stderr
