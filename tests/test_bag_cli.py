@@ -13,10 +13,10 @@ from cloud2grid import PointCloud
 from cloud2grid.cli import app
 from cloud2grid.io.mapfile import read_map
 from tests.bagutil import write_bag
+from tests.conftest import SHARED
 from tests.scenes import plane_xy
 
 SEC = 1_000_000_000
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 runner = CliRunner()
 
 

@@ -12,10 +12,9 @@ import pytest
 from cloud2grid.core.errors import ConfigError, CorruptFileError, InputNotFoundError, UnsupportedDtypeError
 from cloud2grid.frames.camera import INTRINSICS_PRESETS, Intrinsics, load_camera_info, parse_intrinsics
 from cloud2grid.io.readers import format_for, read_cloud
+from tests.conftest import SHARED
 
 DATA = Path(__file__).parent / "data"
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
-needs_shared = pytest.mark.skipif(not (SHARED / "MANIFEST.md").is_file(), reason="../shared/data not present")
 
 # the crop is image rows 0-59, columns 80-159 of the PCL grabber frame (see data/make_depth_test_data.py)
 CROP_INTRINSICS = "525,525,240,240"
@@ -161,7 +160,6 @@ def test_camera_info_files(tmp_path: Path) -> None:
 
 
 @pytest.mark.shared
-@needs_shared
 def test_full_grabber_tiff_reproduces_companion_pcd() -> None:
     """MANIFEST: fx = fy = 525, cx = 320, cy = 240, 0.001 m/unit reproduces the PCD (PackBits TIFF)."""
     stem = SHARED / "rgbd" / "pcl_grabber_frame_20121214T142255.814212"
@@ -177,7 +175,6 @@ def test_full_grabber_tiff_reproduces_companion_pcd() -> None:
 
 
 @pytest.mark.shared
-@needs_shared
 def test_tum_png_matches_manifest_bounds() -> None:
     cloud = read_cloud(
         SHARED / "rgbd" / "open3d_TUM_depth.png",

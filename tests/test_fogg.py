@@ -227,11 +227,27 @@ def test_rotated_box_rectangle_and_raster(yaw: float) -> None:
     grown = ~cells_inside(grid, lambda x, y, m: ~in_box(box)(x, y, m), -1.5 * res)  # type: ignore[operator]
     occupied = grid.data == OCCUPIED
     assert not (occupied & ~grown).any()
-    # the footprint layer is the rasterized rectangle: every cell of the polygon is set
-    poly = np.array(rec["polygon"])
-    g = grid.spec.world_to_grid(poly)
-    centre = g.mean(axis=0).astype(int)
-    assert grid.layers["footprint"][centre[1], centre[0]] == 1
+    # the footprint layer is the rasterized rectangle: every cell the polygon covers any part of is
+    # set (dense samples of the polygon's interior, in grid units), and nothing beyond its border cells
+    g = grid.spec.world_to_grid(np.array(rec["polygon"]))
+    lo, hi = g.min(axis=0), g.max(axis=0)
+    u, v = np.meshgrid(np.arange(lo[0], hi[0], 0.05), np.arange(lo[1], hi[1], 0.05))
+    pts = np.stack([u.ravel(), v.ravel()], axis=1)
+    edges = np.roll(g, -1, axis=0) - g
+    cross = edges[:, 0] * (pts[:, None, 1] - g[:, 1]) - edges[:, 1] * (pts[:, None, 0] - g[:, 0])
+    inside = pts[(cross >= 0).all(axis=1) | (cross <= 0).all(axis=1)]
+    assert len(inside) > 100
+    cells = np.unique(np.floor(inside).astype(int), axis=0)
+    fp = grid.layers["footprint"]
+    assert (fp[cells[:, 1], cells[:, 0]] == 1).all()
+    jj, ii = np.nonzero(fp)
+    near = (
+        (ii >= np.floor(lo[0]) - 1)
+        & (ii <= np.floor(hi[0]) + 1)
+        & (jj >= np.floor(lo[1]) - 1)
+        & (jj <= np.floor(hi[1]) + 1)
+    )
+    assert near.all() and len(ii) <= len(cells) + 2 * (hi - lo).sum() + 8
 
 
 def test_person_sized_cylinder_is_never_free() -> None:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 from importlib import resources
-from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
@@ -23,9 +22,7 @@ from cloud2grid.frames.floor import (
 from cloud2grid.frames.transforms import get_frame, make_transform, transform_cloud
 from cloud2grid.io.readers import read_cloud
 from cloud2grid.synthetic import kinect_frame
-
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
-needs_shared = pytest.mark.skipif(not (SHARED / "MANIFEST.md").is_file(), reason="../shared/data not present")
+from tests.conftest import SHARED
 
 
 def optical_frame(height: float, tilt_deg: float, noise: float = 0.0, **kw: object) -> PointCloud:
@@ -173,7 +170,6 @@ def _rgbd(name: str) -> PointCloud:
 
 
 @pytest.mark.shared
-@needs_shared
 def test_tum_frame_matches_manifest() -> None:
     """MANIFEST: camera 1.698 m above the floor, tilt 28.0° (TUM fr3 intrinsics, depth / 5000)."""
     est = estimate_ground(_rgbd("open3d_TUM_depth.png"), CAMERA_GROUND, "optical")
@@ -183,7 +179,6 @@ def test_tum_frame_matches_manifest() -> None:
 
 
 @pytest.mark.shared
-@needs_shared
 def test_pairwise_frame_floor_is_the_lower_envelope() -> None:
     """pcldata_pairwise_capture0001: the floor is a short strip at the bottom of the image.
 
@@ -204,7 +199,6 @@ def test_pairwise_frame_floor_is_the_lower_envelope() -> None:
 
 
 @pytest.mark.shared
-@needs_shared
 def test_office_floor_not_desk() -> None:
     """pcl_office1: the dominant horizontal plane 0.67 m below the camera is a desk."""
     cloud = _rgbd("pcl_office1.pcd")
@@ -215,7 +209,6 @@ def test_office_floor_not_desk() -> None:
 
 
 @pytest.mark.shared
-@needs_shared
 @pytest.mark.parametrize(
     "name", ["pcl_table_scene_mug_stereo_textured.pcd", "pcl_grabber_frame_20121214T142255.814212.pcd"]
 )
@@ -226,7 +219,6 @@ def test_tabletop_frames_report_no_floor(name: str) -> None:
 
 
 @pytest.mark.shared
-@needs_shared
 def test_lidar_ground_heights() -> None:
     """VLS-128 street scan: ground about 1.9 m below the sensor (within 5 cm); KITTI HDL-64: 1.73 m."""
     vls = read_cloud(SHARED / "lidar" / "nebula_velodyne_vls128_1585897255376374245.pcd")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
@@ -25,9 +24,9 @@ from cloud2grid.methods.normals import (
     normal_field,
 )
 from cloud2grid.synthetic import DEFAULT_BOXES, kinect_frame
+from tests.conftest import SHARED
 from tests.scenes import plane_xy, plane_yz
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 OFFICE = SHARED / "rgbd" / "pcl_office1.pcd"
 needs_office = pytest.mark.skipif(not OFFICE.is_file(), reason="../shared/data not present")
 

@@ -1,13 +1,29 @@
-"""Optional packages are imported lazily and a missing one names its extra."""
+"""Imports are light and lazy: the core is numpy-only, each reader loads its library when it runs,
+and a missing optional package names the extra that installs it."""
 
 from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from cloud2grid.core.extras import MissingDependencyError, require
+
+DATA = Path(__file__).parent / "data"
+
+
+def _modules_after(code: str) -> set[str]:
+    """Top-level names of the modules a fresh interpreter has loaded after running ``code``."""
+    probe = f"import sys\n{code}\nprint(' '.join(sorted({{m.split('.')[0] for m in sys.modules}})))"
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+    return set(out.stdout.split())
+
+
+def _third_party(mods: set[str]) -> set[str]:
+    stdlib = set(sys.stdlib_module_names) | {"_distutils_hack", "sitecustomize", "usercustomize"}
+    return {m for m in mods if m not in stdlib and not m.startswith("_") and m != "cloud2grid"}
 
 
 def test_missing_optional_package_names_the_extra() -> None:
@@ -17,27 +33,36 @@ def test_missing_optional_package_names_the_extra() -> None:
     assert "the Open3D comparison needs the optional package 'surely_not_installed_pkg'" in str(info.value)
 
 
-def test_present_package_is_returned() -> None:
-    assert require("json", "bench", "x").dumps([1]) == "[1]"
-
-
-def test_core_and_cli_import_no_peer_or_ros_package() -> None:
-    code = (
-        "import sys, cloud2grid, cloud2grid.cli, cloud2grid.pipelines.convert, cloud2grid.methods;"
-        "cloud2grid.methods.available();"
-        "bad = [m for m in ('open3d', 'pypatchworkpp', 'foxglove', 'rospy', 'rosbags') if m in sys.modules];"
-        "print(','.join(bad))"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == ""
+def test_import_cloud2grid_loads_nothing_heavy() -> None:
+    assert _third_party(_modules_after("import cloud2grid")) == set()
 
 
 def test_core_is_numpy_only() -> None:
     code = (
-        "import sys, cloud2grid, cloud2grid.methods, cloud2grid.synthetic;"
-        "cloud2grid.methods.available();"
-        "io = ('cv2', 'typer', 'rich', 'pypcd4', 'plyfile', 'laspy', 'rosbags');"
-        "print(','.join(m for m in io if m in sys.modules))"
+        "import cloud2grid.core.cloud, cloud2grid.core.grid, cloud2grid.core.labels, cloud2grid.core.errors"
+    )
+    assert _third_party(_modules_after(code)) == {"numpy"}
+
+
+def test_reading_npy_imports_no_other_format_library() -> None:
+    mods = _modules_after(f"import cloud2grid as c; c.read({str(DATA / 'fastgicp_sub.npy')!r})")
+    assert not mods & {"laspy", "lazrs", "pypcd4", "plyfile", "cv2", "rosbags", "numba", "scipy", "pydantic"}
+
+
+def test_cli_imports_no_peer_or_ros_package() -> None:
+    mods = _modules_after("import cloud2grid.cli, cloud2grid.methods; cloud2grid.methods.get_method('slope')")
+    assert not mods & {"open3d", "pypatchworkpp", "rospy", "rclpy", "rosbags", "laspy", "cv2"}
+
+
+def test_missing_format_library_names_its_extra(tmp_path: Path) -> None:
+    code = (
+        "import sys; sys.modules['laspy'] = None\n"  # as if the [las] extra were not installed
+        "import cloud2grid as c\n"
+        "from cloud2grid.core.extras import MissingDependencyError\n"
+        "try:\n"
+        f"    c.read({str(DATA / 'autzen_sub.las')!r})\n"
+        "except MissingDependencyError as e:\n"
+        "    print('MISSING', e)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == ""
+    assert out.stdout.startswith("MISSING") and "pip install 'cloud2grid[las]'" in out.stdout

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -12,8 +11,8 @@ from rosbags.typesys import Stores, get_typestore
 from cloud2grid import PointCloud
 from cloud2grid.core.errors import CorruptFileError, MissingFieldsError
 from cloud2grid.ros.pointcloud2 import DATATYPES, decode, encode
+from tests.conftest import SHARED
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 TS = get_typestore(Stores.ROS2_HUMBLE)
 PC2 = TS.types["sensor_msgs/msg/PointCloud2"]
 PF = TS.types["sensor_msgs/msg/PointField"]

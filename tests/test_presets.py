@@ -23,10 +23,9 @@ from cloud2grid.methods import available, get_method
 from cloud2grid.pipelines.config import resolve_config
 from cloud2grid.pipelines.convert import convert_file
 from cloud2grid.synthetic import kinect_frame
+from tests.conftest import SHARED
 
 runner = CliRunner()
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
-needs_shared = pytest.mark.skipif(not (SHARED / "MANIFEST.md").is_file(), reason="../shared/data not present")
 
 HEIGHT, TILT = 1.0, 15.0  # the synthetic camera: 1 m above the floor, pitched 15° down
 
@@ -271,7 +270,6 @@ def test_formats_lists_depth_reader_options() -> None:
 
 
 @pytest.mark.shared
-@needs_shared
 def test_pairwise_frame_optical_align_ground_cli(tmp_path: Path) -> None:
     src = SHARED / "rgbd" / "pcldata_pairwise_capture0001.pcd"
     out = tmp_path / "pw.yaml"

@@ -24,10 +24,9 @@ from cloud2grid.core.errors import (
 from cloud2grid.io.readers import READERS, format_for, read_cloud
 from cloud2grid.io.readers._common import pose_from_viewpoint
 from cloud2grid.io.readers.las import local_origin
+from tests.conftest import SHARED
 
 DATA = Path(__file__).parent / "data"
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
-needs_shared = pytest.mark.skipif(not (SHARED / "MANIFEST.md").is_file(), reason="../shared/data not present")
 
 FASTGICP_FILES = (
     "fastgicp_sub.pcd",
@@ -331,7 +330,6 @@ def test_las14_and_text_agree() -> None:
 
 
 @pytest.mark.shared
-@needs_shared
 @pytest.mark.parametrize(
     ("rel", "n", "shape", "n_valid", "lo", "hi"),
     [
@@ -381,7 +379,6 @@ def test_shared_pcd_files_match_manifest(
 
 
 @pytest.mark.shared
-@needs_shared
 def test_shared_las_files_match_manifest() -> None:
     autzen = read_cloud(SHARED / "als" / "laspy_autzen_trim.laz")
     assert len(autzen) == 110000

@@ -20,9 +20,9 @@ from cloud2grid.methods.normals import estimate_normals
 from cloud2grid.methods.slope import SlopeParams, levelling_rotation
 from cloud2grid.pipelines.convert import convert
 from cloud2grid.synthetic import kinect_frame
+from tests.conftest import SHARED
 from tests.scenes import STEP, plane_xy, plane_yz
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 OFFICE = SHARED / "rgbd" / "pcl_office1.pcd"
 needs_office = pytest.mark.skipif(not OFFICE.is_file(), reason="../shared/data not present")
 EXTENT = (0.0, 0.0, 2.0, 1.0)

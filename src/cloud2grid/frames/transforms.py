@@ -27,7 +27,6 @@ import numpy.typing as npt
 
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import ConfigError
-from cloud2grid.kernels.rigid import transform_points
 
 __all__ = [
     "FRAMES",
@@ -400,6 +399,8 @@ def transform_cloud(cloud: PointCloud, transform: npt.ArrayLike, frame_id: str |
         m = np.vstack([m, [0.0, 0.0, 0.0, 1.0]])
     if m.shape != (4, 4):
         raise ConfigError(f"transform must be 4 x 4 or 3 x 4, got {m.shape}")
+    from cloud2grid.kernels.rigid import transform_points  # numba: loaded when first needed
+
     xyz = transform_points(cloud.xyz, m)
     fields = dict(cloud.fields)
     rot = m[:3, :3]

@@ -21,6 +21,7 @@ from typing import Any
 
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import CorruptFileError, InputError, InputNotFoundError, OutputError
+from cloud2grid.core.extras import require
 from cloud2grid.core.grid import OccupancyGrid
 from cloud2grid.frames.transforms import transform_cloud
 from cloud2grid.ros.bag1_scan import ScannedConnection, ScanStoppedError, scan_ros1
@@ -78,6 +79,7 @@ class _Source:
     damaged — through a linear record scan (``salvaged`` is then True)."""
 
     def __init__(self, path: Path) -> None:
+        require("rosbags", "ros", "reading ROS bags")
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
 
@@ -259,6 +261,7 @@ class GridBagWriter:
     """
 
     def __init__(self, path: str | Path, *, ros1: bool, compression: str = "none") -> None:
+        require("rosbags", "ros", "writing ROS bags")
         from rosbags.typesys import Stores, get_typestore
 
         self.path = Path(path)

@@ -10,6 +10,7 @@ in organized ones, and rejects empty or all-invalid clouds.
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,33 +27,89 @@ from cloud2grid.core.errors import (
     InputNotFoundError,
     UnknownFormatError,
 )
+from cloud2grid.core.extras import MissingDependencyError
 
 __all__ = ["READERS", "ReaderSpec", "format_for", "read_cloud", "reader_options", "register_reader"]
 
 
 @dataclass(frozen=True)
 class ReaderSpec:
-    """One registered reader.
+    """One reader: its format name, suffixes, and the function that reads it (``module:function``,
+    imported only when a file of that format is read, so its library loads only then).
 
-    ``read`` takes the path (and, as keywords, any of the ``options`` it declares)
-    and returns the cloud as stored (non-finite points included); it raises
+    The function takes the path (and, as keywords, any of the ``options`` it declares) and
+    returns the cloud as stored (non-finite points included); it raises
     ``cloud2grid.core.errors.InputError`` subclasses for problems it recognises (and
-    ``ConfigError`` for unusable options). Anything else it raises is reported as
-    corrupt data.
+    ``ConfigError`` for unusable options). Anything else it raises is reported as corrupt data.
     """
 
     name: str
     suffixes: tuple[str, ...]
-    read: Callable[..., PointCloud]
+    function: str
     description: str
     options: tuple[str, ...] = ()
+    extra: str | None = None
+
+    def load(self) -> Callable[..., PointCloud]:
+        """The reading function (imports its module; MissingDependencyError naming the extra that
+        installs its library when that is missing)."""
+        module, _, attr = self.function.partition(":")
+        try:
+            mod = importlib.import_module(module)
+        except ImportError as exc:
+            if self.extra is None:
+                raise
+            raise MissingDependencyError(
+                f"reading {self.name} files needs a package that could not be imported ({exc}); "
+                f"install it with: pip install 'cloud2grid[{self.extra}]'"
+            ) from None
+        fn: Callable[..., PointCloud] = getattr(mod, attr)
+        return fn
 
 
-READERS: dict[str, ReaderSpec] = {}
+_PKG = "cloud2grid.io.readers"
+
+#: the built-in readers, in lookup order
+READERS: dict[str, ReaderSpec] = {
+    r.name: r
+    for r in (
+        ReaderSpec(
+            "pcd", (".pcd",), f"{_PKG}.pcd:read_pcd",
+            "PCL point cloud data (ascii, binary, binary_compressed); organized clouds keep their shape",
+        ),
+        ReaderSpec(
+            "ply", (".ply",), f"{_PKG}.ply:read_ply",
+            "PLY vertices (ascii, binary little/big endian); other vertex properties become fields",
+        ),
+        ReaderSpec(
+            "las", (".las", ".laz"), f"{_PKG}.las:read_las",
+            "ASPRS LAS / LAZ (extra [las]: laspy + lazrs); map coordinates are shifted to a local origin",
+            extra="las",
+        ),
+        ReaderSpec(
+            "npy", (".npy", ".npz"), f"{_PKG}.npy:read_npy",
+            "NumPy arrays: (N, k>=3) x y z [intensity ...], structured x/y/z, or .npz with 'xyz'/'points'",
+        ),
+        ReaderSpec(
+            "text", (".xyz", ".csv", ".txt"), f"{_PKG}.text:read_text",
+            "whitespace/comma separated x y z [...] text, optional header line of names, # comments",
+        ),
+        ReaderSpec(
+            "kitti", (".bin",), f"{_PKG}.kitti:read_kitti",
+            "KITTI Velodyne scans: float32 x y z intensity records",
+        ),
+        ReaderSpec(
+            "depth", (".png", ".tif", ".tiff"), f"{_PKG}.depth:read_depth",
+            "depth image (16-bit PNG/TIFF units × depth scale, or float metres) + intrinsics → "
+            "organized cloud in the camera optical frame",
+            ("intrinsics", "depth_scale", "color", "frame_id"),
+        ),
+    )
+}  # fmt: skip
 
 
 def register_reader(spec: ReaderSpec) -> ReaderSpec:
-    """Add a reader to the registry (name and suffixes must be new)."""
+    """Add a reader (a plugin's) to the registry (name and suffixes must be new)."""
     if spec.name in READERS:
         raise ValueError(f"reader {spec.name!r} already registered")
     taken = {s for r in READERS.values() for s in r.suffixes}
@@ -75,7 +132,6 @@ def supported() -> str:
 
 def format_for(path: Path, format: str | None = None) -> ReaderSpec:
     """The reader for ``path``: by ``format`` name if given, else by suffix."""
-    _load_builtin()
     if format is not None:
         key = format.lower().lstrip(".")
         if key in READERS:
@@ -112,6 +168,7 @@ def read_cloud(path: str | Path, format: str | None = None, **options: Any) -> P
     if not p.exists():
         raise InputNotFoundError("no such file", p)
     reader = format_for(p, format)
+    read = reader.load()
     given = {k: v for k, v in options.items() if v is not None}
     unknown = sorted(set(given) - set(reader.options))
     if unknown:
@@ -120,7 +177,7 @@ def read_cloud(path: str | Path, format: str | None = None, **options: Any) -> P
     if not (p.is_file() or (p.is_dir() and reader.name in _DIRECTORY_FORMATS)):
         raise InputNotFoundError("not a regular file", p)
     try:
-        cloud = reader.read(p, **given)
+        cloud = read(p, **given)
     except Cloud2GridError as exc:
         if exc.path is None:
             raise type(exc)(exc.problem, p) from exc
@@ -149,14 +206,3 @@ def _finish(cloud: PointCloud, path: Path) -> PointCloud:
 
 
 _DIRECTORY_FORMATS: set[str] = set()
-_loaded = False
-
-
-def _load_builtin() -> None:
-    """Import the built-in reader modules once (each registers itself)."""
-    global _loaded
-    if _loaded:
-        return
-    from cloud2grid.io.readers import depth, kitti, las, npy, pcd, ply, text  # noqa: F401
-
-    _loaded = True

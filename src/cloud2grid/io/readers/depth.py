@@ -28,7 +28,6 @@ import numpy as np
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import ConfigError, CorruptFileError, InputNotFoundError, UnsupportedDtypeError
 from cloud2grid.frames.camera import INTRINSICS_PRESETS, Intrinsics, parse_intrinsics
-from cloud2grid.io.readers import ReaderSpec, register_reader
 from cloud2grid.io.readers._common import file_size
 from cloud2grid.kernels.depth import backproject
 
@@ -111,15 +110,3 @@ def read_depth(
         frame_id=DEFAULT_FRAME_ID if frame_id is None else frame_id,
         sensor_pose=np.eye(4),
     )
-
-
-register_reader(
-    ReaderSpec(
-        name="depth",
-        suffixes=(".png", ".tif", ".tiff"),
-        read=read_depth,
-        description="depth image (16-bit PNG/TIFF units × depth scale, or float metres) + intrinsics → "
-        "organized cloud in the camera optical frame",
-        options=("intrinsics", "depth_scale", "color", "frame_id"),
-    )
-)

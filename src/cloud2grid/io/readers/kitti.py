@@ -16,7 +16,6 @@ import numpy as np
 
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import CorruptFileError
-from cloud2grid.io.readers import ReaderSpec, register_reader
 from cloud2grid.io.readers._common import file_size
 
 __all__ = ["RECORD_BYTES", "read_kitti"]
@@ -45,13 +44,3 @@ def read_kitti(path: Path) -> PointCloud:
                 "(the bytes are not float32 x, y, z, intensity records)"
             )
     return PointCloud(xyz, {"intensity": np.ascontiguousarray(records[:, 3], dtype=np.float32)})
-
-
-register_reader(
-    ReaderSpec(
-        name="kitti",
-        suffixes=(".bin",),
-        read=read_kitti,
-        description="KITTI Velodyne scans: float32 x y z intensity records",
-    )
-)

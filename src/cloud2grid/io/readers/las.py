@@ -27,7 +27,6 @@ import numpy.typing as npt
 
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import CorruptFileError
-from cloud2grid.io.readers import ReaderSpec, register_reader
 from cloud2grid.io.readers._common import file_size, stack_xyz
 
 __all__ = ["LOCAL_ORIGIN_LIMIT", "LOCAL_ORIGIN_STEP", "local_origin", "read_las"]
@@ -134,13 +133,3 @@ def read_las(path: Path) -> PointCloud:
     fields = {name: np.array(las[name], dtype=dt) for name, dt in _FIELDS if name in dims}
     frame = "" if not origin.any() else "las_local({:+.1f},{:+.1f},{:+.1f})".format(*origin)
     return PointCloud(xyz, fields, frame_id=frame)
-
-
-register_reader(
-    ReaderSpec(
-        name="las",
-        suffixes=(".las", ".laz"),
-        read=read_las,
-        description="ASPRS LAS / LAZ (laspy + lazrs); map coordinates are shifted to a local origin",
-    )
-)

@@ -25,7 +25,6 @@ import numpy as np
 
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import CorruptFileError, MissingFieldsError, UnsupportedDtypeError
-from cloud2grid.io.readers import ReaderSpec, register_reader
 from cloud2grid.io.readers._common import file_size, native, split_structured, stack_xyz
 
 __all__ = ["cloud_from_array", "read_npy"]
@@ -166,13 +165,3 @@ def read_npy(path: Path) -> PointCloud:
     raise CorruptFileError(
         f"not an NPY or NPZ file: starts with {magic!r}, expected {_NPY_MAGIC!r} or a zip archive"
     )
-
-
-register_reader(
-    ReaderSpec(
-        name="npy",
-        suffixes=(".npy", ".npz"),
-        read=read_npy,
-        description="NumPy arrays: (N, k>=3) x y z [intensity ...], structured x/y/z, or .npz with 'xyz'/'points'",
-    )
-)

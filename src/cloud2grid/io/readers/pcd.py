@@ -28,7 +28,6 @@ from pypcd4.pypcd4 import PointCloud as PcdCloud
 
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import CorruptFileError, UnsupportedDtypeError
-from cloud2grid.io.readers import ReaderSpec, register_reader
 from cloud2grid.io.readers._common import XYZ, file_size, missing_xyz, native, pose_from_viewpoint, stack_xyz
 
 __all__ = ["read_pcd"]
@@ -277,13 +276,3 @@ def read_pcd(path: Path) -> PointCloud:
             fields[name] = native(np.stack([data[f"f{i}__{k:04d}"] for k in range(count)], axis=1))
     shape = (h.height, h.width) if h.height > 1 else None
     return PointCloud(xyz, fields, shape=shape, sensor_pose=pose_from_viewpoint(h.viewpoint))
-
-
-register_reader(
-    ReaderSpec(
-        name="pcd",
-        suffixes=(".pcd",),
-        read=read_pcd,
-        description="PCL point cloud data (ascii, binary, binary_compressed); organized clouds keep their shape",
-    )
-)

@@ -22,7 +22,6 @@ import plyfile
 
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import CorruptFileError, MissingFieldsError, UnsupportedDtypeError
-from cloud2grid.io.readers import ReaderSpec, register_reader
 from cloud2grid.io.readers._common import XYZ, file_size, split_structured
 
 __all__ = ["read_ply"]
@@ -153,13 +152,3 @@ def _vertex_cloud(data: np.ndarray, lists: set[str]) -> PointCloud:
         )
     xyz, fields = split_structured(data, "PLY", skip=lists)
     return PointCloud(xyz, fields)
-
-
-register_reader(
-    ReaderSpec(
-        name="ply",
-        suffixes=(".ply",),
-        read=read_ply,
-        description="PLY vertices (ascii, binary little/big endian); other vertex properties become fields",
-    )
-)

@@ -19,7 +19,6 @@ import numpy as np
 
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import CorruptFileError, MissingFieldsError
-from cloud2grid.io.readers import ReaderSpec, register_reader
 from cloud2grid.io.readers._common import XYZ, file_size, stack_xyz
 
 __all__ = ["read_text"]
@@ -122,13 +121,3 @@ def read_text(path: Path) -> PointCloud:
     xyz = stack_xyz(data[:, cols[0]], data[:, cols[1]], data[:, cols[2]])
     fields = {name: np.ascontiguousarray(data[:, j]) for j, name in enumerate(names) if j not in cols}
     return PointCloud(xyz, fields)
-
-
-register_reader(
-    ReaderSpec(
-        name="text",
-        suffixes=(".xyz", ".csv", ".txt"),
-        read=read_text,
-        description="whitespace/comma separated x y z [...] text, optional header line of names, # comments",
-    )
-)
