@@ -2,6 +2,6 @@
 
 from __future__ import annotations
 
-from cloud2grid.synthetic.rgbd import DEFAULT_BOXES, Box, frame_stats, kinect_frame
+from cloud2grid.synthetic.rgbd import DEFAULT_BOXES, Box, camera_frame, depth_image, frame_stats, kinect_frame
 
-__all__ = ["DEFAULT_BOXES", "Box", "frame_stats", "kinect_frame"]
+__all__ = ["DEFAULT_BOXES", "Box", "camera_frame", "depth_image", "frame_stats", "kinect_frame"]

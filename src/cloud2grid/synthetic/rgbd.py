@@ -9,7 +9,7 @@ import numpy.typing as npt
 
 from cloud2grid.core.cloud import PointCloud
 
-__all__ = ["Box", "kinect_frame"]
+__all__ = ["Box", "camera_frame", "depth_image", "kinect_frame"]
 
 Box = tuple[float, float, float, float, float, float]
 """Axis-aligned box (xmin, ymin, zmin, xmax, ymax, zmax), metres."""
@@ -77,6 +77,31 @@ def kinect_frame(
     return PointCloud(
         pts.astype(np.float32), shape=(height_px, width_px), frame_id="base_link", sensor_pose=pose
     )
+
+
+#: optical axes (x right, y down, z forward) in body axes (x forward, y left, z up)
+_OPTICAL_TO_BODY = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+def camera_frame(frame_id: str = "camera_depth_optical_frame", **scene: object) -> PointCloud:
+    """``kinect_frame(**scene)`` as the camera itself delivers it: points in its optical frame
+    (x right, y down, z forward), no sensor pose — what a depth camera driver publishes."""
+    world = kinect_frame(**scene)  # type: ignore[arg-type]
+    assert world.sensor_pose is not None
+    pose = world.sensor_pose
+    body = (world.xyz.astype(np.float64) - pose[:3, 3]) @ pose[:3, :3]  # sensor body axes
+    opt = body @ _OPTICAL_TO_BODY  # = (C^T p) row-wise
+    return PointCloud(opt.astype(np.float32), shape=world.shape, frame_id=frame_id)
+
+
+def depth_image(**scene: object) -> npt.NDArray[np.uint16]:
+    """``camera_frame(**scene)`` as a 16-bit depth image in millimetres (0 = no return); the
+    intrinsics are fx = fy = 525 (or the scene's), cx = (width − 1) / 2, cy = (height − 1) / 2."""
+    cam = camera_frame(**scene)
+    assert cam.shape is not None
+    z = cam.xyz[:, 2].reshape(cam.shape)
+    mm = np.where(np.isfinite(z), np.round(z * 1000.0), 0.0)
+    return np.clip(mm, 0, 65535).astype(np.uint16)
 
 
 def frame_stats(cloud: PointCloud) -> dict[str, float]:
