@@ -97,7 +97,7 @@ def camera_frame(frame_id: str = "camera_depth_optical_frame", **scene: object) 
 def depth_image(**scene: object) -> npt.NDArray[np.uint16]:
     """``camera_frame(**scene)`` as a 16-bit depth image in millimetres (0 = no return); the
     intrinsics are fx = fy = 525 (or the scene's), cx = (width − 1) / 2, cy = (height − 1) / 2."""
-    cam = camera_frame(**scene)
+    cam = camera_frame("camera_depth_optical_frame", **scene)
     assert cam.shape is not None
     z = cam.xyz[:, 2].reshape(cam.shape)
     mm = np.where(np.isfinite(z), np.round(z * 1000.0), 0.0)
