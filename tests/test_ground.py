@@ -230,3 +230,40 @@ def test_lidar_ground_heights() -> None:
     # the patchwork scan is already in a ground frame (ground near z = 0): not re-aligned
     pw = read_cloud(SHARED / "lidar" / "patchwork_128beam_000002.pcd")
     assert not estimate_ground(pw, LIDAR_GROUND, "body").found
+
+
+def _spinning_scan(
+    height: float, beams: int = 16, fov: tuple[float, float] = (-15.0, 15.0), room: float = 12.0
+) -> PointCloud:
+    """A level spinning LiDAR ``height`` m above a floor (z = -height) in a square room of half-size
+    ``room`` m with 2.5 m walls: the points of every beam and azimuth (0.2° steps)."""
+    el = np.radians(np.linspace(fov[0], fov[1], beams))[:, None]
+    az = np.radians(np.arange(0.0, 360.0, 0.2))[None, :]
+    d = np.stack(
+        np.broadcast_arrays(np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)), -1
+    ).reshape(-1, 3)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_floor = np.where(d[:, 2] < 0, -height / d[:, 2], np.inf)
+        t_ceil = np.where(d[:, 2] > 0, (2.5 - height) / d[:, 2], np.inf)
+        t_wall = np.min(np.abs(room / np.where(np.abs(d[:, :2]) > 1e-9, d[:, :2], np.nan)), axis=1)
+    t = np.fmin(np.fmin(t_floor, t_ceil), t_wall)
+    rng = np.random.default_rng(3)
+    pts = d * (t + rng.normal(0, 0.01, len(t)))[:, None]
+    return PointCloud(pts.astype(np.float32), frame_id="lidar")
+
+
+@pytest.mark.parametrize("height", [0.15, 0.4, 1.8])
+def test_lidar_floor_is_found_for_low_and_high_mounts(height: float) -> None:
+    """Small indoor robots carry their LiDAR ~0.15 m above the floor: such a mount is a floor, not
+    'the sensor sits on it'."""
+    est = estimate_ground(_spinning_scan(height), LIDAR_GROUND, "body")
+    assert est.found, est.reason
+    assert est.sensor_height == pytest.approx(height, abs=0.03)
+    assert est.tilt_deg < 1.0
+
+
+def test_lidar_standing_on_a_surface_explains_itself() -> None:
+    """The floor search refuses a surface at the sensor's own height and says why."""
+    scan = _spinning_scan(0.03)
+    est = estimate_ground(scan, LIDAR_GROUND, "body")
+    assert not est.found and "the sensor stands on that surface" in est.reason

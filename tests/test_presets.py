@@ -287,3 +287,46 @@ def test_pairwise_frame_optical_align_ground_cli(tmp_path: Path) -> None:
         app, ["convert", str(src), "--preset", "kinect", "--ground-z", "-0.9", "-o", str(out)]
     )
     assert res.exit_code == 0 and "ground_z = -0.9" in res.stderr and "aligned" not in res.stdout
+
+
+def test_map_yaml_says_where_the_map_lies(tmp_path: Path) -> None:
+    """After floor alignment the yaml records input frame, input→map transform and the floor;
+    Nav2's map_io semantics still load it, and the npz carries the same."""
+    import yaml
+
+    from cloud2grid.io.npz import read_npz
+    from cloud2grid.synthetic import camera_frame
+
+    cam = camera_frame("camera_depth_optical_frame", height=0.9, tilt_deg=20.0)
+    np.save(tmp_path / "cam.npy", cam.xyz)  # unorganized, no frame name: --frame optical says it
+    out = tmp_path / "m.yaml"
+    res = runner.invoke(
+        app,
+        [
+            "convert",
+            str(tmp_path / "cam.npy"),
+            "--frame",
+            "optical",
+            "--align-ground",
+            "--npz",
+            "-o",
+            str(out),
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    doc = yaml.safe_load(out.read_text())
+    meta = doc["cloud2grid"]
+    m = np.array(meta["input_to_map"], dtype=float).reshape(4, 4)
+    assert meta["frame_convention"] == "optical" and meta["method"] == "height"
+    assert meta["floor"]["sensor_height_m"] == pytest.approx(0.9, abs=0.02)
+    assert meta["floor"]["tilt_deg"] == pytest.approx(20.0, abs=0.5)
+    # the transform takes the camera's own points onto the aligned cloud the map was made from
+    pts = cam.xyz[cam.finite_mask()][::997].astype(float)
+    mapped = pts @ m[:3, :3].T + m[:3, 3]
+    assert mapped[:, 2].min() > -0.1  # floor at z = 0, nothing below it
+    np.testing.assert_allclose(np.linalg.det(m[:3, :3]), 1.0, atol=1e-9)
+    assert m[2, 3] == pytest.approx(0.9, abs=0.02)  # the camera is 0.9 m above the map's floor
+    grid = read_map(out)  # Nav2 semantics ignore the extra key
+    assert grid.spec.resolution == doc["resolution"]
+    npz = read_npz(out.with_suffix(".npz"))
+    np.testing.assert_allclose(np.array(npz.extras["frame"]["input_to_map"]).reshape(4, 4), m)

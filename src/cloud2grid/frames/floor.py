@@ -115,13 +115,14 @@ class GroundParams(BaseModel):
 #: RGB-D cameras (Kinect-class noise, floors 0.3–3 m below, tilts up to ~35°)
 CAMERA_GROUND = GroundParams()
 #: spinning LiDARs mounted about level: 15 cm band (terrain is rarely flat over 40 m),
-#: lenient "below" test (ditches and embankments beside roads), search within 40 m
+#: lenient "below" test (ditches and embankments beside roads), search within 40 m; mounts
+#: from 0.1 m up (small indoor robots carry their LiDAR 0.15 m above the floor)
 LIDAR_GROUND = GroundParams(
     max_tilt=10.0,
     distance=0.15,
     below_margin=0.5,
     max_below_fraction=0.1,
-    min_sensor_height=0.2,
+    min_sensor_height=0.1,
     min_range=0.5,
     max_range=40.0,
 )
@@ -274,9 +275,11 @@ def estimate_ground(
         )
         return result(reason)
     if d_rel < p.min_sensor_height:
+        where_plane = f"{d_rel:.2f} m below" if d_rel >= 0 else f"{-d_rel:.2f} m above"
         reason = (
-            f"the best floor candidate is only {d_rel:.2f} m below the sensor origin (min_sensor_height "
-            f"{p.min_sensor_height:g} m): the sensor sits on it, or the cloud is already in a ground frame"
+            f"the largest horizontal surface lies {where_plane} the sensor origin (min_sensor_height "
+            f"{p.min_sensor_height:g} m) and no lower floor is visible: the sensor stands on that surface "
+            "(a desk, a vehicle roof), the floor is hidden below it, or the cloud is already in a ground frame"
         )
         return result(reason)
     if inl < p.min_support:

@@ -90,18 +90,21 @@ def convert_bag(
     try:
         try:
             for f in read_frames(bag, selection, on_total=on_total):
-                grid = converter.run(f.cloud, frame=frame).grid
+                conv = converter.run(f.cloud, frame=frame)
+                grid = conv.grid
                 result = merge_grids(result, grid) if accumulate else grid
                 if frame_pngs:
                     written.append(write_png(grid, out / "frames" / f"frame_{f.index:05d}.png"))
                 if writer is not None:
-                    writer.write(f.stamp_ns, grid, f.cloud)
+                    writer.write(f.stamp_ns, grid, conv.cloud)
                 frames += 1
                 if on_frame is not None:
                     on_frame(frames)
         except CorruptFileError as exc:
             error = exc
         if result is not None:
+            if accumulate:  # one map of many frames: say which frame it lies in
+                result.extras["frame"] = {"map_frame": result.spec.frame_id, "frames": frames}
             written += write_outputs(result, output_paths(out / "map.yaml"))
         if writer is not None:
             if frames:
