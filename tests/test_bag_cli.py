@@ -150,3 +150,32 @@ def test_ros1_output_bag_is_readable_by_ros_tools(tmp_path: Path) -> None:
         assert "topic: /grid" in info.stdout and "topic: /labelled_points" in info.stdout
         assert "nav_msgs/OccupancyGrid" in info.stdout and "messages: 5" in info.stdout
         assert ("bz2" in info.stdout) == (compression == "bz2")
+
+
+def test_bag_applies_the_config_files_input_keys_as_convert_does(tmp_path: Path) -> None:
+    """One config model for every entry point: a config's sensor_pose moves bag clouds exactly as
+    it moves a file given to convert (the floor 0.5 m below a sensor raised 0.5 m lands at z = 0)."""
+    clouds = [
+        (
+            10 * SEC,
+            PointCloud(
+                np.concatenate([plane_xy(0, 1, 0, 1, -0.5), plane_xy(0.4, 0.5, 0.4, 0.5, 0.0)]),
+                frame_id="lidar",
+            ),
+        )
+    ]
+    bag = write_bag(tmp_path / "one.bag", clouds, ros1=True)
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("method: height\nsensor_pose: [0, 0, 0.5, 0, 0, 0]\nresolution: 0.1\n")
+    res = runner.invoke(
+        app, ["bag", str(bag), "-t", "/points", "-c", str(cfg), "-o", str(tmp_path / "b"), "--no-out-bag"]
+    )
+    assert res.exit_code == 0, res.output
+    np.save(tmp_path / "one.npy", clouds[0][1].xyz)
+    res = runner.invoke(
+        app, ["convert", str(tmp_path / "one.npy"), "-c", str(cfg), "-o", str(tmp_path / "c" / "m.yaml")]
+    )
+    assert res.exit_code == 0, res.output
+    from_bag, from_file = read_map(tmp_path / "b" / "map.yaml"), read_map(tmp_path / "c" / "m.yaml")
+    np.testing.assert_array_equal(from_bag.data, from_file.data)
+    assert (from_bag.data == 100).sum() == 1 and (from_bag.data == 0).sum() > 50  # the post on a free floor
