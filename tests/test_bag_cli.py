@@ -179,3 +179,10 @@ def test_bag_applies_the_config_files_input_keys_as_convert_does(tmp_path: Path)
     from_bag, from_file = read_map(tmp_path / "b" / "map.yaml"), read_map(tmp_path / "c" / "m.yaml")
     np.testing.assert_array_equal(from_bag.data, from_file.data)
     assert (from_bag.data == 100).sum() == 1 and (from_bag.data == 0).sum() > 50  # the post on a free floor
+
+
+def test_frame_on_a_bag_without_tf_is_a_typed_error_naming_the_frames(tmp_path: Path) -> None:
+    bag = write_bag(tmp_path / "notf.bag", [(10 * SEC, _scan(0.0, post=True))], ros1=True)
+    res = runner.invoke(app, ["bag", str(bag), "-t", "/points", "--frame", "odom", "-o", str(tmp_path / "o")])
+    assert res.exit_code == 3, res.output
+    assert "'lidar'" in res.stderr and "'odom'" in res.stderr and "Traceback" not in res.output

@@ -143,6 +143,8 @@ class _Source:
         """(topic, time ns, deserialized message) in time order, within [start, stop)."""
         if self.reader is not None:
             conns = [c for c in self.reader.connections if c.topic in topics]
+            if not conns:  # rosbags reads every connection when given none
+                return
             for conn, t, raw in self.reader.messages(connections=conns, start=start, stop=stop):
                 yield conn.topic, int(t), self.reader.deserialize(raw, conn.msgtype)
             return
