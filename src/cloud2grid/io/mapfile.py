@@ -44,7 +44,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, cast, get_args
 
-import cv2
 import numpy as np
 import numpy.typing as npt
 import yaml
@@ -181,6 +180,8 @@ def _pgm_bytes(pixels: UInt8Array, resolution: float) -> bytes:
 
 
 def _png_bytes(pixels: UInt8Array, path: Path) -> bytes:
+    import cv2  # OpenCV loads only for PNG maps
+
     ok, buf = cv2.imencode(".png", pixels)
     if not ok:
         raise OutputError("cannot encode PNG", path)
@@ -473,6 +474,8 @@ def load_image(image_path: str | Path) -> tuple[np.ndarray, int]:
         return _read_pgm(raw, path)
     if not raw:
         raise CorruptFileError("map image is empty", path)
+    import cv2  # OpenCV loads only for PNG maps
+
     img = cv2.imdecode(np.frombuffer(raw, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise CorruptFileError("cannot decode map image (truncated or unsupported format)", path)
