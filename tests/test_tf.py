@@ -47,3 +47,14 @@ def test_unknown_and_disconnected_frames_name_both() -> None:
     with pytest.raises(TransformLookupError, match=r"from 'lidar' to 'map': the frames are not connected"):
         tf.lookup("map", "lidar", 0)
     np.testing.assert_array_equal(tf.lookup("/map", "map", 0), np.eye(4))
+
+
+def test_prune_keeps_the_sample_before_the_cut_and_static_links() -> None:
+    tf = TransformBuffer(tolerance_ns=0)
+    tf.add("base", "lidar", (0, 0, 1), (0, 0, 0, 1), static=True)
+    for k in range(10):
+        tf.add("odom", "base", (float(k), 0, 0), (0, 0, 0, 1), k * 100)
+    tf.prune(550)
+    np.testing.assert_allclose(tf.lookup("odom", "lidar", 550)[:3, 3], [5.5, 0, 1])  # 500 and 600 kept
+    with pytest.raises(TransformLookupError, match="no sample within"):
+        tf.lookup("odom", "base", 400)  # pruned

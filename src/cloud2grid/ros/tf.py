@@ -115,6 +115,16 @@ class TransformBuffer:
         self._adjacent[parent].add(child)
         self._adjacent[child].add(parent)
 
+    def prune(self, before_ns: int) -> None:
+        """Forget dynamic samples older than ``before_ns``, keeping the last one before it on each
+        link (so that stamps just after ``before_ns`` still interpolate); static links stay."""
+        if not self._sorted:
+            self._sort()
+        for e in self._edges.values():
+            k = bisect.bisect_left(e.stamps, before_ns) - 1
+            if k > 0:
+                del e.stamps[:k], e.trans[:k], e.quats[:k]
+
     def _sort(self) -> None:
         for e in self._edges.values():
             if any(a > b for a, b in itertools.pairwise(e.stamps)):
