@@ -1,4 +1,4 @@
-"""``cloud2grid bag`` and ``cloud2grid ros1``: the ROS-facing commands."""
+"""``cloud2grid bag``, ``cloud2grid ros1`` and ``cloud2grid ros2``: the ROS-facing commands."""
 
 from __future__ import annotations
 
@@ -130,6 +130,45 @@ def bag(
 def ros1(ctx: typer.Context) -> None:
     """Run the live ROS 1 node (rospy): remaps and _params as with rosrun, e.g. points:=/cam/points _method:=slope."""
     from cloud2grid.nodes.ros1 import main
+
+    code = main(["cloud2grid", *ctx.args])
+    if code:
+        raise typer.Exit(code)
+
+
+@app.command("ros2", context_settings=METHOD_OPTIONS)
+@handle_errors
+def ros2(
+    ctx: typer.Context,
+    build_tf2_msgs: Annotated[
+        bool,
+        typer.Option(
+            "--build-tf2-msgs",
+            help="Generate and compile tf2_msgs/TFMessage into this environment (needs cmake and a C/C++ "
+            "compiler; about 10 s), so that target_frame can use /tf and /tf_static, then exit.",
+        ),
+    ] = False,
+    fastdds_profile: Annotated[
+        bool,
+        typer.Option(
+            "--fastdds-profile", help="Print the path of the Fast DDS profile for large clouds and exit."
+        ),
+    ] = False,
+) -> None:
+    """Run the live ROS 2 node (rclpy from the ros-jazzy-* wheels, the ros2 extra): ROS arguments as usual,
+    e.g. --ros-args -r points:=/cam/points -p method:=slope -p deviation:=30.0."""
+    if fastdds_profile:
+        from cloud2grid.nodes.ros2 import FASTDDS_PROFILE
+
+        say(str(FASTDDS_PROFILE))
+        return
+    if build_tf2_msgs:
+        from cloud2grid.nodes.tf2_build import build_tf2_msgs as build
+
+        desc = build()
+        say(f"tf2_msgs built and installed into {desc.parents[3]}")
+        return
+    from cloud2grid.nodes.ros2 import main
 
     code = main(["cloud2grid", *ctx.args])
     if code:
