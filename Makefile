@@ -8,6 +8,12 @@ VENV_FLAGS ?= $(if $(ROS_PYTHON),--system-site-packages,)
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# The live ROS 2 node needs a venv of its own: the ros-jazzy-* wheels (cp311) install std_msgs,
+# sensor_msgs, rosgraph_msgs ... that shadow Debian's ROS 1 packages, and then rospy cannot import.
+# Its tests run from the main venv's pytest and start the node and probe with this venv's Python.
+ROS2_BASE_PYTHON ?= $(shell command -v python3.11 || echo python3)
+ROS2_VENV ?= .venv-ros2
+ROS2_STAMP := $(ROS2_VENV)/.installed
 
 .PHONY: demo test lint pytest bench clean
 
@@ -16,6 +22,13 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
+
+$(ROS2_STAMP): pyproject.toml
+	$(ROS2_BASE_PYTHON) -m venv $(ROS2_VENV)
+	$(ROS2_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(ROS2_VENV)/bin/python -m pip install --quiet -e '.[ros2,dev]'
+	$(ROS2_VENV)/bin/cloud2grid ros2 --build-tf2-msgs
+	touch $(ROS2_STAMP)
 
 demo: $(STAMP)
 	$(BIN)/cloud2grid demo -o out/demo
@@ -27,8 +40,8 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check src tests bench
 	$(BIN)/mypy
 
-pytest: $(STAMP)
-	$(BIN)/python -m pytest -q
+pytest: $(STAMP) $(ROS2_STAMP)
+	CLOUD2GRID_ROS2_PYTHON=$(ROS2_VENV)/bin/python $(BIN)/python -m pytest -q
 
 # Peers (Open3D, pypatchworkpp) are the optional `bench` extra; Open3D's wheel needs libusb-1.0
 # (Debian: apt-get install libusb-1.0-0). Each script says which peers it could not import.
@@ -38,4 +51,4 @@ bench: $(STAMP)
 	for b in bench/bench_*.py; do echo "## $$b"; $(BIN)/python $$b --markdown bench/results/$$(basename $$b .py).md || exit 1; done
 
 clean:
-	rm -rf $(VENV) out build *.egg-info src/*.egg-info .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(ROS2_VENV) out build *.egg-info src/*.egg-info .pytest_cache .mypy_cache .ruff_cache
