@@ -14,11 +14,16 @@ from cloud2grid.core.extras import MissingDependencyError, require
 DATA = Path(__file__).parent / "data"
 
 
-def _modules_after(code: str) -> set[str]:
-    """Top-level names of the modules a fresh interpreter has loaded after running ``code``."""
+def _loaded(code: str) -> set[str]:
     probe = f"import sys\n{code}\nprint(' '.join(sorted({{m.split('.')[0] for m in sys.modules}})))"
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
     return set(out.stdout.split())
+
+
+def _modules_after(code: str) -> set[str]:
+    """Top-level names of the modules a fresh interpreter loads for ``code`` beyond what it loads
+    at start-up anyway (site hooks such as a .pth importing certifi are not ours)."""
+    return _loaded(code) - _loaded("pass")
 
 
 def _third_party(mods: set[str]) -> set[str]:
