@@ -165,7 +165,11 @@ def read_cloud(path: str | Path, format: str | None = None, **options: Any) -> P
         EmptyCloudError: no points, or no finite points.
     """
     p = Path(path)
-    if not p.exists():
+    try:
+        exists = p.exists()
+    except OSError as exc:  # a name too long, a loop of links
+        raise InputNotFoundError(f"cannot use the path: {exc.strerror or exc}", p) from None
+    if not exists:
         raise InputNotFoundError("no such file", p)
     reader = format_for(p, format)
     read = reader.load()
@@ -182,6 +186,8 @@ def read_cloud(path: str | Path, format: str | None = None, **options: Any) -> P
         if exc.path is None:
             raise type(exc)(exc.problem, p) from exc
         raise
+    except PermissionError:
+        raise InputNotFoundError("permission denied: the file cannot be read by this user", p) from None
     except MemoryError as exc:
         raise CorruptFileError(f"{reader.name}: data too large to load", p) from exc
     except Exception as exc:  # any parser failure is a corrupt file, reported with its cause

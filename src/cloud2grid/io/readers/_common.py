@@ -77,16 +77,22 @@ def missing_xyz(fmt: str, found: Iterable[str], what: str = "fields") -> Missing
 def stack_xyz(
     x: npt.ArrayLike, y: npt.ArrayLike, z: npt.ArrayLike, origin: npt.ArrayLike | None = None
 ) -> npt.NDArray[np.float32]:
-    """(N, 3) float32 from three columns; ``origin`` (3,) is subtracted in float64 first."""
+    """(N, 3) float32 from three columns; ``origin`` (3,) is subtracted in float64 first.
+
+    Values too large for float32 become inf (non-finite, so the registry drops them and
+    counts them) without a numpy overflow warning.
+    """
     cols = [np.asarray(c) for c in (x, y, z)]
     out = np.empty((len(cols[0]), 3), dtype=np.float32)
-    if origin is None:
-        for i, c in enumerate(cols):
-            out[:, i] = c
-    else:
-        o = np.asarray(origin, dtype=np.float64)
-        for i, c in enumerate(cols):
-            out[:, i] = c.astype(np.float64, copy=False) - o[i]
+    # values beyond float32 become inf (then dropped as non-finite), without a numpy warning
+    with np.errstate(over="ignore", invalid="ignore"):
+        if origin is None:
+            for i, c in enumerate(cols):
+                out[:, i] = c
+        else:
+            o = np.asarray(origin, dtype=np.float64)
+            for i, c in enumerate(cols):
+                out[:, i] = c.astype(np.float64, copy=False) - o[i]
     return out
 
 

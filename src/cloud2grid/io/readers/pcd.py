@@ -2,9 +2,12 @@
 
 The header is parsed and checked here so that every problem gets a specific
 message (POINTS vs WIDTH x HEIGHT, missing DATA line, unsupported types,
-truncated data); the binary and LZF-compressed bodies are decoded by
-``pypcd4``, ascii bodies with ``numpy.loadtxt`` (pypcd4's ascii parser
-insists on single spaces and returns a 0-d array for one point).
+truncated data). Every size in the header is checked against the file
+before anything is allocated: POINTS x the record size against the binary
+body, against the LZF block (which expands at most 88-fold) and against the
+amount of ascii text. The bodies are decoded here with numpy (binary_compressed
+with ``lzf``, the codec pypcd4 depends on, in PCL's field-by-field layout);
+ascii with ``numpy.loadtxt``.
 
 Coordinates are metres in the file's frame. Organized clouds (HEIGHT > 1)
 keep their ``(HEIGHT, WIDTH)`` shape and NaN points. Every other field is
@@ -20,11 +23,8 @@ import io
 import struct
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, cast
 
 import numpy as np
-from pypcd4.pypcd4 import Encoding, MetaData
-from pypcd4.pypcd4 import PointCloud as PcdCloud
 
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import CorruptFileError, UnsupportedDtypeError
@@ -184,20 +184,18 @@ def parse_header(raw: bytes) -> PcdHeader:
     return PcdHeader(names, sizes, types, counts, width, height, points, viewpoint, encoding, offset)
 
 
-def _pypcd4_metadata(h: PcdHeader) -> MetaData:
-    # Columns are renamed f0, f1, ... so that any field name (and "_" padding)
-    # survives pypcd4's header round trip unchanged.
-    return MetaData(
-        fields=tuple(f"f{i}" for i in range(len(h.fields))),
-        size=h.size,
-        type=cast(tuple[Literal["F", "U", "I"], ...], h.type),
-        count=h.count,
-        points=h.points,
-        width=h.width,
-        height=h.height,
-        viewpoint=cast(tuple[float, float, float, float, float, float, float], h.viewpoint),
-        data=Encoding(h.encoding),
-    )
+#: LZF expands at most 88-fold: a 3-byte back reference copies at most 264 bytes
+LZF_MAX_RATIO = 88
+
+
+def _record_dtype(h: PcdHeader) -> np.dtype:
+    """The packed little-endian record of one point; a field with COUNT k is a (k,) sub-array."""
+    kinds = {"F": "f", "U": "u", "I": "i"}
+    parts: list[tuple[str, str] | tuple[str, str, tuple[int]]] = []
+    for i, (t, s, c) in enumerate(zip(h.type, h.size, h.count, strict=True)):
+        code = f"<{kinds[t]}{s}"
+        parts.append((f"f{i}", code) if c == 1 else (f"f{i}", code, (c,)))
+    return np.dtype(parts)
 
 
 def _points_msg(h: PcdHeader, held: str) -> str:
@@ -205,57 +203,88 @@ def _points_msg(h: PcdHeader, held: str) -> str:
     return f"PCD header says {h.points} points ({layout}) but the data holds {held}"
 
 
-def _decode(raw: bytes, h: PcdHeader) -> np.ndarray:
-    """The body as a structured array with columns f<i> / f<i>__<k> (pypcd4's layout)."""
-    meta = _pypcd4_metadata(h)
-    dtype = meta.build_dtype()
-    body = memoryview(raw)[h.data_offset :]
-    if h.points == 0:
-        return np.empty(0, dtype)
-    if h.encoding == "ascii":
-        try:
-            text = io.StringIO(bytes(body).decode("ascii"))
-            data = np.loadtxt(text, dtype=dtype, comments="#", ndmin=1)
-        except (ValueError, UnicodeDecodeError) as exc:
-            n_values = sum(h.count)
-            raise CorruptFileError(
-                f"PCD ascii data does not match the header ({n_values} values per point): {exc}"
-            ) from None
-        if len(data) != h.points:
-            raise CorruptFileError(_points_msg(h, f"{len(data)} points"))
-        return data
-    need = h.points * h.point_size
-    if h.encoding == "binary":
-        have = len(body)
-        if have < need or have - need >= h.point_size:
-            extra = have % h.point_size
-            held = f"{have // h.point_size} points" + (f" and {extra} stray bytes" if extra else "")
-            raise CorruptFileError(_points_msg(h, held))
-    else:
-        if len(body) < 8:
-            raise CorruptFileError(
-                f"PCD binary_compressed data is truncated: {len(body)} bytes where the 8-byte size header belongs"
+def _decode_ascii(body: memoryview, h: PcdHeader) -> np.ndarray:
+    values = sum(h.count)
+    # every value takes at least one character and one separator: check before parsing
+    room = (len(body) + 1) // 2
+    if h.points * values > room:
+        raise CorruptFileError(
+            _points_msg(
+                h, f"{len(body)} bytes of text, room for at most {room // values} points of {values} values"
             )
-        compressed, uncompressed = struct.unpack("<II", body[:8])
-        if uncompressed != need:
-            held = (
-                f"{uncompressed // h.point_size} points ({uncompressed} bytes uncompressed, expected {need})"
-            )
-            raise CorruptFileError(_points_msg(h, held))
-        if compressed > len(body) - 8:
-            raise CorruptFileError(
-                f"PCD binary_compressed data is truncated: the compressed block is {compressed} bytes "
-                f"but only {len(body) - 8} bytes follow the header"
-            )
-    stream = io.BytesIO(b"".join((meta.compose_header().encode("ascii"), body)))
+        )
     try:
-        cloud = PcdCloud.from_fileobj(cast(io.BufferedReader, stream))
-    except Exception as exc:  # lzf reports corrupt blocks as ValueError or returns None (TypeError)
-        raise CorruptFileError(f"PCD {h.encoding} data is corrupt: {type(exc).__name__}: {exc}") from None
-    data = np.asarray(cloud.pc_data)
-    if len(data) != h.points:  # cannot happen after the size checks; kept as a guard on pypcd4
+        text = io.StringIO(bytes(body).decode("ascii"))
+        data = np.loadtxt(text, dtype=_record_dtype(h), comments="#", ndmin=1)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise CorruptFileError(
+            f"PCD ascii data does not match the header ({values} values per point): {exc}"
+        ) from None
+    if len(data) != h.points:
         raise CorruptFileError(_points_msg(h, f"{len(data)} points"))
     return data
+
+
+def _decode_binary(body: memoryview, h: PcdHeader) -> np.ndarray:
+    need = h.points * h.point_size
+    have = len(body)
+    if have < need or have - need >= h.point_size:
+        extra = have % h.point_size
+        held = f"{have // h.point_size} points" + (f" and {extra} stray bytes" if extra else "")
+        raise CorruptFileError(_points_msg(h, held))
+    return np.frombuffer(body, dtype=_record_dtype(h), count=h.points)
+
+
+def _decode_compressed(body: memoryview, h: PcdHeader) -> np.ndarray:
+    """LZF-compressed, field by field (PCL's layout: every point's value(s) of field 0, then field 1 …)."""
+    import lzf
+
+    need = h.points * h.point_size
+    if len(body) < 8:
+        raise CorruptFileError(
+            f"PCD binary_compressed data is truncated: {len(body)} bytes where the 8-byte size header belongs"
+        )
+    compressed, uncompressed = struct.unpack("<II", body[:8])
+    if uncompressed != need:
+        held = f"{uncompressed // h.point_size} points ({uncompressed} bytes uncompressed, expected {need})"
+        raise CorruptFileError(_points_msg(h, held))
+    if compressed > len(body) - 8:
+        raise CorruptFileError(
+            f"PCD binary_compressed data is truncated: the compressed block is {compressed} bytes "
+            f"but only {len(body) - 8} bytes follow the header"
+        )
+    if need > LZF_MAX_RATIO * compressed:
+        raise CorruptFileError(
+            f"PCD binary_compressed header claims {need} bytes from a {compressed}-byte LZF block, more than "
+            f"LZF can expand ({LZF_MAX_RATIO}x): the sizes are corrupt"
+        )
+    try:
+        buf = lzf.decompress(bytes(body[8 : 8 + compressed]), need)
+    except ValueError as exc:
+        raise CorruptFileError(f"PCD binary_compressed data is corrupt: LZF {exc}") from None
+    if buf is None or len(buf) != need:
+        got = "more" if buf is None else f"{len(buf)}"
+        raise CorruptFileError(
+            f"PCD binary_compressed data is corrupt: the LZF block expands to {got} bytes, expected {need}"
+        )
+    dtype = _record_dtype(h)
+    out = np.empty(h.points, dtype=dtype)
+    offset = 0
+    for i in range(len(h.fields)):
+        field = dtype.fields[f"f{i}"][0]  # type: ignore[index]
+        out[f"f{i}"] = np.frombuffer(buf, dtype=field, count=h.points, offset=offset)
+        offset += field.itemsize * h.points
+    return out
+
+
+def _decode(raw: bytes, h: PcdHeader) -> np.ndarray:
+    """The body as a structured array with one column f<i> per header field (sizes checked first)."""
+    body = memoryview(raw)[h.data_offset :]
+    if h.encoding == "ascii":
+        return _decode_ascii(body, h)
+    if h.encoding == "binary":
+        return _decode_binary(body, h)
+    return _decode_compressed(body, h)
 
 
 def read_pcd(path: Path) -> PointCloud:
@@ -263,16 +292,13 @@ def read_pcd(path: Path) -> PointCloud:
     file_size(path, "PCD")
     raw = path.read_bytes()
     h = parse_header(raw)
+    if h.points == 0:
+        return PointCloud(np.empty((0, 3), dtype=np.float32))
     data = _decode(raw, h)
     cols = {name: i for i, name in enumerate(h.fields)}
     xyz = stack_xyz(*(data[f"f{cols[c]}"] for c in XYZ))
-    fields: dict[str, np.ndarray] = {}
-    for i, (name, count) in enumerate(zip(h.fields, h.count, strict=True)):
-        if name == "_" or name in XYZ:
-            continue
-        if count == 1:
-            fields[name] = native(data[f"f{i}"])
-        else:
-            fields[name] = native(np.stack([data[f"f{i}__{k:04d}"] for k in range(count)], axis=1))
+    fields = {
+        name: native(data[f"f{i}"]) for i, name in enumerate(h.fields) if name != "_" and name not in XYZ
+    }
     shape = (h.height, h.width) if h.height > 1 else None
     return PointCloud(xyz, fields, shape=shape, sensor_pose=pose_from_viewpoint(h.viewpoint))

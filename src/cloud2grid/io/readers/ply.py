@@ -15,6 +15,7 @@ plyfile, which then reports the exact row and property.
 from __future__ import annotations
 
 import io
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -73,10 +74,65 @@ def _ascii_vertices(raw: bytes) -> np.ndarray | None:
         return np.empty(0, dtype=np.dtype(props))
     try:
         text = io.StringIO(raw[body:].decode("ascii"))
-        data = np.loadtxt(text, dtype=np.dtype(props), comments=None, max_rows=count, ndmin=1)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "input line contained no data": we check the count
+            data = np.loadtxt(text, dtype=np.dtype(props), comments=None, max_rows=count, ndmin=1)
     except (ValueError, UnicodeDecodeError):
         return None
     return data if len(data) == count else None
+
+
+_SIZES = {name: np.dtype(t).itemsize for name, t in _PLY_TYPES.items()}
+
+
+def check_counts(raw: bytes, size: int) -> None:
+    """Refuse element counts the file cannot hold, before plyfile or numpy allocate for them.
+
+    Binary rows take at least the bytes of their scalar properties plus one count per list
+    property; ascii rows at least two characters per property ("0 "). A header this function
+    cannot follow is left to plyfile, which reports it.
+    """
+    end = raw.find(b"end_header", 0, _HEADER_SNIFF)
+    if end < 0 or not raw.startswith(b"ply"):
+        return
+    nl = raw.find(b"\n", end)
+    body = size - (nl + 1 if nl >= 0 else size)
+    fmt = None
+    elements: list[tuple[str, int, int]] = []  # name, count, minimum bytes per row
+    has_list = False
+    for line in raw[:end].decode("ascii", "replace").splitlines()[1:]:
+        words = line.split()
+        if not words or words[0] in ("comment", "obj_info"):
+            continue
+        if words[0] == "format" and len(words) >= 2:
+            fmt = words[1]
+        elif words[0] == "element" and len(words) == 3 and words[2].isdigit():
+            elements.append((words[1], int(words[2]), 0))
+        elif words[0] == "property" and elements:
+            name, count, row = elements[-1]
+            if len(words) == 5 and words[1] == "list" and words[2] in _SIZES:
+                row += 2 if fmt == "ascii" else _SIZES[words[2]]
+                has_list = True
+            elif len(words) == 3 and words[1] in _SIZES:
+                row += 2 if fmt == "ascii" else _SIZES[words[1]]
+            else:
+                return
+            elements[-1] = (name, count, row)
+        else:
+            return
+    if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+        return
+    need = sum(count * max(row, 1) for _, count, row in elements) - (1 if fmt == "ascii" else 0)
+    if need > body:
+        if len(elements) == 1 and fmt != "ascii" and not has_list:
+            name, count, row = elements[0]
+            raise CorruptFileError(
+                f"PLY header says {count} {name} elements ({fmt}, {row} bytes each) but the data holds {body // row}"
+            )
+        listed = ", ".join(f"{count} {name}" for name, count, _ in elements)
+        raise CorruptFileError(
+            f"PLY header says {listed} elements, at least {need} bytes of {fmt} data, but the file holds {body}"
+        )
 
 
 def _element_desc(elt: plyfile.PlyElement, fmt: str) -> str:
@@ -99,6 +155,8 @@ def _format_name(path: Path) -> str:
 def read_ply(path: Path) -> PointCloud:
     """Read a ``.ply`` file's vertices (coordinates in metres, float32; other properties as stored)."""
     size = file_size(path, "PLY")
+    with path.open("rb") as fp:
+        check_counts(fp.read(_HEADER_SNIFF), size)
     if size <= _MAX_FAST_BYTES:
         with path.open("rb") as fp:
             start = fp.read(128)
