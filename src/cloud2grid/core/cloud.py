@@ -35,6 +35,10 @@ class PointCloud:
         file_to_cloud: (4, 4) float64 affine map from the coordinates stored in the input
             file (its CRS and units) to ``xyz`` (metres) — e.g. for a LAS tile in feet,
             translate(−local origin) · scale(0.3048); None = identity.
+        notes: what the reader wants the user to know about how it read the file
+            (units assumed or converted, the local origin, a detected column layout).
+        warnings: what looks wrong in data the reader could still read (depths
+            implausible for the encoding); shown as warnings, never errors.
     """
 
     xyz: FloatArray
@@ -45,6 +49,8 @@ class PointCloud:
     sensor_pose: npt.NDArray[np.float64] | None = None
     dropped_nonfinite: int = 0
     file_to_cloud: npt.NDArray[np.float64] | None = None
+    notes: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         xyz = np.asarray(self.xyz)
@@ -76,6 +82,8 @@ class PointCloud:
             if m.shape != (4, 4) or not np.isfinite(m).all():
                 raise InputError(f"file_to_cloud must be a finite 4x4 matrix, got shape {m.shape}")
             self.file_to_cloud = m
+        self.notes = tuple(self.notes)
+        self.warnings = tuple(self.warnings)
 
     def __len__(self) -> int:
         return len(self.xyz)
@@ -109,6 +117,8 @@ class PointCloud:
             self.stamp_ns,
             self.sensor_pose,
             file_to_cloud=self.file_to_cloud,
+            notes=self.notes,
+            warnings=self.warnings,
         )
 
     def valid(self) -> PointCloud:
@@ -126,6 +136,8 @@ class PointCloud:
             self.sensor_pose,
             self.dropped_nonfinite,
             self.file_to_cloud,
+            self.notes,
+            self.warnings,
         )
 
     def bounds(self) -> tuple[FloatArray, FloatArray]:

@@ -20,6 +20,7 @@ __all__ = [
     "MissingFieldsError",
     "NoFloorError",
     "OutputError",
+    "UnitsError",
     "UnknownFormatError",
     "UnsupportedDtypeError",
 ]
@@ -74,6 +75,10 @@ class EmptyCloudError(InputError):
 
 class NoFloorError(InputError):
     """Floor alignment was asked for, no plausible floor was found, and nothing else places the ground."""
+
+
+class UnitsError(InputError):
+    """The file's coordinate units cannot be told or converted to metres (degrees, an unknown unit)."""
 
 
 class GridTooLargeError(InputError):

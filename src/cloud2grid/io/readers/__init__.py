@@ -83,8 +83,9 @@ READERS: dict[str, ReaderSpec] = {
         ),
         ReaderSpec(
             "las", (".las", ".laz"), f"{_PKG}.las:read_las",
-            "ASPRS LAS / LAZ (extra [las]: laspy + lazrs); map coordinates are shifted to a local origin",
-            extra="las",
+            "ASPRS LAS / LAZ (extra [las]: laspy + lazrs, LAZ decoded in a child process); units from the "
+            "CRS converted to metres, map coordinates moved to a local origin",
+            ("units",), extra="las",
         ),
         ReaderSpec(
             "npy", (".npy", ".npz"), f"{_PKG}.npy:read_npy",
