@@ -117,6 +117,7 @@ def test_builtin_readers_are_registered() -> None:
         ".png": "depth",
         ".tif": "depth",
         ".tiff": "depth",
+        ".pgm": "depth",
     }
 
 
@@ -258,15 +259,21 @@ def test_pcd_organized_lidar_crop() -> None:
     np.testing.assert_array_equal(cloud.sensor_pose, np.eye(4))
 
 
-AUTZEN_ORIGIN = (636000.0, 848900.0, 0.0)
+FT = 0.3048
+US_FT = 1200.0 / 3937.0
+#: Autzen's local origin in metres: feet converted first, then x, y floored to 100 m and z to 1 m
+AUTZEN_ORIGIN = (193800.0, 258700.0, 123.0)
 
 
 @pytest.mark.parametrize("name", ["autzen_sub.laz", "autzen_sub.las"])
 def test_las_laz_known_answers(name: str) -> None:
     cloud = read_cloud(DATA / name)
     assert len(cloud) == 1100
-    assert cloud.frame_id == "las_local(+636000.0,+848900.0,+0.0)"
-    assert_bounds(cloud, [23.12, 41.72, 406.43], [1177.98, 571.25, 513.98])
+    assert cloud.frame_id == "las_local(+193800.0,+258700.0,+123.0)"
+    # the same bounds as the file's feet (636023.12 .. 637177.98 ft and so on), in metres
+    lo = np.array([636023.12, 848941.72, 406.43]) * FT - AUTZEN_ORIGIN
+    hi = np.array([637177.98, 849471.25, 513.98]) * FT - AUTZEN_ORIGIN
+    assert_bounds(cloud, lo.tolist(), hi.tolist())
     assert {k: v.dtype for k, v in cloud.fields.items()} == {
         "classification": np.dtype(np.uint8),
         "intensity": np.dtype(np.uint16),
@@ -279,15 +286,22 @@ def test_las_laz_known_answers(name: str) -> None:
     assert np.bincount(cloud.fields["classification"]).tolist() == [0, 836, 264]
     assert np.bincount(cloud.fields["return_number"]).tolist() == [0, 1014, 67, 17, 2]
     assert int(cloud.fields["intensity"].sum()) == 115358
+    assert any("international foot" in n for n in cloud.notes)
 
 
-def test_las_local_origin_keeps_centimetre_precision() -> None:
+def test_las_feet_become_metres_and_the_transform_says_how() -> None:
     las = laspy.read(str(DATA / "autzen_sub.laz"))
-    truth = np.column_stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)])  # float64 map coords
+    feet = np.column_stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)])  # float64, file units
     cloud = read_cloud(DATA / "autzen_sub.laz")
-    err = np.abs(cloud.xyz.astype(np.float64) + AUTZEN_ORIGIN - truth).max()
-    assert err < 1e-4
-    naive = np.abs(truth.astype(np.float32).astype(np.float64) - truth).max()
+    expected = np.diag([FT, FT, FT, 1.0])
+    expected[:3, 3] = np.negative(AUTZEN_ORIGIN)
+    np.testing.assert_allclose(cloud.file_to_cloud, expected, rtol=0, atol=0)
+    mapped = (np.c_[feet, np.ones(len(feet))] @ cloud.file_to_cloud.T)[:, :3]
+    err = np.abs(cloud.xyz.astype(np.float64) - mapped).max()
+    assert err < 1e-4  # 0.1 mm: the 3 mm (0.01 ft) scale survives the float32 cast after the shift
+    # z moved too: the lowest point is within a metre above z = 0
+    assert 0.0 <= float(cloud.xyz[:, 2].min()) < 1.0
+    naive = np.abs(feet.astype(np.float32).astype(np.float64) - feet).max()
     assert naive > 1e-3  # without the local origin float32 would lose the 0.01 ft scale
 
 
@@ -296,7 +310,8 @@ def test_local_origin_rule() -> None:
     np.testing.assert_array_equal(local_origin(small, small, small), [0.0, 0.0, 0.0])
     x = np.array([636001.76, 637179.22])
     y = np.array([-848935.2, -848000.0])
-    np.testing.assert_array_equal(local_origin(x, y, np.array([406.0, 520.0])), [636000.0, -849000.0, 0.0])
+    np.testing.assert_array_equal(local_origin(x, y, np.array([406.7, 520.0])), [636000.0, -849000.0, 406.0])
+    np.testing.assert_array_equal(local_origin(x, y, np.array([-3.2, 5.0])), [636000.0, -849000.0, -4.0])
 
 
 def test_autzen_formats_agree() -> None:
@@ -305,9 +320,10 @@ def test_autzen_formats_agree() -> None:
     np.testing.assert_array_equal(las.xyz, laz.xyz)
     for k, v in laz.fields.items():
         np.testing.assert_array_equal(las.fields[k], v)
-    npz = read_cloud(DATA / "autzen_sub.npz")
+    npz = read_cloud(DATA / "autzen_sub.npz")  # feet minus (636000, 848900, 0), as cut from the file
     assert set(npz.fields) == {"labels", "intensity"}  # "origin" (3,) is not per-point and is ignored
-    np.testing.assert_allclose(npz.xyz, laz.xyz, atol=1e-4, rtol=0)
+    metres = (npz.xyz.astype(np.float64) + np.array([636000.0, 848900.0, 0.0])) * FT - AUTZEN_ORIGIN
+    np.testing.assert_allclose(metres, laz.xyz, atol=1e-4, rtol=0)
     np.testing.assert_array_equal(npz.fields["labels"], laz.fields["classification"])
     np.testing.assert_array_equal(npz.fields["intensity"], laz.fields["intensity"])
 
@@ -315,14 +331,16 @@ def test_autzen_formats_agree() -> None:
 def test_las14_and_text_agree() -> None:
     las = read_cloud(DATA / "nebraska_sub.las")
     assert len(las) == 1271
-    assert las.frame_id == "las_local(+2445100.0,+604300.0,+0.0)"
-    assert_bounds(las, [80.09, 0.03, 1353.89], [139.97, 39.80, 1403.43])
+    origin = (745200.0, 184100.0, 412.0)  # US survey feet to metres, then the local origin
+    assert las.frame_id == "las_local(+745200.0,+184100.0,+412.0)"
+    assert any("US survey foot" in n for n in las.notes)  # the vertical unit key (4099)
     assert "red" not in las.fields  # point format 6 has no colour
     classes, counts = np.unique(las.fields["classification"], return_counts=True)
     assert dict(zip(classes.tolist(), counts.tolist(), strict=True)) == {2: 482, 3: 10, 4: 33, 5: 550, 6: 196}
-    txt = read_cloud(DATA / "nebraska_sub.txt")  # header "X Y Z Classification" after a comment
+    txt = read_cloud(DATA / "nebraska_sub.txt")  # header "X Y Z Classification" after a comment; US feet
     assert set(txt.fields) == {"classification"}
-    np.testing.assert_allclose(txt.xyz, las.xyz, atol=1e-4, rtol=0)
+    metres = (txt.xyz.astype(np.float64) + np.array([2445100.0, 604300.0, 0.0])) * US_FT - origin
+    np.testing.assert_allclose(metres, las.xyz, atol=1e-4, rtol=0)
     np.testing.assert_array_equal(txt.fields["classification"], las.fields["classification"])
 
 
@@ -382,10 +400,10 @@ def test_shared_pcd_files_match_manifest(
 def test_shared_las_files_match_manifest() -> None:
     autzen = read_cloud(SHARED / "als" / "laspy_autzen_trim.laz")
     assert len(autzen) == 110000
-    assert autzen.frame_id == "las_local(+636000.0,+848900.0,+0.0)"
-    lo, hi = autzen.bounds()
-    np.testing.assert_allclose(lo + AUTZEN_ORIGIN, [636001.76, 848935.2, 406.26], atol=1e-3, rtol=0)
-    np.testing.assert_allclose(hi + AUTZEN_ORIGIN, [637179.22, 849497.9, 520.51], atol=1e-3, rtol=0)
+    assert autzen.frame_id == "las_local(+193800.0,+258700.0,+123.0)"
+    lo, hi = autzen.bounds()  # MANIFEST bounds are in feet
+    np.testing.assert_allclose((lo + AUTZEN_ORIGIN) / FT, [636001.76, 848935.2, 406.26], atol=1e-2, rtol=0)
+    np.testing.assert_allclose((hi + AUTZEN_ORIGIN) / FT, [637179.22, 849497.9, 520.51], atol=1e-2, rtol=0)
     assert int(np.count_nonzero(autzen.fields["classification"] == 2)) == 26107
     nebraska = read_cloud(SHARED / "als" / "laspy_nebraska_wkt_geotiff.las")
     assert len(nebraska) == 25408
@@ -746,7 +764,8 @@ def test_laz_truncated(tmp_path: Path) -> None:
     expect(
         CorruptFileError,
         write(tmp_path, "cut.laz", raw[: len(raw) // 2]),
-        rf"LAZ file is truncated: header says 1100 points and the chunk table should start at byte \d+, but the file has {len(raw) // 2} bytes",
+        r"LAZ file is truncated or corrupt: header says 1100 points and the chunk table should start at byte \d+, "
+        rf"but the point data spans bytes \d+ to {len(raw) // 2} of {len(raw) // 2}",
     )
 
 
@@ -757,7 +776,7 @@ def test_las_zero_bytes_garbage_and_empty(tmp_path: Path) -> None:
     expect(
         CorruptFileError,
         write(tmp_path, "garbage.laz", b"\x00\x01garbage" * 50),
-        "bad LAS header: Invalid file signature",
+        re.escape("not a LAS file: starts with b'\\x00\\x01ga', expected b'LASF'"),
     )
     las = laspy.create(point_format=3, file_version="1.2")
     las.write(str(tmp_path / "none.las"))
@@ -967,14 +986,18 @@ def test_text_nonfinite(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------- KITTI
 
 
-def test_kitti_size_not_multiple_of_16(tmp_path: Path) -> None:
+def test_kitti_size_not_multiple_of_any_layout(tmp_path: Path) -> None:
     raw = (DATA / "fastgicp_sub.bin").read_bytes()
     expect(
         CorruptFileError,
         write(tmp_path, "cut.bin", raw[:1003]),
-        re.escape(
-            "KITTI .bin size 1003 bytes is not a multiple of 16 (float32 x, y, z, intensity records): 62 records and 11 stray bytes"
-        ),
+        re.escape(".bin size 1003 bytes is not a whole number of float32 records of 4 (KITTI Velodyne), 5 ("),
+    )
+    expect(
+        CorruptFileError,
+        write(tmp_path, "cut2.bin", raw[:1004]),
+        re.escape(".bin size 1004 bytes is not a multiple of 16 (4 float32 columns x,y,z,intensity)"),
+        fields="x,y,z,intensity",
     )
 
 
@@ -984,21 +1007,20 @@ def test_kitti_zero_bytes_and_garbage(tmp_path: Path) -> None:
     expect(
         CorruptFileError,
         write(tmp_path, "garbage.bin", garbage),
-        r"not KITTI point data: \d+ of 64 points lie beyond 1e\+08 m",
+        r"not point data: \d+ of 64 points lie beyond 1e\+08 m",
+        fields="x,y,z,intensity",
     )
-    odd = bytes(np.random.default_rng(2).integers(0, 256, 1000, dtype=np.uint8))
-    expect(
-        CorruptFileError,
-        write(tmp_path, "odd.bin", odd),
-        "KITTI .bin size 1000 bytes is not a multiple of 16",
-    )
+    odd = bytes(np.random.default_rng(2).integers(0, 256, 1000, dtype=np.uint8))  # 50 x 5 floats
+    expect(CorruptFileError, write(tmp_path, "odd.bin", odd), r"not point data: \d+ of 50 points lie beyond")
 
 
 def test_kitti_nonfinite_dropped(tmp_path: Path) -> None:
     rec = np.array([[1, 2, 3, 0.5], [np.nan, 0, 0, 0.1], [4, 5, 6, 0.25]], "<f4")
     path = tmp_path / "nan.bin"
     rec.tofile(path)
-    cloud = read_cloud(path)
+    # 48 bytes fit N x 4 and N x 6 and three points cannot tell them apart: refused, not guessed
+    expect(CorruptFileError, path, r"cannot tell the columns of this \.bin: 48 bytes fit N x 4 .*N x 6")
+    cloud = read_cloud(path, fields="x,y,z,intensity")
     assert cloud.dropped_nonfinite == 1
     np.testing.assert_array_equal(cloud.fields["intensity"], np.array([0.5, 0.25], np.float32))
 

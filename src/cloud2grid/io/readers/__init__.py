@@ -97,13 +97,15 @@ READERS: dict[str, ReaderSpec] = {
         ),
         ReaderSpec(
             "kitti", (".bin",), f"{_PKG}.kitti:read_kitti",
-            "KITTI Velodyne scans: float32 x y z intensity records",
+            "headerless float32 .bin: KITTI x y z intensity, nuScenes (+ring), SUN RGB-D/ScanNet "
+            "(x y z r g b) detected from size and values, or named with --fields",
+            ("fields",),
         ),
         ReaderSpec(
-            "depth", (".png", ".tif", ".tiff"), f"{_PKG}.depth:read_depth",
-            "depth image (16-bit PNG/TIFF units × depth scale, or float metres) + intrinsics → "
+            "depth", (".png", ".tif", ".tiff", ".pgm"), f"{_PKG}.depth:read_depth",
+            "depth image (16-bit PNG/TIFF/PGM in a named depth encoding, or float metres) + intrinsics → "
             "organized cloud in the camera optical frame",
-            ("intrinsics", "depth_scale", "color", "frame_id"),
+            ("intrinsics", "depth_scale", "depth_encoding", "color", "frame_id"),
         ),
     )
 }  # fmt: skip

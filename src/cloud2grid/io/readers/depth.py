@@ -1,10 +1,21 @@
 """Depth-image reader: a 16-bit PNG / TIFF (or a 32-bit float TIFF) back-projected through
 pinhole intrinsics into an organized cloud in the camera optical frame.
 
-* ``z = value × depth_scale`` metres. Default scales: 0.001 m per unit for 16-bit
-  images (the OpenNI / Kinect / RealSense millimetre convention; TUM RGB-D needs
-  1/5000 = 0.0002), 1.0 for float images (already metres). 0 (or NaN) is no return
-  and stays invalid (NaN) in the cloud.
+* Depth encodings (``depth_encoding``), 0 (or NaN) always being no return (NaN in the cloud):
+
+  - ``linear`` (default): ``z = value × depth_scale`` metres; default scales 0.001 m per
+    unit for integer images (the OpenNI / Kinect / RealSense millimetre convention) and 1.0
+    for float images (already metres);
+  - ``mm`` / ``tum``: linear with 0.001 / 0.0002 m per unit (TUM RGB-D stores 5000 per metre);
+  - ``sunrgbd``: SUN RGB-D PNGs store millimetres rotated left by 3 bits:
+    ``mm = ((v >> 3) | (v << 13)) & 0xFFFF``; depths beyond 8 m are invalid (the dataset's limit);
+  - ``nyu``: NYU Depth v2 raw Kinect disparity PGMs (little-endian despite the PGM rule):
+    ``raw = byteswap(v)``, ``z = 351.3 / (1092.5 − raw)`` m for ``raw < 2047``.
+
+  The decoded depths are checked: when the median lies beyond 10 m or the 99th percentile
+  beyond ``PLAUSIBLE_DEPTH`` = 20 m — more than any depth camera measures — the cloud carries a
+  warning naming the encoding the values look like (SUN RGB-D's rotation leaves every value
+  a multiple of 8; NYU's byte order leaves every low byte below 8; TUM is 5x millimetres).
 * ``x = (u − cx) z / fx``, ``y = (v − cy) z / fy``: x right, y down, z forward.
 * The cloud keeps the image's H × W shape, its frame is ``camera_optical_frame``
   (REP-103 naming, so ``--frame`` defaults to the optical convention) unless
@@ -14,7 +25,8 @@ pinhole intrinsics into an organized cloud in the camera optical frame.
   becomes an (N, 3) uint8 ``rgb`` field.
 
 Reader options: ``intrinsics`` (required: an ``Intrinsics``, ``"fx,fy,cx,cy"`` or
-a preset name), ``depth_scale``, ``color`` (path), ``frame_id``.
+a preset name), ``depth_scale``, ``depth_encoding``, ``color`` (path), ``frame_id``.
+Formats: PNG, TIFF and 16-bit PGM (``.pgm``, big-endian as the format says).
 """
 
 from __future__ import annotations
@@ -28,24 +40,120 @@ import numpy as np
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import ConfigError, CorruptFileError, InputNotFoundError, UnsupportedDtypeError
 from cloud2grid.frames.camera import INTRINSICS_PRESETS, Intrinsics, parse_intrinsics
+from cloud2grid.io.imagesize import ImageSizeError, decode_image
 from cloud2grid.io.readers._common import file_size
 from cloud2grid.kernels.depth import backproject
 
-__all__ = ["DEFAULT_FRAME_ID", "read_depth"]
+__all__ = ["DEFAULT_FRAME_ID", "DEPTH_ENCODINGS", "PLAUSIBLE_DEPTH", "decode_depth", "read_depth"]
 
 DEFAULT_FRAME_ID = "camera_optical_frame"
 _DTYPES = (np.uint16, np.int16, np.uint32, np.int32, np.float32, np.float64)
+#: encoding name → what it means (``cloud2grid formats`` and error messages list these)
+DEPTH_ENCODINGS = {
+    "linear": "value × depth scale (default 0.001 m for integer images, 1 for float)",
+    "mm": "millimetres (OpenNI, Kinect, RealSense, PCL grabber)",
+    "tum": "TUM RGB-D: 5000 units per metre",
+    "sunrgbd": "SUN RGB-D: millimetres rotated left by 3 bits, 8 m limit",
+    "nyu": "NYU Depth v2 raw: little-endian Kinect disparity, z = 351.3 / (1092.5 - raw)",
+}
+_LINEAR = {"linear": None, "mm": 0.001, "tum": 0.0002}
+#: depths (m) no depth camera measures: a 99th percentile beyond this means a wrong encoding
+PLAUSIBLE_DEPTH = 20.0
+#: a median depth beyond this (m) means a wrong encoding too
+PLAUSIBLE_MEDIAN = 10.0
+_SUNRGBD_MAX = 8.0
 
 
 def _imread(path: Path, flags: int, what: str) -> np.ndarray:
-    import cv2
-
     # cv2.imread cannot open non-ASCII paths on some platforms; decode from bytes instead
-    data = np.frombuffer(path.read_bytes(), dtype=np.uint8)
-    img = cv2.imdecode(data, flags)
+    try:
+        img, printed = decode_image(path.read_bytes(), flags)
+    except ImageSizeError as exc:
+        raise CorruptFileError(f"cannot decode {what}: {exc}") from None
     if img is None:
-        raise CorruptFileError(f"cannot decode {what} (not a PNG/TIFF image OpenCV reads, or corrupt)")
-    return np.asarray(img)
+        raise CorruptFileError(
+            f"cannot decode {what} (corrupt, or not an image OpenCV reads)"
+            + (f": {printed}" if printed else "")
+        )
+    return img
+
+
+def decode_depth(
+    img: np.ndarray, encoding: str | None, depth_scale: float | None
+) -> tuple[np.ndarray, float, list[str]]:
+    """(depth array, metres per unit of that array, notes) for ``backproject``.
+
+    Linear encodings return the image itself and the scale; the others return float32 metres
+    (NaN invalid) and 1.0.
+    """
+    enc = "linear" if encoding is None else str(encoding).lower()
+    if enc not in DEPTH_ENCODINGS:
+        raise ConfigError(
+            f"unknown depth encoding {encoding!r}; known: "
+            + "; ".join(f"{k} ({v})" for k, v in DEPTH_ENCODINGS.items())
+        )
+    if enc in _LINEAR:
+        fixed = _LINEAR[enc]
+        if fixed is not None and depth_scale is not None and not math.isclose(depth_scale, fixed):
+            raise ConfigError(
+                f"depth encoding {enc!r} is {fixed} m per unit; do not also pass depth scale {depth_scale}"
+            )
+        scale = fixed if fixed is not None else depth_scale
+        if scale is None:
+            scale = 1.0 if img.dtype.kind == "f" else 0.001
+        scale = float(scale)
+        if not (math.isfinite(scale) and scale > 0):
+            raise ConfigError(
+                f"depth scale must be a positive number of metres per unit, got {depth_scale!r}"
+            )
+        return img, scale, []
+    if depth_scale is not None:
+        raise ConfigError(f"depth encoding {enc!r} fixes its own units; do not pass a depth scale")
+    if img.dtype != np.uint16:
+        raise UnsupportedDtypeError(
+            f"depth encoding {enc!r} needs a 16-bit unsigned image, this one holds {img.dtype}"
+        )
+    v = img.astype(np.uint32)
+    if enc == "sunrgbd":
+        mm = ((v >> 3) | (v << 13)) & 0xFFFF
+        z = mm.astype(np.float32) / np.float32(1000.0)
+        far = int(np.count_nonzero(z > _SUNRGBD_MAX))
+        z[(mm == 0) | (z > _SUNRGBD_MAX)] = np.nan
+        notes = [f"{far} pixels beyond SUN RGB-D's {_SUNRGBD_MAX:g} m limit dropped"] if far else []
+        return z, 1.0, notes
+    raw = ((v & 0xFF) << 8) | (v >> 8)  # nyu: the file's bytes are little-endian
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = (351.3 / (1092.5 - raw.astype(np.float64))).astype(np.float32)
+    z[(raw >= 2047) | ~(z > 0)] = np.nan
+    return z, 1.0, []
+
+
+def _plausibility(img: np.ndarray, depth: np.ndarray, scale: float, encoding: str | None) -> list[str]:
+    """A warning when most decoded depths are beyond a depth camera's reach, naming likely causes."""
+    z = np.asarray(depth, dtype=np.float64).reshape(-1) * scale
+    z = z[np.isfinite(z) & (z > 0)]
+    if len(z) == 0:
+        return []
+    median, p99 = (float(v) for v in np.percentile(z, [50, 99]))
+    if median <= PLAUSIBLE_MEDIAN and p99 <= PLAUSIBLE_DEPTH:
+        return []
+    hints = []
+    if encoding in (None, "linear", "mm") and img.dtype == np.uint16:
+        valid = img[img > 0]
+        if len(valid) and np.all(valid % 8 == 0):
+            hints.append(
+                "every value is a multiple of 8, as in SUN RGB-D's bit-rotated depth: --depth-encoding sunrgbd"
+            )
+        if len(valid) and np.all((valid & 0xFF) < 8):
+            hints.append(
+                "every low byte is below 8, as in NYU Depth v2's byte-swapped raw disparity: --depth-encoding nyu"
+            )
+        hints.append("TUM RGB-D stores 5000 units per metre: --depth-encoding tum (or --preset tum_fr1/2/3)")
+    hints.append("or give the units with --depth-scale")
+    return [
+        f"implausible depths: median {median:.1f} m, 99th percentile {p99:.1f} m, beyond what a depth camera "
+        f"measures, with encoding {encoding or 'linear'} at {scale:g} m per unit; " + "; ".join(hints)
+    ]
 
 
 def read_depth(
@@ -53,6 +161,7 @@ def read_depth(
     *,
     intrinsics: Intrinsics | str | list[float] | None = None,
     depth_scale: float | None = None,
+    depth_encoding: str | None = None,
     color: str | Path | None = None,
     frame_id: str | None = None,
 ) -> PointCloud:
@@ -79,14 +188,11 @@ def read_depth(
             f"holds {img.dtype} pixels; a depth image needs 16/32-bit integer depth units or float metres"
             + (" (8-bit images cannot hold depth)" if img.dtype == np.uint8 else "")
         )
-    if depth_scale is None:
-        depth_scale = 1.0 if img.dtype.kind == "f" else 0.001
-    scale = float(depth_scale)
-    if not (math.isfinite(scale) and scale > 0):
-        raise ConfigError(f"depth scale must be a positive number of metres per unit, got {depth_scale!r}")
+    depth, scale, notes = decode_depth(img, depth_encoding, depth_scale)
+    warnings = _plausibility(img, depth, scale, depth_encoding)
     h, w = img.shape
     intr = intr.scaled_to(w, h)
-    xyz, _ = backproject(img, scale, intr.fx, intr.fy, intr.cx, intr.cy)
+    xyz, _ = backproject(depth, scale, intr.fx, intr.fy, intr.cx, intr.cy)
     fields: dict[str, Any] = {}
     if color is not None:
         cpath = Path(color)
@@ -109,4 +215,6 @@ def read_depth(
         shape=(h, w),
         frame_id=DEFAULT_FRAME_ID if frame_id is None else frame_id,
         sensor_pose=np.eye(4),
+        notes=tuple(notes),
+        warnings=tuple(warnings),
     )
