@@ -20,9 +20,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from cloud2grid.core.errors import ConfigError
+from cloud2grid.core.safeyaml import YamlError, load_yaml, read_text_file, short_repr
 
 __all__ = [
     "INTRINSICS_PRESETS",
@@ -49,7 +48,7 @@ class Intrinsics:
         for name in ("fx", "fy", "cx", "cy"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
-                raise ConfigError(f"intrinsics {name} must be a finite number of pixels, got {v!r}")
+                raise ConfigError(f"intrinsics {name} must be a finite number of pixels, got {short_repr(v)}")
         if not (self.fx > 0 and self.fy > 0):
             raise ConfigError(f"focal lengths must be positive pixels, got fx={self.fx:g}, fy={self.fy:g}")
         for name in ("width", "height"):
@@ -138,8 +137,8 @@ def parse_intrinsics(value: Intrinsics | str | Sequence[Any] | Mapping[str, Any]
                 None if value.get("width") is None else int(value["width"]),
                 None if value.get("height") is None else int(value["height"]),
             )
-        except (TypeError, ValueError):
-            raise ConfigError(f"intrinsics {dict(value)!r} must be numbers") from None
+        except (TypeError, ValueError, OverflowError):
+            raise ConfigError(f"intrinsics {short_repr(dict(value))} must be numbers") from None
     if isinstance(value, str):
         text = value.strip()
         if text in INTRINSICS_PRESETS:
@@ -149,11 +148,11 @@ def parse_intrinsics(value: Intrinsics | str | Sequence[Any] | Mapping[str, Any]
         tokens = list(value)
     try:
         nums = [float(t) for t in tokens]
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         nums = []
     if len(nums) != 4:
         raise ConfigError(
-            f"intrinsics {value!r}: expected four numbers fx,fy,cx,cy (pixels) or a preset name "
+            f"intrinsics {short_repr(value)}: expected four numbers fx,fy,cx,cy (pixels) or a preset name "
             f"({', '.join(INTRINSICS_PRESETS)})"
         )
     return Intrinsics(nums[0], nums[1], nums[2], nums[3])
@@ -183,7 +182,7 @@ def _matrix(data: Any, key: str, path: Path) -> list[float]:
         raise ConfigError(f"camera_info {key} must be a list of numbers", path)
     try:
         return [float(v) for v in values]
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ConfigError(f"camera_info {key} must hold numbers", path) from None
 
 
@@ -202,13 +201,13 @@ def load_camera_info(path: str | Path) -> CameraInfo:
     """
     p = Path(path)
     try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+        data = load_yaml(read_text_file(p))
     except FileNotFoundError:
         raise ConfigError("camera file not found", p) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"cannot read camera file: {exc}", p) from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"invalid YAML: {exc}".replace("\n", " "), p) from None
+    except YamlError as exc:
+        raise ConfigError(f"invalid YAML: {exc}", p) from None
     if not isinstance(data, Mapping):
         raise ConfigError("camera file must be a YAML mapping (ROS camera_info layout)", p)
     key = next((k for k in ("camera_matrix", "K", "k") if k in data), None)
@@ -230,6 +229,10 @@ def load_camera_info(path: str | Path) -> CameraInfo:
         )
     except ConfigError as exc:
         raise ConfigError(exc.problem, p) from None
+    except (TypeError, ValueError, OverflowError):
+        raise ConfigError(
+            f"camera file image size must be whole pixels, got {short_repr(width)} x {short_repr(height)}", p
+        ) from None
     notes: list[str] = []
     if abs(k[1]) > 1e-9:
         notes.append(f"camera matrix skew {k[1]:g} ignored")
@@ -245,8 +248,10 @@ def load_camera_info(path: str | Path) -> CameraInfo:
     if scale is not None:
         try:
             scale = float(scale)
-        except (TypeError, ValueError):
-            raise ConfigError(f"camera file depth_scale must be a number, got {scale!r}", p) from None
+        except (TypeError, ValueError, OverflowError):
+            raise ConfigError(
+                f"camera file depth_scale must be a number, got {short_repr(scale)}", p
+            ) from None
         if not (math.isfinite(scale) and scale > 0):
             raise ConfigError(f"camera file depth_scale must be positive (m per unit), got {scale}", p)
     return CameraInfo(intr, scale, str(data.get("camera_name", "")), tuple(notes))

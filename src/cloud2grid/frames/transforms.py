@@ -263,7 +263,7 @@ def parse_transform(value: str | Sequence[Any] | Mapping[str, Any], *, degrees: 
             degrees = tokens.pop().lower().startswith("deg")
     try:
         nums = [float(t) for t in tokens]
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ConfigError(f"transform {value!r} must be numbers; {_FORMS}") from None
     n = len(nums)
     if n == 3:
@@ -311,7 +311,7 @@ def _from_mapping(value: Mapping[str, Any]) -> F64:
     try:
         xyz = [float(v) for v in value.get("xyz", (0.0, 0.0, 0.0))]
         rot = [float(v) for v in value[rots[0]]] if rots else None
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ConfigError(f"transform mapping {dict(value)!r} must hold lists of numbers") from None
     if not rots:
         return make_transform(xyz)

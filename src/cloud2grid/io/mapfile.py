@@ -40,6 +40,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, cast, get_args
@@ -50,7 +51,9 @@ import yaml
 
 from cloud2grid.core.errors import ConfigError, CorruptFileError, InputNotFoundError, OutputError
 from cloud2grid.core.grid import GridSpec, OccupancyGrid
+from cloud2grid.core.safeyaml import YamlError, load_yaml, read_text_file, short_repr
 from cloud2grid.io.atomic import AtomicGroup, atomic_group
+from cloud2grid.io.imagesize import ImageSizeError, decode_image
 
 __all__ = [
     "FREE_PIXEL",
@@ -90,6 +93,9 @@ SCALE_OCCUPIED_THRESH = 99.9 / 255.0
 
 # Tolerance on threshold·100 so that 0.65 · 100 = 65.00000000000001 still counts 65 as occupied.
 _THRESH_EPS = 1e-9
+
+#: largest map image read (a 20000 x 20000 PGM is 400 MB)
+MAX_IMAGE_BYTES = 2 << 30
 
 UInt8Array = npt.NDArray[np.uint8]
 Int8Array = npt.NDArray[np.int8]
@@ -331,13 +337,13 @@ def _number(doc: dict[str, Any], key: str, path: Path) -> float:
         raise CorruptFileError(f"map file has no '{key}' key", path)
     v = doc[key]
     if isinstance(v, bool) or not isinstance(v, (int, float, str)):
-        raise CorruptFileError(f"'{key}' must be a number, got {v!r}", path)
+        raise CorruptFileError(f"'{key}' must be a number, got {short_repr(v)}", path)
     try:
         x = float(v)  # strings too: PyYAML reads "1e-05" as a string, yaml-cpp as a double
-    except ValueError:
-        raise CorruptFileError(f"'{key}' must be a number, got {v!r}", path) from None
+    except (ValueError, OverflowError):
+        raise CorruptFileError(f"'{key}' must be a number, got {short_repr(v)}", path) from None
     if not math.isfinite(x):
-        raise CorruptFileError(f"'{key}' must be finite, got {v!r}", path)
+        raise CorruptFileError(f"'{key}' must be finite, got {short_repr(v)}", path)
     return x
 
 
@@ -349,15 +355,19 @@ def load_map_yaml(yaml_path: str | Path) -> MapMetadata:
     image path is resolved against the YAML file's directory.
     """
     path = Path(yaml_path)
-    if not path.exists():
+    try:
+        exists, regular = path.exists(), path.is_file()
+    except OSError as exc:  # a name too long for the file system
+        raise InputNotFoundError(f"cannot use the map file path: {exc.strerror or exc}", path) from None
+    if not exists:
         raise InputNotFoundError("map file does not exist", path)
-    if not path.is_file():
+    if not regular:
         raise InputNotFoundError("map file is not a regular file", path)
     try:
-        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+        doc = load_yaml(read_text_file(path))
     except OSError as exc:
         raise InputNotFoundError(f"cannot read map file: {exc.strerror or exc}", path) from exc
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+    except (YamlError, UnicodeDecodeError) as exc:
         raise CorruptFileError(f"not valid YAML: {' '.join(str(exc).split())}", path) from exc
     if not isinstance(doc, dict):
         raise CorruptFileError(
@@ -369,7 +379,7 @@ def load_map_yaml(yaml_path: str | Path) -> MapMetadata:
     if "image" not in doc:
         raise CorruptFileError("map file has no 'image' key", path)
     if not isinstance(image, str) or not image:
-        raise CorruptFileError(f"'image' must be a non-empty file name, got {image!r}", path)
+        raise CorruptFileError(f"'image' must be a non-empty file name, got {short_repr(image)}", path)
     resolution = _number(doc, "resolution", path)
     if resolution <= 0:
         raise CorruptFileError(f"'resolution' must be > 0 m/cell, got {resolution}", path)
@@ -377,18 +387,18 @@ def load_map_yaml(yaml_path: str | Path) -> MapMetadata:
         raise CorruptFileError("map file has no 'origin' key", path)
     origin = doc["origin"]
     if not isinstance(origin, list) or len(origin) != 3:
-        raise CorruptFileError(f"'origin' must be a list [x, y, yaw], got {origin!r}", path)
+        raise CorruptFileError(f"'origin' must be a list [x, y, yaw], got {short_repr(origin)}", path)
     o = tuple(_number({"origin": v}, "origin", path) for v in origin)
     if "negate" not in doc:
         raise CorruptFileError("map file has no 'negate' key", path)
     negate = doc["negate"]
     if not isinstance(negate, (bool, int)):
-        raise CorruptFileError(f"'negate' must be 0 or 1, got {negate!r}", path)
+        raise CorruptFileError(f"'negate' must be 0 or 1, got {short_repr(negate)}", path)
     occ_t = _number(doc, "occupied_thresh", path)
     free_t = _number(doc, "free_thresh", path)
     mode = doc.get("mode", "trinary")
     if mode not in MODES:
-        raise CorruptFileError(f"unknown mode {mode!r} (expected {', '.join(MODES)})", path)
+        raise CorruptFileError(f"unknown mode {short_repr(mode)} (expected {', '.join(MODES)})", path)
     if mode == "scale" and not occ_t > free_t:
         raise CorruptFileError(
             f"scale mode needs occupied_thresh > free_thresh, got {occ_t} <= {free_t}", path
@@ -442,8 +452,10 @@ def _read_pgm(raw: bytes, path: Path) -> tuple[np.ndarray, int]:
         body = re.sub(rb"#[^\n\r]*", b" ", raw[pos:])
         try:
             values = np.array(body.split()[:n], dtype=np.int64)
-        except ValueError:
-            raise CorruptFileError("bad plain PGM: non-numeric pixel value", path) from None
+        except (ValueError, OverflowError):
+            raise CorruptFileError(
+                f"bad plain PGM: a pixel value is not a number in 0..{maxval}", path
+            ) from None
         if len(values) < n:
             raise CorruptFileError(f"truncated PGM: header says {n} pixels, file holds {len(values)}", path)
         if values.min() < 0 or values.max() > maxval:
@@ -462,12 +474,17 @@ def load_image(image_path: str | Path) -> tuple[np.ndarray, int]:
     come back as BGRA).
     """
     path = Path(image_path)
-    if not path.is_file():
-        raise InputNotFoundError(
-            "map image does not exist" if not path.exists() else "map image is not a file", path
-        )
     try:
+        st = path.stat()
+        if not stat.S_ISREG(st.st_mode):
+            raise InputNotFoundError("map image is not a regular file", path)
+        if st.st_size > MAX_IMAGE_BYTES:
+            raise CorruptFileError(
+                f"map image is {st.st_size:,} bytes, over the {MAX_IMAGE_BYTES:,}-byte limit", path
+            )
         raw = path.read_bytes()
+    except FileNotFoundError:
+        raise InputNotFoundError("map image does not exist", path) from None
     except OSError as exc:
         raise InputNotFoundError(f"cannot read map image: {exc.strerror or exc}", path) from exc
     if raw[:2] in (b"P5", b"P2"):
@@ -476,9 +493,15 @@ def load_image(image_path: str | Path) -> tuple[np.ndarray, int]:
         raise CorruptFileError("map image is empty", path)
     import cv2  # OpenCV loads only for PNG maps
 
-    img = cv2.imdecode(np.frombuffer(raw, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    try:
+        img, printed = decode_image(raw, cv2.IMREAD_UNCHANGED)
+    except ImageSizeError as exc:
+        raise CorruptFileError(f"cannot decode map image: {exc}", path) from None
     if img is None:
-        raise CorruptFileError("cannot decode map image (truncated or unsupported format)", path)
+        raise CorruptFileError(
+            "cannot decode map image (truncated or unsupported format)" + (f": {printed}" if printed else ""),
+            path,
+        )
     arr = np.asarray(img)
     if arr.dtype == np.uint8:
         maxval = 255
@@ -561,7 +584,14 @@ def read_map(yaml_path: str | Path, *, frame_id: str = "map") -> OccupancyGrid:
         CorruptFileError: bad YAML, missing / invalid keys, unreadable or truncated image.
     """
     meta = load_map_yaml(yaml_path)
-    if not meta.image.exists():
+    try:
+        exists = meta.image.exists()
+    except OSError as exc:  # e.g. a name too long for the file system
+        raise CorruptFileError(
+            f"map image name {short_repr(str(meta.image.name))} is unusable: {exc.strerror or exc}",
+            Path(yaml_path),
+        ) from None
+    if not exists:
         raise InputNotFoundError(
             f"image {meta.image} named by map file {Path(yaml_path)} does not exist", meta.image
         )

@@ -34,6 +34,7 @@ import yaml
 from pydantic import ValidationError
 
 from cloud2grid.core.errors import ConfigError
+from cloud2grid.core.safeyaml import YamlError, load_yaml, read_text_file, short_repr
 from cloud2grid.frames.camera import CameraInfo, Intrinsics, load_camera_info, parse_intrinsics
 from cloud2grid.frames.floor import CAMERA_GROUND, GroundParams
 from cloud2grid.frames.prepare import default_ground_params
@@ -69,15 +70,13 @@ def load_config_file(path: str | Path) -> dict[str, Any]:
     """Read a YAML config file into a dict (ConfigError naming the file on any problem)."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        data = load_yaml(read_text_file(p))
     except FileNotFoundError:
         raise ConfigError("config file not found", p) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"cannot read config file: {exc}", p) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"invalid YAML: {exc}".replace("\n", " "), p) from None
+    except YamlError as exc:
+        raise ConfigError(f"invalid YAML: {exc}", p) from None
     if data is None:
         return {}
     if not isinstance(data, dict):
@@ -109,8 +108,8 @@ def _parse_value(text: str) -> Any:
     if "," in text and not text.strip().startswith("["):
         return [_parse_value(t) for t in text.split(",")]
     try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError:
+        return load_yaml(text)
+    except YamlError:
         return text
 
 
@@ -122,7 +121,7 @@ def parse_option_args(method: Method[Any], args: Sequence[str]) -> dict[str, Any
     while i < len(args):
         tok = args[i]
         if not tok.startswith("--") or tok == "--":
-            raise ConfigError(f"unexpected argument {tok!r}")
+            raise ConfigError(f"unexpected argument {short_repr(tok)}")
         name, eq, value = tok[2:].partition("=")
         key = name.replace("-", "_")
         negated = key.startswith("no_") and key[3:] in fields and fields[key[3:]].annotation is bool
@@ -245,7 +244,7 @@ def _source_values(
     if align is None:
         align = preset.align_ground if preset is not None else False
     elif not isinstance(align, bool):
-        raise ConfigError(f"{where}: align_ground must be true or false, got {align!r}")
+        raise ConfigError(f"{where}: align_ground must be true or false, got {short_repr(align)}")
     camera = None
     if merged.get("camera_info") is not None:
         cam_path = Path(merged["camera_info"])
@@ -260,8 +259,10 @@ def _source_values(
     if scale is not None:
         try:
             scale = float(scale)
-        except (TypeError, ValueError):
-            raise ConfigError(f"{where}: depth_scale must be a number (m per unit), got {scale!r}") from None
+        except (TypeError, ValueError, OverflowError):
+            raise ConfigError(
+                f"{where}: depth_scale must be a number (m per unit), got {short_repr(scale)}"
+            ) from None
         if not scale > 0:
             raise ConfigError(f"{where}: depth_scale must be positive (m per unit), got {scale}")
     elif camera is not None:
