@@ -9,7 +9,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cloud2grid.core.cloud import PointCloud
-from cloud2grid.core.errors import CorruptFileError, InputError, InputNotFoundError
+from cloud2grid.core.errors import Cloud2GridError, CorruptFileError, InputError, InputNotFoundError
 from cloud2grid.pipelines.config import resolve_config
 from cloud2grid.pipelines.scoring import ground_truth_grid, point_classes, score_grid, score_points
 
@@ -35,7 +35,15 @@ def load_labels(path: Path | None, cloud: PointCloud, label_map: str) -> npt.NDA
                 )
             return np.fromfile(path, dtype="<u4")
         if path.suffix == ".npy":
-            return np.asarray(np.load(path, allow_pickle=False)).reshape(-1)
+            from cloud2grid.io.readers.npy import load_array
+
+            return load_array(path, "labels").reshape(-1)
+    except Cloud2GridError as exc:
+        raise type(exc)(f"labels: {exc.problem}", path) from None
+    except PermissionError:
+        raise InputNotFoundError(
+            "permission denied: the labels file cannot be read by this user", path
+        ) from None
     except (ValueError, OSError) as exc:
         raise CorruptFileError(f"cannot read labels: {exc}", path) from None
     raise InputError("labels must be a .label (SemanticKITTI uint32) or .npy file", path)
