@@ -1,8 +1,16 @@
-"""Atomic file output: write to temporary files beside the targets, rename when all succeeded."""
+"""Atomic file output: write to temporary files beside the targets, rename when all succeeded.
+
+Only regular files are ever replaced. A target that exists as anything else — a directory,
+a character or block device (``/dev/null``), a FIFO, a socket — is refused with an
+``OutputError`` before anything is written (and checked again just before the rename), so
+``-o /dev/null`` cannot turn the device into a regular file. A symbolic link is followed: the
+file it points to is replaced and the link stays a link.
+"""
 
 from __future__ import annotations
 
 import os
+import stat
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -11,7 +19,48 @@ from typing import BinaryIO
 
 from cloud2grid.core.errors import OutputError
 
-__all__ = ["AtomicGroup", "atomic_group", "atomic_write_bytes"]
+__all__ = ["AtomicGroup", "atomic_group", "atomic_write_bytes", "check_output_target", "resolve_target"]
+
+_KINDS = (
+    (stat.S_ISDIR, "a directory"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISFIFO, "a FIFO (named pipe)"),
+    (stat.S_ISSOCK, "a socket"),
+)
+
+
+def _special(path: Path) -> str | None:
+    """What ``path`` is when it exists and is not a regular file (following links), else None."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        raise OutputError(f"cannot write: {exc.strerror or exc}", path) from exc
+    if stat.S_ISREG(mode):
+        return None
+    return next((name for test, name in _KINDS if test(mode)), "not a regular file")
+
+
+def check_output_target(path: str | Path) -> None:
+    """Raise ``OutputError`` unless ``path`` is absent or a regular file (links followed).
+
+    Checked before anything is written, so a multi-file group never fails in the middle of
+    its final renames and never replaces a device, FIFO, socket or directory.
+    """
+    p = Path(path)
+    kind = _special(p)
+    if kind is not None:
+        raise OutputError(f"cannot write: the target is {kind}; only regular files are replaced", p)
+
+
+def resolve_target(path: str | Path) -> Path:
+    """The file a write to ``path`` replaces: ``path``, or where its symbolic link(s) lead."""
+    p = Path(path)
+    if p.is_symlink():
+        return Path(os.path.realpath(p))
+    return p
 
 
 class AtomicGroup:
@@ -28,9 +77,8 @@ class AtomicGroup:
         self._pending: list[tuple[Path, Path, BinaryIO]] = []
 
     def open(self, path: str | Path) -> BinaryIO:
-        target = Path(path)
-        if target.is_dir():
-            raise OutputError("cannot write: the target is a directory", target)
+        check_output_target(path)
+        target = resolve_target(path)
         try:
             target.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
@@ -58,9 +106,8 @@ class AtomicGroup:
         try:
             for target, tmp, _fh in self._pending:
                 backup: Path | None = None
+                check_output_target(target)  # again: it may have changed since open()
                 if target.exists() or target.is_symlink():
-                    if target.is_dir():
-                        raise OutputError("cannot write: the target is a directory", target)
                     backup = tmp.with_suffix(".bak")
                     os.replace(target, backup)
                 done.append((target, backup))

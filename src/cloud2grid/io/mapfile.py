@@ -52,7 +52,7 @@ import yaml
 from cloud2grid.core.errors import ConfigError, CorruptFileError, InputNotFoundError, OutputError
 from cloud2grid.core.grid import GridSpec, OccupancyGrid
 from cloud2grid.core.safeyaml import YamlError, load_yaml, read_text_file, short_repr
-from cloud2grid.io.atomic import AtomicGroup, atomic_group
+from cloud2grid.io.atomic import AtomicGroup, atomic_group, check_output_target
 from cloud2grid.io.imagesize import ImageSizeError, decode_image
 
 __all__ = [
@@ -125,16 +125,6 @@ class MapMetadata:
 
 
 # --------------------------------------------------------------------------- writing
-
-
-def check_output_target(path: Path) -> None:
-    """Raise ``OutputError`` when ``path`` is an existing directory.
-
-    Checked before anything is written, so a multi-file group never fails in
-    the middle of its final renames (which would leave a partial output).
-    """
-    if path.is_dir():
-        raise OutputError("cannot write: the target is a directory", path)
 
 
 def map_files(yaml_path: str | Path, image_format: ImageFormat = "pgm") -> tuple[Path, Path]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +43,7 @@ class WriterSpec:
         description: one line for ``--help``.
         files: the paths ``write`` produces for a given ``path``.
         needs_cloud: True when ``write`` needs the input cloud and point labels.
+        stdout: the output may go to standard output with the path ``-`` (one text document).
     """
 
     name: str
@@ -50,6 +52,7 @@ class WriterSpec:
     description: str
     files: Callable[[Path], list[Path]] = field(default=_single)
     needs_cloud: bool = False
+    stdout: bool = False
 
 
 def _write_map(grid: OccupancyGrid, cloud: PointCloud | None, path: Path, group: AtomicGroup) -> None:
@@ -97,8 +100,12 @@ def _write_clusters(grid: OccupancyGrid, cloud: PointCloud | None, path: Path, g
         raise ConfigError(
             f"method {grid.method or '?'!r} reports no clusters; --clusters-out needs e.g. fogg"
         )
+    group.write_bytes(path, _clusters_json(grid))
+
+
+def _clusters_json(grid: OccupancyGrid) -> bytes:
     doc = {"method": grid.method, "frame_id": grid.spec.frame_id, "clusters": grid.extras["clusters"]}
-    group.write_bytes(path, (json.dumps(doc, indent=2) + "\n").encode())
+    return (json.dumps(doc, indent=2) + "\n").encode()
 
 
 WRITERS: dict[str, WriterSpec] = {
@@ -111,7 +118,11 @@ WRITERS: dict[str, WriterSpec] = {
             "ply", ".ply", _write_ply, "input cloud with per-point labels (binary PLY)", needs_cloud=True
         ),
         WriterSpec(
-            "clusters", ".json", _write_clusters, "per-cluster footprints as JSON (methods that cluster)"
+            "clusters",
+            ".json",
+            _write_clusters,
+            "per-cluster footprints as JSON (methods that cluster)",
+            stdout=True,
         ),
     )
 }
@@ -126,6 +137,8 @@ def write_outputs(
 
     Either all files appear or none does (existing files are left untouched
     on failure). Returns every path written, e.g. both the map's yaml and pgm.
+    The path ``-`` sends an output that allows it (``clusters``) to standard output,
+    after the files are in place; other outputs refuse it.
 
     Raises:
         ConfigError: unknown writer name, two outputs on one path, or a ``ply``
@@ -133,10 +146,20 @@ def write_outputs(
         OutputError: a file cannot be written.
     """
     plan: list[tuple[WriterSpec, Path]] = []
+    to_stdout: list[WriterSpec] = []
     for name, path in outputs.items():
         spec = WRITERS.get(name)
         if spec is None:
             raise ConfigError(f"unknown output {name!r} (known: {', '.join(WRITERS)})")
+        if str(path) == "-":
+            if not spec.stdout:
+                raise ConfigError(f"the {name!r} output cannot go to standard output ('-'); give a file path")
+            if name == "clusters" and "clusters" not in grid.extras:
+                raise ConfigError(
+                    f"method {grid.method or '?'!r} reports no clusters; --clusters-out needs e.g. fogg"
+                )
+            to_stdout.append(spec)
+            continue
         if spec.needs_cloud:
             _check_ply_inputs(grid, cloud)
         if name == "clusters" and "clusters" not in grid.extras:
@@ -158,4 +181,7 @@ def write_outputs(
     with atomic_group() as group:
         for spec, path in plan:
             spec.write(grid, cloud, path, group)
+    if to_stdout:  # only the clusters writer allows "-"
+        sys.stdout.buffer.write(_clusters_json(grid))
+        sys.stdout.flush()
     return files
