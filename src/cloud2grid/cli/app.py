@@ -48,14 +48,15 @@ app.add_typer(config_app, name="config")
 
 out = Console(highlight=False)
 err = Console(stderr=True, highlight=False)
-_state = {"debug": False}
+_state = {"debug": False, "stdout_is_data": False}
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 
 def say(text: str) -> None:
-    """Print user text on stdout as it is (no markup)."""
-    out.print(Text(text), soft_wrap=True)
+    """Print user text on stdout as it is (no markup); on stderr while stdout carries data
+    (``--clusters-out -``)."""
+    (err if _state["stdout_is_data"] else out).print(Text(text), soft_wrap=True)
 
 
 def warn(text: str) -> None:
@@ -96,6 +97,7 @@ def _main(
     debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks on errors.")] = False,
 ) -> None:
     _state["debug"] = debug
+    _state["stdout_is_data"] = False  # a command that prints data on stdout sets it
 
 
 def main() -> None:

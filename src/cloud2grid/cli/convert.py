@@ -19,7 +19,9 @@ from cloud2grid.cli.options import (
     AlignGroundOpt,
     CameraOpt,
     ConfigOpt,
+    DepthEncodingOpt,
     DepthScaleOpt,
+    FieldsOpt,
     FormatOpt,
     FrameName,
     FrameOpt,
@@ -28,6 +30,7 @@ from cloud2grid.cli.options import (
     PresetOpt,
     ResolutionOpt,
     SensorPoseOpt,
+    UnitsOpt,
     value,
 )
 from cloud2grid.core.grid import OccupancyGrid
@@ -43,6 +46,9 @@ def source_keys(
     intrinsics: str | None = None,
     camera: Path | None = None,
     depth_scale: float | None = None,
+    depth_encoding: str | None = None,
+    units: str | None = None,
+    fields: str | None = None,
 ) -> dict[str, Any]:
     """The input keys of the config model from the options (None = not given)."""
     return {
@@ -53,6 +59,9 @@ def source_keys(
         "intrinsics": intrinsics,
         "camera_info": camera,
         "depth_scale": depth_scale,
+        "depth_encoding": depth_encoding,
+        "units": units,
+        "fields": fields,
     }
 
 
@@ -60,7 +69,7 @@ def preparation_lines(prep: Any) -> list[str]:
     """Human-readable lines about the frame handling (a ``frames.prepare.Preparation``)."""
     from cloud2grid.pipelines.config import describe_pose
 
-    lines = []
+    lines = list(prep.notes)
     if prep.convention != "body" or prep.convention_from != "default":
         lines.append(f"frame: {prep.convention} (from {prep.convention_from.replace('_', ' ')})")
     if prep.sensor_pose is not None:
@@ -98,13 +107,18 @@ def convert(
     input: Annotated[
         Path,
         typer.Argument(
-            help="Point cloud file (pcd, ply, las/laz, npy/npz, xyz/csv/txt, bin) or depth image (png/tif/pgm)."
+            help="Point cloud file (pcd, ply, las/laz, npy/npz, xyz/csv/txt, bin) or depth image (png/tif/pgm).",
+            readable=False,
         ),
     ],
     output: Annotated[
         Path | None,
         typer.Option(
-            "-o", "--output", help="Map YAML to write (image and preview beside it).", rich_help_panel=OUTPUT
+            "-o",
+            "--output",
+            help="Map YAML to write (image and preview beside it).",
+            rich_help_panel=OUTPUT,
+            readable=False,
         ),
     ] = None,
     method: MethodOpt = None,
@@ -129,7 +143,10 @@ def convert(
     clusters_out: Annotated[
         Path | None,
         typer.Option(
-            "--clusters-out", help="Write per-cluster footprints as JSON (fogg).", rich_help_panel=OUTPUT
+            "--clusters-out",
+            help="Write per-cluster footprints as JSON (fogg); - prints them on stdout.",
+            rich_help_panel=OUTPUT,
+            readable=False,
         ),
     ] = None,
     preset: PresetOpt = None,
@@ -139,21 +156,48 @@ def convert(
     intrinsics: IntrinsicsOpt = None,
     camera: CameraOpt = None,
     depth_scale: DepthScaleOpt = None,
+    depth_encoding: DepthEncodingOpt = None,
+    units: UnitsOpt = None,
+    fields: FieldsOpt = None,
     color: Annotated[
         Path | None,
         typer.Option(
-            "--color", help="Depth images: registered colour image (becomes rgb).", rich_help_panel=INPUT
+            "--color",
+            help="Depth images: registered colour image (becomes rgb).",
+            rich_help_panel=INPUT,
+            readable=False,
         ),
     ] = None,
 ) -> None:
     """Convert a point cloud file (or a depth image) into map.yaml + map.pgm (+ map.png)."""
+    from cloud2grid.core.errors import ConfigError
     from cloud2grid.pipelines.convert import convert_file
 
+    if output is not None and str(output) == "-":
+        raise ConfigError(
+            "-o - (stdout) cannot hold a map: it is a YAML file plus an image beside it; give a path such as "
+            "-o map.yaml (--clusters-out - prints the cluster JSON on stdout)"
+        )
+    from cloud2grid.cli.app import _state
+
+    _state["stdout_is_data"] = clusters_out is not None and str(clusters_out) == "-"
     target = output if output is not None else Path(input.stem + ".yaml")
+    source = source_keys(
+        preset,
+        frame,
+        sensor_pose,
+        align_ground,
+        intrinsics,
+        camera,
+        depth_scale,
+        depth_encoding,
+        units,
+        fields,
+    )
     res = convert_file(
         input, target, method=value(method), config=config, params={"resolution": resolution},
         option_args=tuple(ctx.args), format=format, png=png, npz=npz, ply=labelled_cloud, clusters=clusters_out,
-        source=source_keys(preset, frame, sensor_pose, align_ground, intrinsics, camera, depth_scale), color=color,
+        source=source, color=color,
     )  # fmt: skip
     if res.preparation is not None:
         for line in preparation_lines(res.preparation):
@@ -166,7 +210,7 @@ def convert(
 @app.command()
 @handle_errors
 def info(
-    input: Annotated[Path, typer.Argument(help="Point cloud file.")],
+    input: Annotated[Path, typer.Argument(help="Point cloud file.", readable=False)],
     format: FormatOpt = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
     ground: Annotated[
@@ -179,9 +223,14 @@ def info(
     intrinsics: IntrinsicsOpt = None,
     camera: CameraOpt = None,
     depth_scale: DepthScaleOpt = None,
+    depth_encoding: DepthEncodingOpt = None,
+    units: UnitsOpt = None,
+    bin_fields: FieldsOpt = None,
     config: Annotated[
         Path | None,
-        typer.Option("-c", "--config", help="Config file whose input keys (preset, frame …) apply."),
+        typer.Option(
+            "-c", "--config", help="Config file whose input keys (preset, frame …) apply.", readable=False
+        ),
     ] = None,
 ) -> None:
     """Print point count, fields, organized shape, bounds and non-finite count of a cloud file
@@ -195,7 +244,18 @@ def info(
         config,
         None,
         (),
-        source_keys(preset, frame, sensor_pose, ground, intrinsics, camera, depth_scale),
+        source_keys(
+            preset,
+            frame,
+            sensor_pose,
+            ground,
+            intrinsics,
+            camera,
+            depth_scale,
+            depth_encoding,
+            units,
+            bin_fields,
+        ),
     )
     cloud, _, prep = load_cloud(input, converter, format=format, strict=False)
     lo, hi = cloud.bounds()
@@ -217,6 +277,9 @@ def info(
         "frame_id": cloud.frame_id,
         "sensor_origin": None if origin is None else [round(float(v), 6) for v in origin],
         "frame_convention": prep.convention,
+        "file_to_cloud": None if cloud.file_to_cloud is None else cloud.file_to_cloud.tolist(),
+        "notes": list(prep.notes),
+        "warnings": list(prep.warnings),
     }
     est = prep.ground if ground else None
     if est is not None:
@@ -262,14 +325,18 @@ def info(
             )
         else:
             t.add_row("floor", f"no plausible floor: {est.reason}")
+    for note in prep.notes:
+        t.add_row("note", note)
     out.print(t, markup=False)
+    for w in prep.warnings:
+        warn(w)
 
 
 @app.command()
 @handle_errors
 def demo(
     output: Annotated[
-        Path, typer.Option("-o", "--output", help="Directory for map.yaml, map.pgm, map.png.")
+        Path, typer.Option("-o", "--output", help="Directory for map.yaml, map.pgm, map.png.", readable=False)
     ] = Path("out/demo"),
 ) -> None:
     """Convert the packaged sample cloud (a PCL room scan) into out/demo/map.{yaml,pgm,png}."""

@@ -32,7 +32,7 @@ from cloud2grid.cli.options import (
 @handle_errors
 def evaluate(
     ctx: typer.Context,
-    input: Annotated[Path, typer.Argument(help="Labelled point cloud file.")],
+    input: Annotated[Path, typer.Argument(help="Labelled point cloud file.", readable=False)],
     labels: Annotated[
         Path | None,
         typer.Option(
@@ -40,6 +40,7 @@ def evaluate(
             "--labels",
             help="Per-point labels (.label or .npy); LAS: omit to use its classes.",
             rich_help_panel=INPUT,
+            readable=False,
         ),
     ] = None,
     label_map: Annotated[
@@ -50,7 +51,10 @@ def evaluate(
     resolution: ResolutionOpt = None,
     config: ConfigOpt = None,
     map_path: Annotated[
-        Path | None, typer.Option("--map", help="Score this existing map.yaml instead of running a method.")
+        Path | None,
+        typer.Option(
+            "--map", help="Score this existing map.yaml instead of running a method.", readable=False
+        ),
     ] = None,
     preset: PresetOpt = None,
     format: FormatOpt = None,

@@ -63,10 +63,16 @@ MethodOpt = Annotated[
 ResolutionOpt = Annotated[
     float | None, typer.Option("-r", "--resolution", help="Cell size, m/cell.", rich_help_panel=METHOD)
 ]
+# Every Path option and argument has readable=False: typer's own check would turn an unreadable
+# input into a usage error (exit 2); the readers report it as an input error (exit 3) naming the file.
 ConfigOpt = Annotated[
     Path | None,
     typer.Option(
-        "-c", "--config", help="YAML config file (`cloud2grid config dump`).", rich_help_panel=METHOD
+        "-c",
+        "--config",
+        help="YAML config file (`cloud2grid config dump`).",
+        rich_help_panel=METHOD,
+        readable=False,
     ),
 ]
 FormatOpt = Annotated[
@@ -123,7 +129,10 @@ IntrinsicsOpt = Annotated[
 CameraOpt = Annotated[
     Path | None,
     typer.Option(
-        "--camera", help="Depth images: ROS camera_info YAML with the intrinsics.", rich_help_panel=INPUT
+        "--camera",
+        help="Depth images: ROS camera_info YAML with the intrinsics.",
+        rich_help_panel=INPUT,
+        readable=False,
     ),
 ]
 DepthScaleOpt = Annotated[
@@ -131,6 +140,33 @@ DepthScaleOpt = Annotated[
     typer.Option(
         "--depth-scale",
         help="Depth images: metres per unit (default 0.001; TUM 0.0002).",
+        rich_help_panel=INPUT,
+    ),
+]
+DepthEncodingOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--depth-encoding",
+        help="Depth images: linear (value x depth scale) | mm | tum (5000 per m) | sunrgbd (bit-rotated mm) | "
+        "nyu (raw Kinect disparity PGM).",
+        rich_help_panel=INPUT,
+    ),
+]
+UnitsOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--units",
+        help="LAS/LAZ: coordinate units when the file's CRS does not state them: m | ft | us-ft | metres per "
+        "unit ('h,v' for separate horizontal and vertical).",
+        rich_help_panel=INPUT,
+    ),
+]
+FieldsOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--fields",
+        help="Headerless .bin: the float32 columns, e.g. x,y,z,intensity (KITTI) or x,y,z,intensity,ring "
+        "(nuScenes); _ skips a column. Default: detected from the size and the values.",
         rich_help_panel=INPUT,
     ),
 ]

@@ -31,7 +31,8 @@ from cloud2grid.cli.options import (
 def bag(
     ctx: typer.Context,
     input: Annotated[
-        Path, typer.Argument(help="ROS 1 .bag, ROS 2 bag directory (sqlite3/mcap) or .mcap file.")
+        Path,
+        typer.Argument(help="ROS 1 .bag, ROS 2 bag directory (sqlite3/mcap) or .mcap file.", readable=False),
     ],
     topic: Annotated[
         str | None, typer.Option("-t", "--topic", help="PointCloud2 topic (omit to list them).")
@@ -39,7 +40,11 @@ def bag(
     output: Annotated[
         Path | None,
         typer.Option(
-            "-o", "--output", help="Output directory (default out/<bag name>).", rich_help_panel=OUTPUT
+            "-o",
+            "--output",
+            help="Output directory (default out/<bag name>).",
+            rich_help_panel=OUTPUT,
+            readable=False,
         ),
     ] = None,
     method: MethodOpt = None,

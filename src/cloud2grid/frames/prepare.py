@@ -56,7 +56,8 @@ class Preparation:
         sensor_pose: the extrinsic applied (sensor body frame in the base frame), if any.
         ground: the floor estimate when alignment was asked for.
         aligned: the floor was found and the cloud moved onto it.
-        warnings: things the user should know (e.g. no plausible floor).
+        warnings: things the user should know (e.g. no plausible floor, implausible depths).
+        notes: how the reader read the file (units converted, a local origin, a detected layout).
     """
 
     convention: str
@@ -67,6 +68,7 @@ class Preparation:
     ground: GroundEstimate | None = None
     aligned: bool = False
     warnings: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
 
     def metadata(self) -> dict[str, object]:
         """What a map file records about its frame (``cloud2grid:`` in the map yaml)."""
@@ -102,6 +104,24 @@ def default_ground_params(preset: Preset | None, convention: str) -> GroundParam
     return CAMERA_GROUND if convention == "optical" else LIDAR_GROUND
 
 
+def depth_plausibility(cloud: PointCloud, preset: Preset | None) -> list[str]:
+    """A warning when the cloud of a depth-camera preset lies far beyond the camera's range
+    (median depth over twice the preset's ``max_range``): a wrong depth encoding or scale."""
+    if preset is None or preset.kind != "rgbd" or not cloud.is_organized:
+        return []
+    z = cloud.xyz[:, 2]
+    z = z[np.isfinite(z) & (z > 0)]
+    if len(z) == 0:
+        return []
+    median = float(np.median(z))
+    if median <= 2.0 * preset.max_range:
+        return []
+    return [
+        f"implausible depths for preset {preset.name} (range {preset.min_range:g}-{preset.max_range:g} m): "
+        f"median {median:.1f} m, up to {float(z.max()):.1f} m; check --depth-encoding / --depth-scale"
+    ]
+
+
 def prepare_cloud(
     cloud: PointCloud,
     *,
@@ -118,7 +138,9 @@ def prepare_cloud(
     warning says why (the caller decides whether that is acceptable).
     """
     conv, source = frame_convention(cloud, frame, preset)
-    prep = Preparation(conv, source, cloud.frame_id)
+    prep = Preparation(conv, source, cloud.frame_id, notes=list(cloud.notes), warnings=list(cloud.warnings))
+    if not cloud.warnings:
+        prep.warnings.extend(depth_plausibility(cloud, preset))
     chain = get_frame(conv).transform
     out = to_body(cloud, conv, body_frame_id(cloud.frame_id) if conv == "optical" else None)
     if sensor_pose is not None:

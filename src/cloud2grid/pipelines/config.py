@@ -15,6 +15,9 @@ dump --method M`` prints — and these input keys beside them (``SOURCE_KEYS``):
     intrinsics: [525, 525, 319.5, 239.5]     # depth images: fx fy cx cy (pixels) or a preset name
     camera_info: camera.yaml     # depth images: ROS camera_info YAML (relative to the config)
     depth_scale: 0.001           # depth images: metres per unit
+    depth_encoding: tum          # depth images: linear | mm | tum | sunrgbd | nyu
+    units: us-ft                 # LAS/LAZ: coordinate units when the CRS does not say (m, ft, us-ft)
+    fields: x,y,z,intensity,ring # headerless .bin: the float32 columns (_ skips one)
 
 Precedence: method defaults < preset < config file < explicit options, for the
 method parameters and the input keys alike.
@@ -63,7 +66,12 @@ SOURCE_KEYS = (
     "intrinsics",
     "camera_info",
     "depth_scale",
+    "depth_encoding",
+    "units",
+    "fields",
 )
+#: input keys passed to the reader as they are (the reader validates them)
+READER_KEYS = ("depth_encoding", "units", "fields")
 
 
 def load_config_file(path: str | Path) -> dict[str, Any]:
@@ -158,6 +166,8 @@ class SourceOptions:
         intrinsics, depth_scale: depth-image values given explicitly (option, config or
             camera file); ``preset`` may supply them otherwise.
         camera: the camera_info file read, if any.
+        reader: further reader options given explicitly (``depth_encoding``, ``units``,
+            ``fields``); a reader that does not take one says so.
     """
 
     preset: Preset | None = None
@@ -168,6 +178,7 @@ class SourceOptions:
     intrinsics: Intrinsics | None = None
     depth_scale: float | None = None
     camera: CameraInfo | None = None
+    reader: Mapping[str, Any] = field(default_factory=dict)
 
     def ground_params(self, convention: str) -> GroundParams:
         """Floor-search parameters: the preset's (else the camera profile for optical clouds and
@@ -186,6 +197,7 @@ class SourceOptions:
             out["depth_scale"] = self.depth_scale
         elif self.preset is not None and self.preset.depth_scale is not None and "depth_scale" in accepted:
             out["depth_scale"] = self.preset.depth_scale
+        out.update(self.reader)
         return out
 
 
@@ -268,7 +280,17 @@ def _source_values(
     elif camera is not None:
         scale = camera.depth_scale
     _ground_params(CAMERA_GROUND, ground, where)  # unknown keys and bad values fail early
-    return SourceOptions(preset, frame, pose, bool(align), ground, intr, scale, camera)
+    reader: dict[str, Any] = {}
+    for key in READER_KEYS:
+        value = merged.get(key)
+        if value is None:
+            continue
+        if isinstance(value, list) and key == "fields":
+            value = ",".join(str(v) for v in value)
+        if not isinstance(value, (str, int, float)) or isinstance(value, bool):
+            raise ConfigError(f"{where}: {key} must be a name or a number, got {short_repr(value)}")
+        reader[key] = value
+    return SourceOptions(preset, frame, pose, bool(align), ground, intr, scale, camera, reader)
 
 
 def resolve_config(
@@ -340,6 +362,9 @@ _SOURCE_HELP = {
     "intrinsics": "depth images: [fx, fy, cx, cy] pixels, or an intrinsics preset name",
     "camera_info": "depth images: ROS camera_info YAML file (path relative to this config)",
     "depth_scale": "depth images: metres per depth unit (0.001 mm, 0.0002 TUM)",
+    "depth_encoding": "depth images: linear | mm | tum | sunrgbd (bit-rotated mm) | nyu (raw Kinect disparity)",
+    "units": "LAS/LAZ: coordinate units when the CRS does not state them: m | ft | us-ft | metres per unit",
+    "fields": "headerless .bin: names of the float32 columns, e.g. x,y,z,intensity,ring (_ skips one)",
 }
 
 
@@ -356,6 +381,9 @@ def _source_dump(preset: Preset | None) -> list[str]:
             "intrinsics": [525.0, 525.0, 319.5, 239.5],
             "camera_info": "camera.yaml",
             "depth_scale": 0.001,
+            "depth_encoding": "tum",
+            "units": "us-ft",
+            "fields": "x,y,z,intensity,ring",
         }
         for key in SOURCE_KEYS:
             lines.append(f"# {_SOURCE_HELP[key]}")
