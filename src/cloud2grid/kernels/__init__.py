@@ -7,7 +7,11 @@ raises ``KernelLimitError``, which the method layer reports as a configuration e
 
 from __future__ import annotations
 
+from cloud2grid.kernels._cache import ensure_numba_cache
+
 __all__ = ["KernelLimitError"]
+
+ensure_numba_cache()  # before any kernel module decorates with cache=True (read-only installs)
 
 
 class KernelLimitError(ValueError):
