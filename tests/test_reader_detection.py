@@ -167,20 +167,19 @@ def test_tum_file_warns_without_its_encoding() -> None:
 
 
 def test_preset_range_plausibility_in_the_pipeline(tmp_path: Path) -> None:
-    from cloud2grid.pipelines.config import resolve_config
-    from cloud2grid.pipelines.convert import load_cloud
+    from cloud2grid.pipelines.convert import Converter, load_cloud
 
     img = np.full(
         (48, 64), 9500, np.uint16
     )  # 9.5 m: possible for some depth camera, not for a Kinect (4.5 m)
     cv2.imwrite(str(tmp_path / "far.png"), img)
-    src = resolve_config(None, None, None, (), {"preset": "kinect"}).source
-    raw, _, prep = load_cloud(tmp_path / "far.png", src)
+    src = Converter.from_options(None, None, None, (), {"preset": "kinect"})
+    raw, _, prep = load_cloud(tmp_path / "far.png", src, strict=False)  # a flat image has no floor
     assert not raw.warnings  # the reader's own check (any depth camera) passes it
     assert any("implausible depths for preset kinect" in w for w in prep.warnings)
     near = np.full((48, 64), 2000, np.uint16)
     cv2.imwrite(str(tmp_path / "near.png"), near)
-    _, _, prep = load_cloud(tmp_path / "near.png", src)
+    _, _, prep = load_cloud(tmp_path / "near.png", src, strict=False)
     assert not any("implausible" in w for w in prep.warnings)
 
 
