@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from cloud2grid.cli import catalog, convert, evaluate, ros  # noqa: F401  (each registers its commands)
+from cloud2grid.cli import catalog, convert, evaluate, fuse, ros  # noqa: F401  (each registers its commands)
 from cloud2grid.cli.app import app, main
 
 __all__ = ["app", "main"]

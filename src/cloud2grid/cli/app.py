@@ -27,7 +27,7 @@ __all__ = ["app", "config_app", "err", "handle_errors", "main", "out", "say", "w
 class _Commands(TyperGroup):
     """Lists the commands in the order a user needs them, not alphabetically."""
 
-    order = ("convert", "bag", "evaluate", "info", "demo", "methods", "presets", "formats", "config")
+    order = ("convert", "bag", "fuse", "evaluate", "info", "demo", "methods", "presets", "formats", "config")
 
     def list_commands(self, ctx: Any) -> list[str]:
         names = super().list_commands(ctx)

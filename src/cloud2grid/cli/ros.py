@@ -10,6 +10,21 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from cloud2grid.cli.app import app, err, handle_errors, say
+from cloud2grid.cli.fuse import (
+    FUSION,
+    ClearBandOpt,
+    Dynamic,
+    DynamicOpt,
+    FuseSetOpt,
+    HoldoutOpt,
+    MaxRangeOpt,
+    NpzOpt,
+    ScaleMapOpt,
+    TrajectoryOpt,
+    frame_progress,
+    fusion_values,
+    report,
+)
 from cloud2grid.cli.options import (
     FRAMES,
     METHOD_EPILOG,
@@ -24,6 +39,7 @@ from cloud2grid.cli.options import (
     SensorPoseOpt,
     value,
 )
+from cloud2grid.core.errors import ConfigError
 
 
 @app.command("bag", context_settings=METHOD_OPTIONS, epilog=METHOD_EPILOG)
@@ -94,13 +110,66 @@ def bag(
         Compression,
         typer.Option("--compression", help="ROS 1 output bag compression.", rich_help_panel=OUTPUT),
     ] = Compression.none,
+    fuse: Annotated[
+        bool,
+        typer.Option(
+            "--fuse",
+            help="Fuse all frames into one log-odds map with ray casting (LaserScan or PointCloud2; poses "
+            "from /tf into --frame, or --odom-topic).",
+            rich_help_panel=FUSION,
+        ),
+    ] = False,
+    odom_topic: Annotated[
+        str | None,
+        typer.Option(
+            "--odom-topic", help="--fuse: poses from this nav_msgs/Odometry topic.", rich_help_panel=FUSION
+        ),
+    ] = None,
+    skip_missing_poses: Annotated[
+        bool,
+        typer.Option(
+            "--skip-missing-poses",
+            help="--fuse: skip frames whose pose cannot be looked up.",
+            rich_help_panel=FUSION,
+        ),
+    ] = False,
+    holdout: HoldoutOpt = 0,
+    max_range: MaxRangeOpt = None,
+    clear_band: ClearBandOpt = None,
+    dynamic: DynamicOpt = Dynamic.logodds,
+    fusion_param: FuseSetOpt = None,
+    scale_map: ScaleMapOpt = False,
+    npz: NpzOpt = False,
+    trajectory: TrajectoryOpt = True,
 ) -> None:
-    """Convert the PointCloud2 messages of a bag into map files (and an output bag)."""
+    """Convert the PointCloud2 messages of a bag into map files (and an output bag), or with --fuse
+    build one map from all its LaserScan / PointCloud2 frames."""
     from cloud2grid.pipelines.bag import check_topic, convert_bag, default_output_bag
     from cloud2grid.ros.bag import BagSelection
 
-    chosen = check_topic(input, topic)
     out_dir = output if output is not None else Path("out") / (input.stem if input.is_file() else input.name)
+    if fuse:
+        from cloud2grid.pipelines.fuse import fuse_bag, fusion_topics
+
+        if topic is None:
+            listing = "\n".join(f"  {t}  ({mt}, {n} messages)" for t, (mt, n) in fusion_topics(input).items())
+            raise ConfigError(
+                f"pass --topic; LaserScan and PointCloud2 topics in {input}:\n{listing or '  (none)'}"
+            )
+        with frame_progress(topic) as (on_total, on_frame):
+            fres = fuse_bag(
+                input, out_dir, topic, fixed_frame=frame, odom_topic=odom_topic, method=value(method),
+                config=config, option_args=tuple(ctx.args),
+                fusion=fusion_values(resolution, max_range, clear_band, dynamic, fusion_param), every=every,
+                start=start, end=end, holdout=holdout, skip_missing=skip_missing_poses,
+                outputs={"png": True, "trajectory": trajectory, "npz": npz, "scale": scale_map},
+                on_total=on_total, on_frame=on_frame,
+            )  # fmt: skip
+        report(fres)
+        if fres.error is not None:
+            raise fres.error
+        return
+    chosen = check_topic(input, topic)
     selection = BagSelection(chosen, every=every, start=start, end=end, target_frame=frame)
     source = {"preset": preset, "sensor_pose": sensor_pose, "align_ground": align_ground}
     t0 = time.perf_counter()

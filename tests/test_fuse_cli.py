@@ -1,0 +1,84 @@
+"""``cloud2grid fuse`` on a folder of scans with a trajectory file, and ``bag --fuse``."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from typer.testing import CliRunner
+
+from cloud2grid.cli import app
+from cloud2grid.frames.poses import Trajectory, tum_text
+from cloud2grid.fusion import Fuser
+from cloud2grid.io.mapfile import read_map
+from cloud2grid.synthetic import laser_frame, room_world, yaw_pose
+from tests.test_fuse_bag import _write_bag
+
+runner = CliRunner()
+N = 20
+
+
+def _folder(tmp_path: Path) -> tuple[Path, Path, list[np.ndarray]]:
+    scans = tmp_path / "scans"
+    scans.mkdir()
+    poses = []
+    for k in range(N):
+        pose = yaw_pose(1.0 + 0.3 * k, 2.0 + 0.5 * math.sin(k / 4), 0.3, 0.15 * k)
+        fr = laser_frame(room_world(), k, pose, beams=720, range_max=20.0)
+        np.save(scans / f"scan_{k:03d}.npy", fr.cloud.xyz)
+        poses.append(pose)
+    traj = Trajectory.from_matrices(np.array(poses), np.arange(N) * 100_000_000 + 10**9)
+    f = tmp_path / "traj.tum"
+    f.write_text(tum_text(traj))
+    return scans, f, poses
+
+
+def test_fuse_folder_with_tum_trajectory(tmp_path: Path) -> None:
+    scans, traj, poses = _folder(tmp_path)
+    out = tmp_path / "out"
+    res = runner.invoke(
+        app,
+        ["fuse", str(scans), "--poses", str(traj), "-r", "0.1", "-o", str(out), "--holdout", "5", "--npz"],
+    )
+    assert res.exit_code == 0, res.output
+    assert "fused 16 frames" in res.output and "held-out 4 frames" in res.output
+    grid = read_map(out / "map.yaml")
+    # the same scans and poses through the Python API (every 5th held out) give the same map
+    f = Fuser({"resolution": 0.1})
+    for k, pose in enumerate(poses):
+        if k % 5 != 4:
+            f.insert(laser_frame(room_world(), k, pose, beams=720, range_max=20.0).cloud, pose)
+    np.testing.assert_array_equal(grid.data, f.grid(layers=False).data)
+    assert (out / "map.png").is_file() and (out / "map.npz").is_file()
+
+
+def test_fuse_folder_errors(tmp_path: Path) -> None:
+    scans, traj, _ = _folder(tmp_path)
+    short = tmp_path / "short.txt"
+    short.write_text("\n".join(traj.read_text().splitlines()[:5]) + "\n")  # header + 4 poses, by index
+    (short.with_suffix(".kitti")).write_text("1 0 0 0 0 1 0 0 0 0 1 0\n" * 3)
+    res = runner.invoke(
+        app, ["fuse", str(scans), "--poses", str(short.with_suffix(".kitti")), "-o", str(tmp_path / "o")]
+    )
+    assert res.exit_code == 3
+    assert "20 scans" in res.output and "3 poses" in res.output
+    res = runner.invoke(app, ["fuse", str(tmp_path / "none"), "--poses", str(traj)])
+    assert res.exit_code == 3 and "no such folder" in res.output
+    res = runner.invoke(app, ["fuse", str(scans), "--poses", str(traj), "--fusion-param", "p_hit=2"])
+    assert res.exit_code == 2 and "p_hit" in res.output
+
+
+def test_bag_fuse_command(tmp_path: Path) -> None:
+    bag = _write_bag(tmp_path / "room.bag")
+    res = runner.invoke(
+        app,
+        ["bag", str(bag), "--fuse", "-t", "/scan", "--frame", "odom", "-r", "0.1", "-o", str(tmp_path / "o")],
+    )
+    assert res.exit_code == 0, res.output
+    assert "fused 30 frames" in res.output
+    assert read_map(tmp_path / "o" / "map.yaml").counts()["occupied"] > 200
+    res = runner.invoke(app, ["bag", str(bag), "--fuse", "--frame", "odom"])
+    assert res.exit_code == 2 and "/scan" in res.output and "LaserScan" in res.output
+    res = runner.invoke(app, ["bag", str(bag), "--fuse", "-t", "/scan"])
+    assert res.exit_code == 2 and "--odom-topic" in res.output
