@@ -14,6 +14,8 @@ The plan is a list of steps, run in order:
   publish a broken message until the node's /rosout log says TEXT.
 * ``{"op": "set", "params": {name: value}}`` / ``{"op": "get", "names": [...]}`` /
   ``{"op": "describe", "names": [...]}``: the node's parameter services.
+* ``{"op": "qos"}``: the QoS of the node's ``points`` subscription and ``grid`` publisher;
+  ``{"op": "late_join"}``: the stamp of the grid a subscription made now receives (transient local).
 * ``{"op": "bag", "file": BAG, "topic": "/points", "count": N}``: publish the bag's /tf_static
   (transient local, as tf2_ros' static broadcaster) once, then for each of its first N clouds the
   /tf messages up to its stamp and the cloud itself, saving each grid (``bag_<k>.npz``).
@@ -219,10 +221,36 @@ def run(plan: list[dict[str, Any]], out: Path, node_name: str) -> list[Any]:
             ])  # fmt: skip
         elif op == "bag":
             results.append(_bag(probe, step, out))
+        elif op == "qos":  # the QoS the node's endpoints offer / request, as DDS discovery reports it
+            ns = probe.target.rsplit("/", 1)[0]
+
+            def info(endpoints: list[Any]) -> list[dict[str, Any]]:
+                return [
+                    {"node": e.node_name, "reliability": e.qos_profile.reliability.name.lower(),
+                     "durability": e.qos_profile.durability.name.lower()}  # (depth is not in discovery)
+                    for e in endpoints if e.node_name == "cloud2grid"
+                ]  # fmt: skip
+
+            results.append({
+                "points": info(probe.node.get_subscriptions_info_by_topic(f"{ns}/points")),
+                "grid": info(probe.node.get_publishers_info_by_topic(f"{ns}/grid")),
+            })  # fmt: skip
+        elif op == "late_join":  # a new subscriber (as Nav2's costmap starting late) gets the last map
+            results.append(_late_join(probe))
         else:
             raise SystemExit(f"unknown step {op!r}")
     probe.node.destroy_node()
     return results
+
+
+def _late_join(probe: Probe) -> int | None:
+    late: list[Any] = []
+    qos = QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+    )
+    probe.node.create_subscription(OccupancyGrid, "grid", late.append, qos)
+    probe.spin_until(lambda: bool(late), timeout=20)
+    return None if not late else late[0].header.stamp.sec * 1_000_000_000 + late[0].header.stamp.nanosec
 
 
 def _bag(probe: Probe, step: dict[str, Any], out: Path) -> list[Any]:

@@ -151,7 +151,8 @@ def lidar() -> Path:
 def test_node_grid_equals_convert_params_and_malformed(tmp_path: Path, lidar: Path) -> None:
     """A real 69k-point HDL-32E scan through DDS: the grid equals ``convert``; malformed messages
     are logged and skipped; parameters are typed, described, refused with the model's message,
-    and a valid change applies to the next cloud; remapping and namespaces; SIGINT exits 0."""
+    and a valid change applies to the next cloud; QoS sensor_data in, reliable + transient local out
+    (a late subscriber gets the last map); remapping and namespaces; SIGINT exits 0."""
     params = {"resolution": 0.25, "ground_z": -1.75, "max_range": 30.0, "min_range": 1.0}
     steps = [
         {"op": "malformed", "kind": "no_z", "file": str(lidar), "expect": "no z field"},
@@ -169,6 +170,8 @@ def test_node_grid_equals_convert_params_and_malformed(tmp_path: Path, lidar: Pa
         {"op": "set", "params": {"resolution": 0.5, "min_obstacle_points": 2}},
         {"op": "get", "names": ["resolution", "min_obstacle_points", "ground_z", "max_range", "method"]},
         {"op": "cloud", "file": str(lidar), "frame": "velodyne", "stamp_ns": 1_700_000_001_000_000_000},
+        {"op": "qos"},
+        {"op": "late_join"},
     ]
     args = ["-r", "points:=scan_in", *(a for k, v in params.items() for a in ("-p", f"{k}:={v}"))]
     run = run_node(
@@ -201,6 +204,12 @@ def test_node_grid_equals_convert_params_and_malformed(tmp_path: Path, lidar: Pa
     assert r[9] == [{"ok": True, "reason": ""}] * 2  # set_parameters answers per parameter
     assert r[10] == [0.5, 2, -1.75, 30.0, "height"]
     _check(r[11], convert(cloud, "height", **{**params, "resolution": 0.5, "min_obstacle_points": 2}))
+
+    assert r[12] == {
+        "points": [{"node": "cloud2grid", "reliability": "best_effort", "durability": "volatile"}],
+        "grid": [{"node": "cloud2grid", "reliability": "reliable", "durability": "transient_local"}],
+    }
+    assert r[13] == 1_700_000_001_000_000_000  # the late joiner got the latest map
 
     assert "skipped a cloud" in run.log and "no z field" in run.log
     assert run.exit_code == 0 and "Traceback" not in run.log
