@@ -45,7 +45,7 @@ pytest: $(STAMP) $(ROS2_STAMP)
 
 # Peers (Open3D, pypatchworkpp) are the optional `bench` extra; Open3D's wheel needs libusb-1.0
 # (Debian: apt-get install libusb-1.0-0). Each script says which peers it could not import.
-bench: $(STAMP)
+bench: $(STAMP) $(ROS2_STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[dev,bench]' || echo "bench peers could not be installed; timing cloud2grid alone"
 	$(BIN)/python bench/run_all.py --runs 20
 	for b in bench/bench_*.py; do echo "## $$b"; $(BIN)/python $$b --markdown bench/results/$$(basename $$b .py).md || exit 1; done
