@@ -18,7 +18,8 @@ The plan is a list of steps, run in order:
   ``{"op": "late_join"}``: the stamp of the grid a subscription made now receives (transient local).
 * ``{"op": "bag", "file": BAG, "topic": "/points", "count": N}``: publish the bag's /tf_static
   (transient local, as tf2_ros' static broadcaster) once, then for each of its first N clouds the
-  /tf messages up to its stamp and the cloud itself, saving each grid (``bag_<k>.npz``).
+  /tf messages up to its stamp and the cloud itself, saving each grid (``bag_<k>.npz``). A
+  LaserScan topic goes out on ``scan``; ``"fused": true`` expects no labelled cloud.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from sensor_msgs.msg import PointCloud2, PointField
+from sensor_msgs.msg import LaserScan, PointCloud2, PointField
 
 from cloud2grid import PointCloud
 from cloud2grid.io.readers import read_cloud
@@ -77,9 +78,13 @@ class Probe:
                 return True
         return False
 
-    def new_grid(self, msg: PointCloud2, timeout: float = TIMEOUT) -> tuple[Any, Any] | None:
-        """Publish ``msg`` (again every second: the input is best effort) until the grid and the
-        labelled cloud of its stamp come (a late grid of an earlier cloud does not count)."""
+    def new_grid(
+        self, msg: Any, timeout: float = TIMEOUT, pub: Any = None, labelled: bool = True
+    ) -> tuple[Any, Any] | None:
+        """Publish ``msg`` (on ``pub``, default ``points``; again every second: the input is best
+        effort) until the grid (and, if ``labelled``, the labelled cloud) of its stamp come — a
+        late grid of an earlier cloud does not count."""
+        pub = pub or self.pub
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
 
         def mine(msgs: list[Any]) -> Any:
@@ -88,10 +93,10 @@ class Probe:
             )
 
         ok = self.spin_until(
-            lambda: mine(self.grids) is not None and mine(self.clouds) is not None,
+            lambda: mine(self.grids) is not None and (not labelled or mine(self.clouds) is not None),
             timeout,
             every=1.0,
-            act=lambda: self.pub.publish(msg),
+            act=lambda: pub.publish(msg),
         )
         return (mine(self.grids), mine(self.clouds)) if ok else None
 
@@ -137,7 +142,7 @@ def _msg(cloud: PointCloud, frame: str, stamp_ns: int, kind: str | None = None) 
     return m
 
 
-def _save(path: Path, g: Any, c: Any) -> dict[str, Any]:
+def _save(path: Path, g: Any, c: Any | None) -> dict[str, Any]:
     info = {
         "width": g.info.width, "height": g.info.height, "resolution": g.info.resolution,
         "origin": [g.info.origin.position.x, g.info.origin.position.y, g.info.origin.position.z],
@@ -145,11 +150,24 @@ def _save(path: Path, g: Any, c: Any) -> dict[str, Any]:
                         g.info.origin.orientation.z, g.info.origin.orientation.w],
         "frame": g.header.frame_id, "stamp_ns": g.header.stamp.sec * 1_000_000_000 + g.header.stamp.nanosec,
     }  # fmt: skip
-    labels = decode(c).fields["label"]
-    info["cloud_frame"] = c.header.frame_id
+    labels = np.zeros(0, np.uint8) if c is None else decode(c).fields["label"]
+    info["cloud_frame"] = None if c is None else c.header.frame_id
     np.savez(path, data=np.asarray(g.data, np.int8), labels=labels)
     info["file"] = str(path)
     return info
+
+
+def _scan_msg(m: Any) -> LaserScan:
+    """An rclpy LaserScan from a rosbags one."""
+    out = LaserScan()
+    out.header.frame_id = m.header.frame_id
+    out.header.stamp.sec, out.header.stamp.nanosec = m.header.stamp.sec, m.header.stamp.nanosec
+    for name in ("angle_min", "angle_max", "angle_increment", "time_increment", "scan_time", "range_min",
+                 "range_max"):  # fmt: skip
+        setattr(out, name, float(getattr(m, name)))
+    out.ranges = [float(v) for v in m.ranges]
+    out.intensities = [float(v) for v in m.intensities]
+    return out
 
 
 def _tf_msg(m: Any) -> Any:
@@ -289,13 +307,18 @@ def _bag(probe: Probe, step: dict[str, Any], out: Path) -> list[Any]:
                 groups[-1][1].append(m)
             else:
                 tf_pub.publish(_tf_msg(m))
+    scans = "ranges" in dir(groups[0][0]) if groups else False
+    scan_pub = probe.node.create_publisher(LaserScan, "scan", qos_profile_sensor_data) if scans else None
+    if scan_pub is not None:
+        probe.spin_until(lambda: scan_pub.get_subscription_count() > 0)
     for m, tfs in groups:
         stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
-        msg = _msg(decode(m), m.header.frame_id, stamp)
-        probe.pub.publish(msg)
+        msg = _scan_msg(m) if scans else _msg(decode(m), m.header.frame_id, stamp)
+        pub = scan_pub or probe.pub
+        pub.publish(msg)
         for t in tfs:
             tf_pub.publish(_tf_msg(t))
-        got = probe.new_grid(msg)
+        got = probe.new_grid(msg, pub=pub, labelled=not step.get("fused", False))
         if got is None:
             raise SystemExit(f"no grid for the bag cloud at {stamp}")
         saved.append(_save(out / f"bag_{len(saved)}.npz", *got))

@@ -298,3 +298,44 @@ def test_target_frame_without_tf2_msgs_is_refused(tmp_path: Path) -> None:
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+def test_fused_mode_on_the_killian_bag_scans(tmp_path: Path) -> None:
+    """Multi-frame mode: the bag's real LaserScans with their /tf, fused in odom into a rolling map
+    published at publish_rate; after each scan the map equals an offline Fuser fed the same scans
+    and poses (the bag's TF), cell by cell; a fusion parameter is refused with its model's message."""
+    if not KILLIAN.exists():
+        pytest.skip("../shared/data not present")
+    from cloud2grid.fusion import Fuser
+    from cloud2grid.pipelines.fuse import bag_frames
+
+    n = 6
+    steps = [
+        {"op": "set", "params": {"fusion.p_hit": 0.4}},
+        {"op": "bag", "file": str(KILLIAN), "topic": "/scan", "count": n, "fused": True},
+        {"op": "describe", "names": ["fuse", "publish_rate", "fusion.window"]},
+    ]
+    args = ["-p", "fuse:=true", "-p", "target_frame:=odom", "-p", "tf_timeout:=2.0", "-p", "resolution:=0.1",
+            "-p", "publish_rate:=20.0", "-p", "fusion.window:=40.0"]  # fmt: skip
+    run = run_node(tmp_path, args, steps, _domain(6))
+    r = run.results
+    assert r[0] == [
+        {"ok": False, "reason": "invalid fusion parameters: p_hit: Input should be greater than 0.5"}
+    ]
+    frames = list(bag_frames(KILLIAN, "/scan", fixed_frame="odom"))[:n]
+    fuser = Fuser({"resolution": 0.1, "window": 40.0}, "height", {"resolution": 0.1}, frame_id="odom")
+    assert len(r[1]) == n
+    for info, f in zip(r[1], frames, strict=True):
+        fuser.insert(f.cloud, f.pose, no_return=f.no_return, range_max=f.range_max)
+        expected = fuser.grid(layers=False)
+        data, _ = _grid(info)
+        s = expected.spec
+        assert (info["width"], info["height"], info["frame"]) == (s.width, s.height, "odom")
+        assert info["origin"][:2] == pytest.approx([s.origin_x, s.origin_y])
+        assert info["stamp_ns"] == f.stamp_ns
+        np.testing.assert_array_equal(data.reshape(-1), expected.flat_data())
+    assert (expected.data == 100).sum() > 50 and (expected.data == 0).sum() > 1000  # walls and free space
+    desc = {d["name"]: d for d in r[2]}
+    assert desc["fuse"]["read_only"] and desc["publish_rate"]["range"] == [[0.01, 100.0]]
+    assert "rolling map" in desc["fusion.window"]["description"]
+    assert run.exit_code == 0 and "Traceback" not in run.log

@@ -26,6 +26,11 @@ a valid change applies from the next cloud on):
   when ``align_ground`` is on, is logged (naming the frames) and not mapped: no map
   is ever published in a guessed frame.
 
+LaserScans on ``scan`` are taken like clouds (their returns in the scanner's frame).
+Multi-frame mode (``fuse``, read-only; needs ``target_frame``): every cloud / scan is fused
+into one rolling log-odds map (``cloud2grid.fusion.Fuser``; ``fusion.*`` parameters, the
+window around the sensor) published on ``grid`` at ``publish_rate``.
+
 Malformed messages are logged and skipped; processing time per cloud is logged at
 debug level (``--ros-args --log-level cloud2grid:=debug``).
 
@@ -40,6 +45,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -49,10 +55,12 @@ from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import Cloud2GridError, ConfigError
 from cloud2grid.frames.floor import GroundParams
 from cloud2grid.frames.transforms import FRAMES, transform_cloud
+from cloud2grid.fusion import Fuser, FusionParams, fusion_params
 from cloud2grid.nodes.common import converter_from_params
 from cloud2grid.nodes.params import ParamSpec, model_specs, to_model_value
 from cloud2grid.pipelines.config import ResolvedConfig
 from cloud2grid.pipelines.convert import Converter
+from cloud2grid.ros.laserscan import decode_scan
 from cloud2grid.ros.messages import GRID_TYPE, grid_message, labelled_cloud_message
 from cloud2grid.ros.pointcloud2 import decode, stamp_ns
 from cloud2grid.ros.tf import TransformBuffer, TransformLookupError
@@ -69,6 +77,27 @@ TF_CACHE_NS = 10_000_000_000
 MAX_PENDING = 5
 
 _FIXED = ("method", "config", "preset")
+#: fused mode's default rolling window, m (FusionParams' own default grows the map without bound)
+FUSED_WINDOW = 20.0
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Everything a cloud is processed with: the converter (method, parameters, input options)
+    and, in fused mode, the fusion parameters (``resolution`` is the method's)."""
+
+    converter: Converter
+    fusion: FusionParams | None = None
+
+
+def _fusion_specs() -> list[ParamSpec]:
+    specs = [
+        ParamSpec("publish_rate", "publish_rate", "double", 2.0,
+                  "fused mode: how often the fused map is published (when a frame was fused since), Hz",
+                  lower=0.01, upper=100.0, constraints=">= 0.01; <= 100"),
+    ]  # fmt: skip
+    fused = model_specs(FusionParams, {"window": FUSED_WINDOW}, prefix="fusion")
+    return specs + [s for s in fused if s.field != "resolution"]  # one resolution: the method's
 
 
 def _frame_specs(resolved: ResolvedConfig) -> list[ParamSpec]:
@@ -125,23 +154,27 @@ class Cloud2GridNode:
         self.specs: dict[str, ParamSpec] = {}
         self.tf: TransformBuffer | None = None
         self._started = False
+        self._refused: str | None = None  # the last reason the models gave for refusing a value
         self.node.validator = self._validate  # start-up values too get the models' message
         fixed = {name: self._declare_fixed(name) for name in _FIXED}
+        self.fused = self._declare_fuse()
         base = Converter.from_options(
             fixed["method"] or None, fixed["config"] or None, source={"preset": fixed["preset"] or None}
         )
         self.method = base.method
         specs = model_specs(base.method.params, base.params.model_dump()) + _frame_specs(base.config)
+        if self.fused:
+            specs += _fusion_specs()
         self.specs = {s.name: s for s in specs}
         self._set_at_runtime: set[str] = set()
         for s in specs:
             self._declare(s)
-        self.converter = self._resolve({})  # the start-up values: ConfigError (fatal) if invalid
+        self.settings = self._resolve({})  # the start-up values: ConfigError (fatal) if invalid
         self.node.add_on_set_parameters_callback(self._on_set)
         self.node.add_post_set_parameters_callback(self._after_set)
 
-        #: clouds waiting for their transform, oldest first: (cloud, header, t0, deadline)
-        self._pending: list[tuple[PointCloud, Any, float, float]] = []
+        #: clouds waiting for their transform, oldest first: (cloud, header, t0, deadline, scan extras)
+        self._pending: list[tuple[PointCloud, Any, float, float, dict[str, Any]]] = []
         self._tf_subs: list[Any] = []
         if self._str("target_frame"):
             self._start_tf()
@@ -161,12 +194,23 @@ class Cloud2GridNode:
             reliability=qos_profile_sensor_data.reliability,
             durability=qos_profile_sensor_data.durability,
         )
+        from sensor_msgs.msg import LaserScan
+
         self.sub = self.node.create_subscription(PointCloud2, "points", self._on_cloud, in_qos)
+        self.scan_sub = self.node.create_subscription(LaserScan, "scan", self._on_scan, in_qos)
+        self.fuser: Fuser | None = None
+        self._fused_stamp: Any = None  # stamp of the latest frame fused and not yet published
+        self._last_fused: dict[str, int] = {}  # frame_id -> stamp of the latest frame fused from it
+        self.publish_timer: Any = None
+        if self.fused:
+            self._new_fuser("start")
         self.timer = self.node.create_timer(0.05, self._expire_pending) if self.tf is not None else None
         self.log.info(
-            f"method {self.method.name} on {self.sub.topic_name} -> {self.grid_pub.topic_name}, "
-            f"{self.cloud_pub.topic_name}"
+            f"method {self.method.name} on {self.sub.topic_name}, {self.scan_sub.topic_name} -> "
+            f"{self.grid_pub.topic_name}"
+            + ("" if self.fused else f", {self.cloud_pub.topic_name}")
             + (f"; frames from /tf into {self._str('target_frame')!r}" if self.tf is not None else "")
+            + (f"; fused map published at {self._float('publish_rate'):g} Hz" if self.fused else "")
         )
 
     # --- parameters -------------------------------------------------------------------------
@@ -185,6 +229,19 @@ class Cloud2GridNode:
         d = ParameterDescriptor(name=name, type=Parameter.Type.STRING.value, description=text, read_only=True)
         default = "height" if name == "method" else ""
         return str(self.node.declare_parameter(name, default, d).value)
+
+    def _declare_fuse(self) -> bool:
+        from rcl_interfaces.msg import ParameterDescriptor
+        from rclpy.parameter import Parameter
+
+        d = ParameterDescriptor(
+            name="fuse",
+            type=Parameter.Type.BOOL.value,
+            description="multi-frame mode: fuse every cloud / scan into one rolling map in target_frame "
+            "(log-odds, cloud2grid.fusion) and publish it at publish_rate; fixed at start-up",
+            read_only=True,
+        )
+        return bool(self.node.declare_parameter("fuse", False, d).value)
 
     def _declare(self, s: ParamSpec) -> None:
         from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -224,8 +281,8 @@ class Cloud2GridNode:
 
         try:  # declared with a value, or typed without one (the model's None)
             self.node.declare_parameter(s.name, kind if s.default is None else s.default, d)
-        except InvalidParameterValueException as exc:  # a bad -p value at start-up
-            raise ConfigError(str(exc)) from None
+        except InvalidParameterValueException as exc:  # a bad -p value at start-up: the model's words
+            raise ConfigError(self._refused or str(exc)) from None
 
     def _values(self, changes: Mapping[str, Any]) -> dict[str, Any]:
         """Current parameter values (ROS form, None = not set) with ``changes`` on top."""
@@ -239,7 +296,7 @@ class Cloud2GridNode:
         out.update(changes)
         return out
 
-    def _resolve(self, changes: Mapping[str, Any]) -> Converter:
+    def _resolve(self, changes: Mapping[str, Any]) -> Settings:
         """The converter of all values (with ``changes``), validated by the models as ``convert``
         validates its options (nodes.common); ConfigError with their message.
 
@@ -280,7 +337,17 @@ class Cloud2GridNode:
             **method_values,
         }
         converter, _warnings = converter_from_params(params)
-        return converter
+        if not self.fused:
+            return Settings(converter)
+        if not values["target_frame"] and self.node.has_parameter("target_frame"):
+            raise ConfigError("fuse needs target_frame: the fixed frame the map is built in (odom, map)")
+        fusion = {
+            s.field: to_model_value(s.kind, values[n])
+            for n, s in self.specs.items()
+            if n.startswith("fusion.") and values[n] is not None
+        }
+        fusion["resolution"] = converter.params.resolution
+        return Settings(converter, fusion_params(fusion))
 
     def _validate(self, params: Sequence[Any]) -> str | None:
         """The models' reason for refusing ``params`` (None: fine). Also refuses switching TF on
@@ -305,7 +372,8 @@ class Cloud2GridNode:
         try:
             self._resolve(changes)
         except Cloud2GridError as exc:
-            return str(exc)
+            self._refused = str(exc)
+            return self._refused
         return None
 
     def _on_set(self, params: Sequence[Any]) -> Any:
@@ -318,7 +386,11 @@ class Cloud2GridNode:
         names = {p.name for p in params if p.name in self.specs}
         if names:
             self._set_at_runtime |= names
-            self.converter = self._resolve({})
+            self.settings = self._resolve({})
+            if self.fused and names - {"publish_rate", "tf_timeout"}:
+                self._new_fuser("parameters changed: " + ", ".join(sorted(names)))
+            elif self.fused and "publish_rate" in names:
+                self._start_publish_timer()
             self.log.info("parameters now: " + ", ".join(f"{p.name}={p.value!r}" for p in params))
 
     def _str(self, name: str) -> str:
@@ -373,14 +445,17 @@ class Cloud2GridNode:
         assert self.tf is not None
         target = self._str("target_frame")
         for k in range(len(self._pending) - 1, -1, -1):
-            cloud, header, t0, _deadline = self._pending[k]
+            cloud, header, t0, _deadline, extra = self._pending[k]
             try:
                 pose = self.tf.lookup(target, cloud.frame_id, cloud.stamp_ns or 0)
             except TransformLookupError as exc:
                 self.log.debug(f"waiting for a transform: {exc}")
                 continue
             del self._pending[: k + 1]
-            self._process(transform_cloud(cloud, pose, target), header, t0, tf_frame=target)
+            if self.fused:
+                self._fuse(cloud, pose, header, t0, extra)
+            else:
+                self._process(transform_cloud(cloud, pose, target), header, t0, tf_frame=target)
             return
 
     def _float(self, name: str) -> float:
@@ -415,22 +490,98 @@ class Cloud2GridNode:
         except Exception as exc:  # a live node must survive whatever arrives
             self.log.error(f"skipped a cloud ({type(exc).__name__}: {exc})")
             return
+        self._accept(cloud, msg.header, t0, {})
+
+    def _on_scan(self, msg: Any) -> None:
+        """A LaserScan: its returns as a cloud in the scanner's frame (REP-117; when fused, beams
+        without a return clear up to range_max)."""
+        t0 = time.perf_counter()
+        try:
+            scan = decode_scan(msg)
+        except Cloud2GridError as exc:
+            self.log.warning(f"skipped a scan: {exc}")
+            return
+        except Exception as exc:  # a live node must survive whatever arrives
+            self.log.error(f"skipped a scan ({type(exc).__name__}: {exc})")
+            return
+        self._accept(scan.cloud, msg.header, t0, {"no_return": scan.no_return, "range_max": scan.range_max})
+
+    def _accept(self, cloud: PointCloud, header: Any, t0: float, extra: dict[str, Any]) -> None:
         if not cloud.frame_id:
             self.log.error("skipped a cloud with an empty header.frame_id: its frame is unknown")
             return
         if self.tf is not None:
             self._expire_pending(why=f"{MAX_PENDING} newer clouds were waiting too")
-            self._pending.append((cloud, msg.header, t0, time.monotonic() + self._float("tf_timeout")))
+            self._pending.append((cloud, header, t0, time.monotonic() + self._float("tf_timeout"), extra))
             self._try_pending()
         else:
-            self._process(cloud, msg.header, t0)
+            self._process(cloud, header, t0)
+
+    # --- fused mode -------------------------------------------------------------------------
+
+    def _new_fuser(self, why: str) -> None:
+        """A new, empty fused map (at start-up, or when its parameters changed)."""
+        fusion = self.settings.fusion
+        assert fusion is not None
+        conv = self.settings.converter
+        self.fuser = Fuser(fusion, conv.method, conv.params, frame_id=self._str("target_frame"))
+        self._last_fused.clear()
+        self._fused_stamp = None
+        if why != "start":
+            self.log.info(f"fused map restarted ({why})")
+        self._start_publish_timer()
+
+    def _start_publish_timer(self) -> None:
+        if self.publish_timer is not None:
+            self.node.destroy_timer(self.publish_timer)
+        self.publish_timer = self.node.create_timer(1.0 / self._float("publish_rate"), self._publish_fused)
+
+    def _fuse(self, cloud: PointCloud, pose: Any, header: Any, t0: float, extra: dict[str, Any]) -> None:
+        """Fuse one frame (in its sensor frame; ``pose``: the sensor in target_frame). A frame not
+        newer than the last one fused from the same sensor frame (a repeat) is skipped."""
+        assert self.fuser is not None
+        stamp = cloud.stamp_ns or 0
+        if stamp <= self._last_fused.get(cloud.frame_id, -1):
+            self.log.debug(f"skipped a frame from {cloud.frame_id!r} not newer than the last one fused")
+            return
+        try:
+            self.fuser.insert(cloud, pose, **extra)
+        except Cloud2GridError as exc:
+            self.log.warning(f"skipped a frame from {cloud.frame_id!r}: {exc}")
+            return
+        except Exception as exc:  # a live node must survive whatever arrives
+            self.log.error(f"skipped a frame ({type(exc).__name__}: {exc})")
+            return
+        self._last_fused[cloud.frame_id] = stamp
+        self._fused_stamp = header.stamp
+        self.log.debug(f"fused {len(cloud)} points in {(time.perf_counter() - t0) * 1e3:.1f} ms")
+
+    def _publish_fused(self) -> None:
+        """Publish the fused map if a frame was fused since the last time."""
+        from std_msgs.msg import Header
+
+        if self.fuser is None or self._fused_stamp is None:
+            return
+        t0 = time.perf_counter()
+        try:
+            grid = self.fuser.grid(layers=False)
+        except Cloud2GridError as exc:
+            self.log.warning(f"no fused map: {exc}", throttle_duration_sec=10.0)
+            return
+        header = Header(stamp=self._fused_stamp, frame_id=grid.spec.frame_id)
+        self.grid_pub.publish(grid_message(grid, header, _make))
+        self._fused_stamp = None
+        self.log.debug(
+            f"published the fused map ({self.fuser.frames} frames, {grid.spec.width} x {grid.spec.height} "
+            f"cells) in {(time.perf_counter() - t0) * 1e3:.1f} ms"
+        )
 
     def _process(self, cloud: PointCloud, header: Any, t0: float, tf_frame: str | None = None) -> None:
         """Convert one cloud as ``convert`` does (the TF-transformed cloud has body axes) and publish."""
         from std_msgs.msg import Header
 
         try:
-            result = self.converter.run(cloud, frame="body" if tf_frame else None)
+            result = self.settings.converter.run(cloud, frame="body" if tf_frame else None)
         except Cloud2GridError as exc:
             self.log.warning(f"skipped a cloud in {cloud.frame_id!r}: {exc}")
             return
