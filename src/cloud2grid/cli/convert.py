@@ -10,7 +10,7 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from cloud2grid.cli.app import app, handle_errors, out, say, warn
+from cloud2grid.cli.app import app, err, handle_errors, out, say, warn
 from cloud2grid.cli.options import (
     INPUT,
     METHOD_EPILOG,
@@ -18,6 +18,7 @@ from cloud2grid.cli.options import (
     OUTPUT,
     AlignGroundOpt,
     CameraOpt,
+    ChunkOpt,
     ConfigOpt,
     DepthEncodingOpt,
     DepthScaleOpt,
@@ -26,10 +27,15 @@ from cloud2grid.cli.options import (
     FrameName,
     FrameOpt,
     IntrinsicsOpt,
+    LayoutOpt,
+    MapLayoutName,
+    MemoryOpt,
     MethodOpt,
     PresetOpt,
     ResolutionOpt,
     SensorPoseOpt,
+    StreamOpt,
+    TileCellsOpt,
     UnitsOpt,
     value,
 )
@@ -168,8 +174,16 @@ def convert(
             readable=False,
         ),
     ] = None,
+    stream: StreamOpt = None,
+    memory: MemoryOpt = None,
+    chunk_points: ChunkOpt = 1 << 20,
+    map_layout: LayoutOpt = MapLayoutName.single,
+    tile_cells: TileCellsOpt = 4096,
 ) -> None:
-    """Convert a point cloud file (or a depth image) into map.yaml + map.pgm (+ map.png)."""
+    """Convert a point cloud file (or a depth image) into map.yaml + map.pgm (+ map.png).
+
+    Big inputs stream (--stream): read in chunks, memory bounded by the grid; big maps are
+    written as tiles or strips (--map-layout)."""
     from cloud2grid.core.errors import ConfigError
     from cloud2grid.pipelines.convert import convert_file
 
@@ -194,6 +208,11 @@ def convert(
         units,
         fields,
     )
+    if stream is not False and _streamed(
+        ctx, input, target, method, resolution, config, format, png, npz, labelled_cloud, clusters_out, source,
+        stream, memory, chunk_points, map_layout, tile_cells, color,
+    ):  # fmt: skip
+        return
     res = convert_file(
         input, target, method=value(method), config=config, params={"resolution": resolution},
         option_args=tuple(ctx.args), format=format, png=png, npz=npz, ply=labelled_cloud, clusters=clusters_out,
@@ -205,6 +224,102 @@ def convert(
         for w in res.preparation.warnings:
             warn(w)
     summary(res.grid, res.written, sum(res.timings_ms.values()) / 1e3)
+
+
+def _streamed(
+    ctx: typer.Context,
+    input: Path,
+    target: Path,
+    method: Any,
+    resolution: float | None,
+    config: Path | None,
+    format: str | None,
+    png: bool,
+    npz: bool,
+    labelled_cloud: bool,
+    clusters_out: Path | None,
+    source: dict[str, Any],
+    stream: bool | None,
+    memory: str | None,
+    chunk_points: int,
+    map_layout: MapLayoutName,
+    tile_cells: int,
+    color: Path | None,
+) -> bool:
+    """Stream the conversion when asked or when one pass would not fit; False = do it in one pass."""
+    from cloud2grid.core.errors import ConfigError
+    from cloud2grid.pipelines.convert import Converter
+    from cloud2grid.pipelines.stream import StreamOptions, parse_size, should_stream, stream_convert
+
+    layout = str(map_layout.value)
+    opts = StreamOptions(
+        chunk_points=chunk_points, memory=None if memory is None else parse_size(memory), layout=layout,  # type: ignore[arg-type]
+        tile_cells=tile_cells,
+    )  # fmt: skip
+    converter = Converter.from_options(
+        value(method), config, {"resolution": resolution}, tuple(ctx.args), source
+    )
+    forced = stream is True or layout != "single"
+    if not forced:
+        from cloud2grid.io.readers import can_chunk
+
+        if not can_chunk(input, format) or color is not None:
+            return False
+        go, why = should_stream(input, converter, format, opts)
+        if not go:
+            return False
+        say(f"streaming: {why}")
+    if labelled_cloud or clusters_out is not None or color is not None:
+        what = (
+            "--labelled-cloud"
+            if labelled_cloud
+            else "--clusters-out"
+            if clusters_out is not None
+            else "--color"
+        )
+        raise ConfigError(f"{what} needs the one-pass conversion (per-point output): add --no-stream")
+    res = _run_stream(input, target, converter, format, opts, png, npz, stream_convert)
+    for line in preparation_lines(res.preparation):
+        say(line)
+    for w in res.preparation.warnings:
+        warn(w)
+    for n in res.notes:
+        warn(n)
+    s = res.spec
+    seconds = sum(res.timings_ms.values()) / 1e3
+    if res.grid is not None:
+        summary(res.grid, [], seconds)
+    else:
+        say(
+            f"{converter.method.name}: {s.width} x {s.height} cells at {s.resolution:g} m "
+            f"({s.size_m[0]:.1f} x {s.size_m[1]:.1f} m, origin {s.origin_x:.3f}, {s.origin_y:.3f}) as {res.tiles} "
+            f"{layout} in {seconds:.2f} s"
+        )
+    say(f"  streamed {res.points:,} points in {res.passes} passes ({res.mode}, {res.tiles} tile(s))")
+    shown = res.written if len(res.written) <= 12 else [*res.written[:4], *res.written[-2:]]
+    for p in shown:
+        say(f"  wrote {p}")
+    if len(shown) < len(res.written):
+        say(f"  ... {len(res.written)} files in all")
+    return True
+
+
+def _run_stream(
+    input: Path, target: Path, converter: Any, format: str | None, opts: Any, png: bool, npz: bool, fn: Any
+) -> Any:
+    """``stream_convert`` with a progress bar on stderr."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(
+        TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed:,.0f}"), TimeElapsedColumn(),
+        console=err, transient=True, disable=not err.is_terminal,
+    ) as bar:  # fmt: skip
+        task = bar.add_task("streaming", total=None)
+
+        def progress(stage: str, done: int, total: int | None) -> None:
+            bar.update(task, description=stage, completed=done, total=total)
+
+        return fn(input, target, converter, format=format, options=opts, png=png, npz=npz, progress=progress)
 
 
 @app.command()

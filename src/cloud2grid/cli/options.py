@@ -14,6 +14,15 @@ import typer
 
 #: help panels that group the options of the converting commands
 INPUT, FRAMES, METHOD, OUTPUT = "Input", "Frames and ground", "Method", "Output"
+SCALE = "Big inputs and big maps"
+
+
+class MapLayoutName(str, Enum):
+    """How a streamed map is written (``cloud2grid.pipelines.stream.LAYOUTS``)."""
+
+    single = "single"
+    tiles = "tiles"
+    strips = "strips"
 
 
 class MethodName(str, Enum):
@@ -168,6 +177,44 @@ FieldsOpt = Annotated[
         help="Headerless .bin: the float32 columns, e.g. x,y,z,intensity (KITTI) or x,y,z,intensity,ring "
         "(nuScenes); _ skips a column. Default: detected from the size and the values.",
         rich_help_panel=INPUT,
+    ),
+]
+
+StreamOpt = Annotated[
+    bool | None,
+    typer.Option(
+        "--stream/--no-stream",
+        help="Read the input in chunks with memory bounded by the grid (default: when one pass would "
+        "need more than the memory budget).",
+        rich_help_panel=SCALE,
+        show_default=False,
+    ),
+]
+MemoryOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--memory",
+        help="Memory budget, e.g. 2G or 512M (default: half the memory available).",
+        rich_help_panel=SCALE,
+    ),
+]
+ChunkOpt = Annotated[
+    int,
+    typer.Option("--chunk-points", min=1000, help="Points per chunk when streaming.", rich_help_panel=SCALE),
+]
+LayoutOpt = Annotated[
+    MapLayoutName,
+    typer.Option(
+        "--map-layout",
+        help="single = one map (the --max-cells cap holds); tiles = a map_server map per tile plus "
+        "<map>_index.yaml; strips = one PGM written band by band. tiles/strips stream.",
+        rich_help_panel=SCALE,
+    ),
+]
+TileCellsOpt = Annotated[
+    int,
+    typer.Option(
+        "--tile-cells", min=16, help="Tile edge in cells (map tiles, streaming tiles).", rich_help_panel=SCALE
     ),
 ]
 

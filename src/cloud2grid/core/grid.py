@@ -50,6 +50,10 @@ class GridSpec:
         origin_y: y of that corner, metres.
         origin_yaw: rotation of the grid about z, radians.
         frame_id: frame the origin is expressed in.
+        anchor: for a window cut from a larger grid (``window``): that grid's origin (x, y) and
+            the window's first cell (i0, j0) in it. Kernels then bin with the larger grid's
+            arithmetic minus the offset, so a point lands in exactly the same cell whether the
+            whole grid or a tile of it is computed. None for an ordinary grid.
     """
 
     resolution: float
@@ -59,6 +63,7 @@ class GridSpec:
     origin_y: float = 0.0
     origin_yaw: float = 0.0
     frame_id: str = ""
+    anchor: tuple[float, float, int, int] | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.resolution) and self.resolution > 0):
@@ -89,18 +94,44 @@ class GridSpec:
         _check_cap(self.width, self.height, self.resolution, max_cells)
 
     def raster(self) -> tuple[npt.NDArray[np.float64], int, int]:
-        """The grid as the kernels take it: ``geom`` (5,) = [origin_x, origin_y, cos yaw, sin yaw,
-        1 / resolution], width, height (see ``cloud2grid.kernels.binning``)."""
+        """The grid as the kernels take it: ``geom`` (7,) = [origin_x, origin_y, cos yaw, sin yaw,
+        1 / resolution, i0, j0], width, height (see ``cloud2grid.kernels.binning``); i0, j0 are 0
+        except for a ``window``, whose origin is then its parent's."""
+        ox, oy, i0, j0 = (self.origin_x, self.origin_y, 0, 0) if self.anchor is None else self.anchor
         geom = np.array(
             [
-                self.origin_x,
-                self.origin_y,
+                ox,
+                oy,
                 math.cos(self.origin_yaw),
                 math.sin(self.origin_yaw),
                 1.0 / self.resolution,
+                float(i0),
+                float(j0),
             ]
         )
         return geom, self.width, self.height
+
+    def window(self, i0: int, j0: int, width: int, height: int) -> GridSpec:
+        """The ``width`` × ``height`` cells of this grid from cell (i0, j0): a tile whose cell
+        (i, j) is this grid's (i0 + i, j0 + j), binned with this grid's arithmetic (``anchor``)."""
+        if min(i0, j0) < 0 or min(width, height) < 1:
+            raise ConfigError(f"bad grid window at ({i0}, {j0}) of {width} x {height} cells")
+        if i0 + width > self.width or j0 + height > self.height:
+            raise ConfigError(
+                f"grid window ({i0}, {j0}) + {width} x {height} exceeds the grid's {self.width} x {self.height} cells"
+            )
+        ax, ay, pi, pj = (self.origin_x, self.origin_y, 0, 0) if self.anchor is None else self.anchor
+        c, s = math.cos(self.origin_yaw), math.sin(self.origin_yaw)
+        di, dj = (pi + i0) * self.resolution, (pj + j0) * self.resolution
+        return GridSpec(
+            self.resolution, width, height, _tidy(ax + c * di - s * dj), _tidy(ay + s * di + c * dj),
+            self.origin_yaw, self.frame_id, (ax, ay, pi + i0, pj + j0),
+        )  # fmt: skip
+
+    @property
+    def offset(self) -> tuple[int, int]:
+        """(i0, j0) of this window in the grid it was cut from; (0, 0) for an ordinary grid."""
+        return (0, 0) if self.anchor is None else (self.anchor[2], self.anchor[3])
 
     def world_to_grid(self, xy: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """(N, 2) world x, y (m) → continuous grid coordinates in cells (float)."""
@@ -257,7 +288,9 @@ def _check_cap(
     raise GridTooLargeError(
         f"grid of {width} x {height} = {n:,} cells exceeds the cap of {max_cells:,} "
         f"(extent {where} at {resolution:g} m/cell); crop the cloud (--extent / --max-range), "
-        f"use a coarser --resolution (e.g. {coarser:g}), or raise --max-cells"
+        f"use a coarser --resolution (e.g. {coarser:g}), raise --max-cells, or write the map as "
+        f"tiles of at most --max-cells each (convert --stream --map-layout tiles, or --map-layout strips "
+        f"for one PGM written row by row)"
     )
 
 

@@ -29,6 +29,7 @@ __all__ = [
     "BASE_FRAME",
     "GROUND_FRAME",
     "Preparation",
+    "apply_preparation",
     "default_ground_params",
     "frame_convention",
     "prepare_cloud",
@@ -142,12 +143,10 @@ def prepare_cloud(
     if not cloud.warnings:
         prep.warnings.extend(depth_plausibility(cloud, preset))
     chain = get_frame(conv).transform
-    out = to_body(cloud, conv, body_frame_id(cloud.frame_id) if conv == "optical" else None)
     if sensor_pose is not None:
-        pose = np.asarray(sensor_pose, dtype=np.float64)
-        out = transform_cloud(out, pose, BASE_FRAME)
-        prep.sensor_pose = pose
-        chain = pose @ chain
+        prep.sensor_pose = np.asarray(sensor_pose, dtype=np.float64)
+        chain = prep.sensor_pose @ chain
+    out = _to_base(cloud, prep)
     if align_ground:
         est = estimate_ground(
             out, ground if ground is not None else default_ground_params(preset, conv), "body"
@@ -165,3 +164,22 @@ def prepare_cloud(
         chain = chain @ cloud.file_to_cloud
     prep.input_to_map = chain
     return out, prep
+
+
+def _to_base(cloud: PointCloud, prep: Preparation) -> PointCloud:
+    """Steps 1 and 2 of ``prepare_cloud``: body axes, then the extrinsic."""
+    conv = prep.convention
+    out = to_body(cloud, conv, body_frame_id(cloud.frame_id) if conv == "optical" else None)
+    if prep.sensor_pose is not None:
+        out = transform_cloud(out, prep.sensor_pose, BASE_FRAME)
+    return out
+
+
+def apply_preparation(cloud: PointCloud, prep: Preparation) -> PointCloud:
+    """Put another part of the same input through the steps ``prep`` records (convention,
+    extrinsic, the floor alignment found), point for point as ``prepare_cloud`` did — a stream
+    prepares chunk after chunk this way and gets the very coordinates of the one-pass cloud."""
+    out = _to_base(cloud, prep)
+    if prep.aligned and prep.ground is not None and prep.ground.transform is not None:
+        out = transform_cloud(out, prep.ground.transform, GROUND_FRAME)
+    return out

@@ -89,17 +89,31 @@ class AtomicGroup:
         return fh
 
     def write_bytes(self, path: str | Path, data: bytes) -> None:
-        self.open(path).write(data)
+        """Write the whole file now (flushed, synced and closed at once, so a group of thousands
+        of files — a tiled map — holds no open file handles); it appears on commit."""
+        target = Path(path)
+        fh = self.open(target)
+        try:
+            fh.write(data)
+        except OSError as exc:
+            raise OutputError(f"cannot write: {exc.strerror or exc}", target) from exc
+        self.close_file(fh, target)
+
+    def close_file(self, fh: BinaryIO, target: Path | None = None) -> None:
+        """Flush, sync and close a file of the group early (its rename still waits for commit)."""
+        try:
+            fh.flush()
+            os.fsync(fh.fileno())
+        except OSError as exc:
+            raise OutputError(f"cannot write: {exc.strerror or exc}", target) from exc
+        finally:
+            fh.close()
 
     def _commit(self) -> None:
         for target, _tmp, fh in self._pending:
-            try:
-                fh.flush()
-                os.fsync(fh.fileno())
-            except OSError as exc:
-                raise OutputError(f"cannot write: {exc.strerror or exc}", target) from exc
-            finally:
-                fh.close()
+            if fh.closed:
+                continue
+            self.close_file(fh, target)
         # Move each existing target aside before renaming the new file over it, so a
         # failure part-way through can put every earlier target back as it was.
         done: list[tuple[Path, Path | None]] = []

@@ -56,6 +56,8 @@ from cloud2grid.io.atomic import AtomicGroup, atomic_group, check_output_target
 from cloud2grid.io.imagesize import ImageSizeError, decode_image
 
 __all__ = [
+    "DEFAULT_FREE_THRESH",
+    "DEFAULT_OCCUPIED_THRESH",
     "FREE_PIXEL",
     "OCCUPIED_PIXEL",
     "RAW_UNKNOWN_PIXEL",
@@ -71,6 +73,8 @@ __all__ = [
     "load_image",
     "load_map_yaml",
     "map_files",
+    "map_yaml_text",
+    "metadata_text",
     "read_map",
     "write_map",
 ]
@@ -227,6 +231,11 @@ def _metadata_text(grid: OccupancyGrid) -> str:
     if not meta:
         return ""
     return yaml.safe_dump({"cloud2grid": meta}, default_flow_style=None, sort_keys=False, width=1_000_000)
+
+
+#: the map yaml's text (map_server keys) and the ``cloud2grid:`` block, for writers of big maps
+map_yaml_text = _yaml_text
+metadata_text = _metadata_text
 
 
 def _check_thresholds(occupied_thresh: float, free_thresh: float) -> None:

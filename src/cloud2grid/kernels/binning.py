@@ -1,9 +1,12 @@
 """Point → cell binning and per-cell reductions.
 
-A grid reaches the kernels as plain numbers: ``geom`` = (5,) float64 [origin_x, origin_y,
-cos yaw, sin yaw, 1 / resolution] and its ``width`` × ``height`` in cells
-(``GridSpec.raster()`` gives all three). Cell (i, j) is [i, i + 1) × [j, j + 1) in grid
-units; flat index ``j * width + i``.
+A grid reaches the kernels as plain numbers: ``geom`` = (7,) float64 [origin_x, origin_y,
+cos yaw, sin yaw, 1 / resolution, i0, j0] and its ``width`` × ``height`` in cells
+(``GridSpec.raster()`` gives all three). Cell (i, j) is [i0 + i, i0 + i + 1) × [j0 + j,
+j0 + j + 1) in grid units from the origin; flat index ``j * width + i``. i0 = j0 = 0 for a
+whole grid; a tile cut from one (``GridSpec.window``) keeps the whole grid's origin and gets
+its offset here, so every point falls in the same cell either way (subtracting an integer
+from the grid coordinate is exact in float64, the floor commutes with it).
 """
 
 from __future__ import annotations
@@ -29,8 +32,8 @@ def cell_of(
     """Flat cell index of the point (x, y), m; −1 outside the grid or for non-finite input."""
     dx = x - geom[0]
     dy = y - geom[1]
-    gx = (geom[2] * dx + geom[3] * dy) * geom[4]
-    gy = (-geom[3] * dx + geom[2] * dy) * geom[4]
+    gx = (geom[2] * dx + geom[3] * dy) * geom[4] - geom[5]
+    gy = (-geom[3] * dx + geom[2] * dy) * geom[4] - geom[6]
     if not (gx >= 0.0 and gy >= 0.0 and gx < width and gy < height):  # NaN fails every test
         return -1
     return int(gy) * width + int(gx)  # both >= 0 here: truncation is floor

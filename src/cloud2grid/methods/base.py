@@ -23,7 +23,19 @@ from cloud2grid.core.errors import ConfigError, EmptyCloudError
 from cloud2grid.core.grid import DEFAULT_MAX_CELLS, GridSpec, OccupancyGrid
 from cloud2grid.kernels import KernelLimitError
 
-__all__ = ["Method", "MethodParams", "fit_grid", "kernel_limits", "range_mask", "validate_params"]
+__all__ = [
+    "CellReduction",
+    "Extent",
+    "Method",
+    "MethodParams",
+    "Tiling",
+    "fit_grid",
+    "grid_from_extent",
+    "kernel_limits",
+    "merge_extents",
+    "range_mask",
+    "validate_params",
+]
 
 
 class MethodParams(BaseModel):
@@ -88,6 +100,10 @@ class Method(Generic[P]):
     params: type[P]
     function: Callable[[PointCloud, P, GridSpec | None], OccupancyGrid]
     summary: str
+    #: how a stream reduces the method chunk by chunk (pointwise methods), if it can
+    reduction: CellReduction[P, Any] | None = None
+    #: how a stream runs the method tile by tile with an overlap (neighbourhood methods), if it can
+    tiling: Tiling[P] | None = None
 
     def make_params(self, values: Mapping[str, Any] | None = None) -> P:
         """Validate ``values`` into this method's parameter model (ConfigError on failure)."""
@@ -99,6 +115,66 @@ class Method(Generic[P]):
             return self.function(cloud, params if params is not None else self.params(), spec)
 
     __call__ = run
+
+
+S = TypeVar("S")
+
+
+@dataclass(frozen=True)
+class CellReduction(Generic[P, S]):
+    """A pointwise method as per-cell statistics that merge associatively: reducing a cloud in
+    any number of chunks (in any order) and merging gives the grid of the whole cloud.
+
+    Every callable is pure but ``add``, which updates its statistics in place. The chunks are
+    parts of the same input, already prepared (frames, floor) the same way.
+
+    Attributes:
+        extent: ``extent(chunk, params)`` → (min (3,), max (3,), count) of the chunk's points the
+            fitted grid must hold (``merge_extents``, then ``grid_from_extent``).
+        start: ``start(spec, params)`` → empty statistics for the grid (or a window of it).
+        add: ``add(stats, chunk, params, spec)``: accumulate a chunk.
+        merge: ``merge(a, b)`` → the statistics of both (``a`` may be reused).
+        finish: ``finish(stats, params, spec)`` → the grid (no per-point labels).
+        bytes_per_cell: memory the statistics take per grid cell.
+        ranged: ``ranged(params)`` → True when range limits select the points (for the message
+            of an empty grid).
+    """
+
+    extent: Callable[[PointCloud, P], Extent]
+    start: Callable[[GridSpec, P], S]
+    add: Callable[[S, PointCloud, P, GridSpec], None]
+    merge: Callable[[S, S], S]
+    finish: Callable[[S, P, GridSpec], OccupancyGrid]
+    bytes_per_cell: int
+    ranged: Callable[[P], bool] = lambda p: p.min_range > 0 or p.max_range is not None
+
+
+@dataclass(frozen=True)
+class Tiling(Generic[P]):
+    """A method whose points need their neighbours (normals, clusters) run tile by tile: each
+    tile of the grid with every point within ``margin`` of it gives exactly the cells of the
+    whole-cloud run, because every neighbourhood that decides a cell of the tile lies inside.
+
+    Attributes:
+        margin: ``margin(params)`` → the overlap, m, around a tile in the grid plane.
+        select: ``select(chunk, params)`` → ((N,) points the method uses, (N, 2) float64 their
+            position in the grid plane, (min, max, count) of the points the fitted grid holds).
+        fit: ``fit(extent, params, frame_id)`` → the grid fitted to the merged extents (what
+            the method fits to a whole cloud, errors included).
+        fields: ``fields(params)`` → the per-point fields the method reads.
+        run: ``run(cloud, params, window)`` → the grid of one tile (a ``GridSpec.window``), the
+            cloud holding the tile's used points and its margin's; points outside the window
+            are labelled IGNORED.
+        stats: ``stats(label_counts, points)`` → the grid's stats from the labels of the tiles'
+            own points summed over all tiles and the number of points read.
+    """
+
+    margin: Callable[[P], float]
+    select: Callable[[PointCloud, P], tuple[npt.NDArray[np.bool_], npt.NDArray[np.float64], Extent]]
+    fit: Callable[[Extent | None, P, str], GridSpec]
+    fields: Callable[[P], tuple[str, ...]]
+    run: Callable[[PointCloud, P, GridSpec], OccupancyGrid]
+    stats: Callable[[npt.NDArray[np.int64], int], dict[str, float]]
 
 
 @contextmanager
@@ -144,23 +220,47 @@ def fit_grid(
 ) -> GridSpec:
     """The grid a method works on: ``spec`` if given, else ``params.extent``, else fitted to the
     cloud's points selected by ``keep`` (all points when None)."""
+    if spec is not None or params.extent is not None:
+        return grid_from_extent(None, params, spec, cloud.frame_id, keep is not None)
+    from cloud2grid.kernels.points import finite_bounds
+
+    return grid_from_extent(finite_bounds(cloud.xyz, keep), params, None, cloud.frame_id, keep is not None)
+
+
+Extent = tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], int]
+
+
+def merge_extents(a: Extent | None, b: Extent) -> Extent:
+    """The extent (min, max, count) of two sets of points: associative, any order."""
+    if a is None:
+        return (np.array(b[0], dtype=np.float64), np.array(b[1], dtype=np.float64), int(b[2]))
+    return (np.fmin(a[0], b[0]), np.fmax(a[1], b[1]), a[2] + int(b[2]))
+
+
+def grid_from_extent(
+    extent: Extent | None,
+    params: MethodParams,
+    spec: GridSpec | None,
+    frame_id: str,
+    ranged: bool = False,
+) -> GridSpec:
+    """``fit_grid`` from the bounds (min, max, count) of the points the grid must hold, however
+    they were gathered (one cloud, or chunk after chunk of a stream: ``merge_extents``)."""
     if spec is not None:
         spec.check_cells(params.max_cells)
         return spec
     if params.extent is not None:
         xmin, ymin, xmax, ymax = params.extent
         return GridSpec.from_extent(
-            xmin, ymin, xmax, ymax, params.resolution, frame_id=cloud.frame_id, max_cells=params.max_cells
+            xmin, ymin, xmax, ymax, params.resolution, frame_id=frame_id, max_cells=params.max_cells
         )
-    from cloud2grid.kernels.points import finite_bounds
-
-    lo, hi, count = finite_bounds(cloud.xyz, keep)
-    if count == 0:
-        if keep is not None:
+    if extent is None or extent[2] == 0:
+        if ranged:
             raise EmptyCloudError(
                 f"no points left within the range limits (min_range {params.min_range} m, max_range {params.max_range} m)"
             )
         raise EmptyCloudError("cannot fit a grid: the cloud has no finite points")
+    lo, hi, _count = extent
     return GridSpec.from_bounds(
-        lo, hi, params.resolution, margin=params.margin, frame_id=cloud.frame_id, max_cells=params.max_cells
+        lo, hi, params.resolution, margin=params.margin, frame_id=frame_id, max_cells=params.max_cells
     )

@@ -36,7 +36,7 @@ from cloud2grid.core.errors import EmptyCloudError, MissingFieldsError
 from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid
 from cloud2grid.core.labels import PointLabel
 from cloud2grid.kernels.slope import select_levelled, vote_slopes
-from cloud2grid.methods.base import Method, MethodParams, fit_grid, range_mask
+from cloud2grid.methods.base import Extent, Method, MethodParams, Tiling, fit_grid, range_mask
 from cloud2grid.methods.normals import (
     DEFAULT_IMAGE_BLOCK,
     DEFAULT_IMAGE_STRIDE,
@@ -187,21 +187,40 @@ def _normals(cloud: PointCloud, use: npt.NDArray[np.bool_], params: SlopeParams)
     return normal_field_of(cloud, use, options)
 
 
-def run_slope(cloud: PointCloud, params: SlopeParams, spec: GridSpec | None = None) -> OccupancyGrid:
-    """Classify points by slope and vote per cell; see the module docstring."""
+def _rotation(params: SlopeParams) -> npt.NDArray[np.float64] | None:
     g = np.asarray(params.ground_normal, dtype=np.float64)
-    rot = None if g[2] >= 1.0 - 1e-12 else levelling_rotation(g)
+    return None if g[2] >= 1.0 - 1e-12 else levelling_rotation(g)
+
+
+def _select(
+    cloud: PointCloud, params: SlopeParams
+) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.float32], int]:
+    """(N,) the points that vote (finite, in range, below the band top), their levelled x, y
+    bounds as (2, 3) [min, max] and their count."""
     ranged = params.min_range > 0 or params.max_range is not None
     keep = range_mask(cloud, params) if ranged else None
     zmax = math.inf if params.max_obstacle_height is None else params.ground_z + params.max_obstacle_height
-    use, box, count = select_levelled(cloud.xyz, rot, keep if ranged else None, zmax)
+    return select_levelled(cloud.xyz, _rotation(params), keep, zmax)
+
+
+def _fit(
+    box: npt.NDArray[np.float32], count: int, params: SlopeParams, spec: GridSpec | None, frame_id: str
+) -> GridSpec:
     if spec is None and params.extent is None and count == 0:
         raise EmptyCloudError(
             "no finite points left within the range limits and below max_obstacle_height "
             f"(min_range {params.min_range} m, max_range {params.max_range} m, "
             f"max_obstacle_height {params.max_obstacle_height} m above ground_z {params.ground_z} m)"
         )
-    spec = fit_grid(PointCloud(box, frame_id=cloud.frame_id), params, spec)
+    return fit_grid(PointCloud(box, frame_id=frame_id), params, spec)
+
+
+def run_slope(cloud: PointCloud, params: SlopeParams, spec: GridSpec | None = None) -> OccupancyGrid:
+    """Classify points by slope and vote per cell; see the module docstring."""
+    g = np.asarray(params.ground_normal, dtype=np.float64)
+    rot = _rotation(params)
+    use, box, count = _select(cloud, params)
+    spec = _fit(box, count, params, spec, cloud.frame_id)
 
     field = _normals(cloud, use, params)
     with np.errstate(invalid="ignore"):
@@ -244,9 +263,55 @@ def run_slope(cloud: PointCloud, params: SlopeParams, spec: GridSpec | None = No
     )
 
 
+def _tile_margin(params: SlopeParams) -> float:
+    """Overlap that makes a tile's normals those of the whole cloud: a point's voxel (one leaf),
+    its centroid's neighbours (up to two radii away through the search grid's 3 x 3 x 3 cells)
+    and their voxels (one more leaf); one more radius of slack."""
+    if params.normals == "cloud":
+        return params.resolution
+    leaf = params.voxel_fraction * params.search_radius
+    return 3.0 * params.search_radius + 2.0 * leaf
+
+
+def _tile_select(
+    cloud: PointCloud, params: SlopeParams
+) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.float64], Extent]:
+    use, box, count = _select(cloud, params)
+    rot = _rotation(params)
+    xyz = cloud.xyz.astype(np.float64)
+    uv = xyz[:, :2] if rot is None else (xyz @ rot.T)[:, :2]
+    return use, uv, (box[0].astype(np.float64), box[1].astype(np.float64), count)
+
+
+def _tile_fit(extent: Extent | None, params: SlopeParams, frame_id: str) -> GridSpec:
+    if extent is None:
+        return _fit(np.zeros((2, 3), np.float32), 0, params, None, frame_id)
+    lo, hi, count = extent
+    box = np.array([lo, hi], dtype=np.float32)
+    return _fit(box, count, params, None, frame_id)
+
+
+def _tile_fields(params: SlopeParams) -> tuple[str, ...]:
+    return ("normal_x", "normal_y", "normal_z") if params.normals == "cloud" else ()
+
+
+def _tile_stats(labels: npt.NDArray[np.int64], points: int) -> dict[str, float]:
+    return {
+        "points": float(points),
+        "valid_points": float(points),
+        "ground_points": float(labels[PointLabel.GROUND]),
+        "obstacle_points": float(labels[PointLabel.OBSTACLE]),
+        "ignored_points": float(
+            points - labels[PointLabel.GROUND] - labels[PointLabel.OBSTACLE] - labels[PointLabel.NO_NORMAL]
+        ),
+        "no_normal_points": float(labels[PointLabel.NO_NORMAL]),
+    }
+
+
 SLOPE = Method(
     "slope",
     SlopeParams,
     run_slope,
     "Cloud_To_Map: surface slope of every point against the ground normal, votes per cell",
+    tiling=Tiling(_tile_margin, _tile_select, _tile_fit, _tile_fields, run_slope, _tile_stats),
 )

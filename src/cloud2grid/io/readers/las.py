@@ -34,6 +34,7 @@ from __future__ import annotations
 import io
 import math
 import struct
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -48,6 +49,7 @@ from cloud2grid.core.extras import MissingDependencyError
 from cloud2grid.io.readers._common import file_size, stack_xyz
 from cloud2grid.io.readers._crs import CrsUnits, UnitError, crs_units, parse_units_option
 from cloud2grid.io.readers._isolate import IsolatedDecodeError, decode_isolated
+from cloud2grid.io.readers.chunked import ChunkedReader, ChunkInfo, record_blocks, scratch_dir
 
 __all__ = [
     "LAZ_MAX_RATIO",
@@ -55,6 +57,7 @@ __all__ = [
     "LOCAL_ORIGIN_STEP",
     "LasLayout",
     "check_layout",
+    "las_chunks",
     "local_origin",
     "read_las",
 ]
@@ -403,6 +406,49 @@ def local_origin(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> npt.NDArray[np.
     return origin
 
 
+def _metres(points: Any, unit: CrsUnits) -> tuple[npt.NDArray[np.float64], ...]:
+    """x, y, z of laspy point records in metres (float64)."""
+    return (
+        np.asarray(points.x, dtype=np.float64) * unit.horizontal,
+        np.asarray(points.y, dtype=np.float64) * unit.horizontal,
+        np.asarray(points.z, dtype=np.float64) * unit.vertical,
+    )
+
+
+def _notes(
+    unit: CrsUnits, origin: npt.NDArray[np.float64]
+) -> tuple[tuple[str, ...], str, npt.NDArray[np.float64] | None]:
+    """(notes, frame_id, file_to_cloud) of a cloud read in ``unit`` moved to ``origin``."""
+    transform = np.diag([unit.horizontal, unit.horizontal, unit.vertical, 1.0])
+    transform[:3, 3] = -origin
+    notes = list(unit.notes)
+    if not unit.is_metric:
+        notes.append(
+            f"coordinates converted to metres: x, y from {unit.horizontal_name} (x {unit.horizontal:.10g}), "
+            f"z from {unit.vertical_name} (x {unit.vertical:.10g})"
+        )
+    frame = ""
+    if origin.any():
+        frame = "las_local({:+.1f},{:+.1f},{:+.1f})".format(*origin)
+        notes.append("moved to a local origin (x, y, z) = ({:.1f}, {:.1f}, {:.1f}) m".format(*origin))
+    return tuple(notes), frame, None if np.array_equal(transform, np.eye(4)) else transform
+
+
+def _cloud(
+    points: Any, unit: CrsUnits, origin: npt.NDArray[np.float64], fields: Sequence[str] | None = None
+) -> PointCloud:
+    x, y, z = _metres(points, unit)
+    xyz = stack_xyz(x, y, z, origin)
+    dims = set(points.point_format.dimension_names)
+    out = {
+        name: np.array(points[name], dtype=dt)
+        for name, dt in _FIELDS
+        if name in dims and (fields is None or name in fields)
+    }
+    notes, frame, transform = _notes(unit, origin)
+    return PointCloud(xyz, out, frame_id=frame, file_to_cloud=transform, notes=notes)
+
+
 def read_las(path: Path, *, units: str | float | None = None) -> PointCloud:
     """Read a ``.las`` / ``.laz`` file in metres (see the module docstring for units and the origin)."""
 
@@ -421,31 +467,206 @@ def read_las(path: Path, *, units: str | float | None = None) -> PointCloud:
             fp.seek(layout.offset_to_points)
             raw = fp.read(n * layout.record_length)
     arr = np.frombuffer(raw, dtype=header.point_format.dtype(), count=n)
-    las = laspy.LasData(header=header, points=laspy.PackedPointRecord(arr, header.point_format))
-    x = np.asarray(las.x, dtype=np.float64) * unit.horizontal
-    y = np.asarray(las.y, dtype=np.float64) * unit.horizontal
-    z = np.asarray(las.z, dtype=np.float64) * unit.vertical
-    origin = local_origin(x, y, z)
-    xyz = stack_xyz(x, y, z, origin)
-    dims = set(las.point_format.dimension_names)
-    fields = {name: np.array(las[name], dtype=dt) for name, dt in _FIELDS if name in dims}
-    transform = np.diag([unit.horizontal, unit.horizontal, unit.vertical, 1.0])
-    transform[:3, 3] = -origin
-    notes = list(unit.notes)
-    if not unit.is_metric:
-        notes.append(
-            f"coordinates converted to metres: x, y from {unit.horizontal_name} (x {unit.horizontal:.10g}), "
-            f"z from {unit.vertical_name} (x {unit.vertical:.10g})"
-        )
-    frame = ""
-    if origin.any():
-        frame = "las_local({:+.1f},{:+.1f},{:+.1f})".format(*origin)
-        notes.append("moved to a local origin (x, y, z) = ({:.1f}, {:.1f}, {:.1f}) m".format(*origin))
+    points = laspy.PackedPointRecord(arr, header.point_format)
+    las = laspy.LasData(header=header, points=points)
+    origin = local_origin(*_metres(las, unit))
+    cloud = _cloud(las, unit, origin)
     del las, arr, raw
-    return PointCloud(
-        xyz,
-        fields,
-        frame_id=frame,
-        file_to_cloud=None if np.array_equal(transform, np.eye(4)) else transform,
-        notes=tuple(notes),
-    )
+    return cloud
+
+
+# --------------------------------------------------------------------------- chunks
+
+#: the COPC info VLR: a COPC file is a LAZ 1.4 file whose first VLR is this
+_COPC_VLR = ("copc", 1)
+
+
+def las_chunks(path: Path, *, units: str | float | None = None) -> ChunkedReader:
+    """Open a ``.las`` / ``.laz`` file for reading in chunks, the header checked by ``check_layout``
+    first (every count and offset against the file) and units as ``read_las`` takes them.
+
+    * LAS: blocks of point records read straight from the file;
+    * LAZ: decompressed once, in blocks, by lazrs in a child process (a corrupt chunk that
+      aborts the decoder ends the child, not the caller) into a scratch file of records;
+    * COPC (LAZ with the COPC VLR): laspy's ``CopcReader`` spatial queries, one xy tile of
+      the header's bounds after another, each point in exactly one tile (octree order).
+
+    The local origin is the one-pass reader's, from the points' own bounds (a first scan of
+    the records; the LAZ decoder keeps them while decoding). COPC takes the header's bounds
+    and checks the points against them while streaming: bounds that do not hold the points
+    would give another origin and are reported as corrupt.
+    """
+    size = file_size(path, "LAS")
+    with path.open("rb") as fp:
+        layout = check_layout(fp, size)
+    unit = units_of(layout, units)
+    header = _header(path, layout)
+    n = layout.point_count
+    dims = set(header.point_format.dimension_names)
+    names = tuple(name for name, _ in _FIELDS if name in dims)
+    info = ChunkInfo(n, None, names, float(layout.record_length))
+    dtype = header.point_format.dtype()
+    reader = ChunkedReader(path, info, lambda c, f: iter(()))
+    if n == 0:
+        return reader
+    copc = any((v.user_id, v.record_id) == _COPC_VLR for v in layout.vlrs)
+    if copc:
+        mins = np.asarray(header.mins, dtype=np.float64)
+        maxs = np.asarray(header.maxs, dtype=np.float64)
+        scale = np.array([unit.horizontal, unit.horizontal, unit.vertical])
+        origin = local_origin(*(np.array([mins[a], maxs[a]]) * scale[a] for a in range(3)))
+
+        def read_copc(chunk: int, fields: Sequence[str] | None) -> Iterator[PointCloud]:
+            lo = np.full(3, np.inf)
+            hi = np.full(3, -np.inf)
+            got = 0
+            for points in _copc_tiles(path, mins, maxs, n, chunk):
+                if len(points) == 0:
+                    continue
+                m = _metres(points, unit)
+                for a in range(3):
+                    lo[a], hi[a] = min(lo[a], float(m[a].min())), max(hi[a], float(m[a].max()))
+                both = [
+                    np.array([min(lo[a], mins[a] * scale[a]), max(hi[a], maxs[a] * scale[a])])
+                    for a in range(3)
+                ]
+                if not np.array_equal(local_origin(*both), origin):
+                    raise CorruptFileError(
+                        f"COPC header bounds {mins.tolist()} .. {maxs.tolist()} do not hold the points "
+                        f"(found {lo.tolist()} .. {hi.tolist()} m)"
+                    )
+                got += len(points)
+                yield _cloud(points, unit, origin, fields)
+            if got != n:
+                raise CorruptFileError(f"COPC header says {n} points but the spatial queries found {got}")
+
+        reader.read = read_copc
+        return reader
+    if layout.compressed:
+        source, offset = _laz_to_scratch(path, layout, reader)
+    else:
+        source, offset = path, layout.offset_to_points
+    lo_hi: list[npt.NDArray[np.float64]] = []
+
+    def read(chunk: int, fields: Sequence[str] | None) -> Iterator[PointCloud]:
+        if not lo_hi:  # the one-pass origin needs the points' bounds: a scan of x, y, z first
+            lo = np.full(3, np.inf)
+            hi = np.full(3, -np.inf)
+            for block in record_blocks(source, offset, dtype, n, max(chunk, 1 << 20)):
+                m = _metres(_scaled(block, header), unit)
+                for a in range(3):
+                    lo[a], hi[a] = min(lo[a], float(m[a].min())), max(hi[a], float(m[a].max()))
+            lo_hi.append(local_origin(*(np.array([lo[a], hi[a]]) for a in range(3))))
+        origin = lo_hi[0]
+        for block in record_blocks(source, offset, dtype, n, chunk):
+            yield _cloud(_scaled(block, header), unit, origin, fields)
+
+    reader.read = read
+    return reader
+
+
+class _Scaled:
+    """Point records as laspy scales them (x = X · scale + offset), without copying them."""
+
+    def __init__(self, block: np.ndarray, header: Any) -> None:
+        self.record = laspy.PackedPointRecord(block, header.point_format)
+        self.header = header
+        self.point_format = header.point_format
+
+    def __getattr__(self, name: str) -> Any:
+        if name in ("x", "y", "z"):
+            a = "xyz".index(name)
+            return self.record[name.upper()] * self.header.scales[a] + self.header.offsets[a]
+        return getattr(self.record, name)
+
+    def __getitem__(self, name: str) -> Any:
+        return self.record[name]
+
+    def __len__(self) -> int:
+        return len(self.record)
+
+
+def _scaled(block: np.ndarray, header: Any) -> _Scaled:
+    return _Scaled(block, header)
+
+
+def _laz_to_scratch(path: Path, layout: LasLayout, reader: ChunkedReader) -> tuple[Path, int]:
+    """Decompress the LAZ points into a scratch file of uncompressed records, in blocks, in a
+    child process (``_isolate``: a decoder crash is a CorruptFileError here)."""
+    import os
+    import tempfile
+
+    vlr = layout.vlr(_LASZIP_USER, _LASZIP_RECORD)
+    assert vlr is not None  # checked in check_layout
+    try:
+        import lazrs  # noqa: F401 - a missing backend is named here, not as a child's error
+    except ImportError:
+        raise MissingDependencyError(
+            "reading LAZ needs the lazrs package; install it with: pip install 'cloud2grid[las]'"
+        ) from None
+    fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".las-records", dir=scratch_dir())
+    os.close(fd)
+    target = Path(name)
+    reader.cleanup.append(target)
+    n = layout.point_count
+    rec = layout.record_length
+    block = max(1, (16 << 20) // rec)
+
+    def fill(_out: memoryview) -> None:
+        import lazrs
+
+        with path.open("rb") as fp, target.open("wb") as out:
+            fp.seek(layout.offset_to_points)
+            dec = lazrs.LasZipDecompressor(fp, vlr.data)
+            buf = bytearray(block * rec)
+            done = 0
+            while done < n:
+                m = min(block, n - done)
+                view = memoryview(buf)[: m * rec]
+                dec.decompress_many(view)
+                out.write(view)
+                done += m
+
+    timeout = 60.0 + n / 1e6
+    try:
+        decode_isolated(fill, 1, timeout=timeout, what="LAZ decoder").close()
+    except IsolatedDecodeError as exc:
+        raise CorruptFileError(f"LAZ point data is truncated or corrupt ({exc})") from None
+    return target, 0
+
+
+def _copc_tiles(
+    path: Path, mins: npt.NDArray[np.float64], maxs: npt.NDArray[np.float64], n: int, chunk: int
+) -> Iterator[Any]:
+    """The points of a COPC file by spatial queries over a grid of xy tiles of about ``chunk``
+    points each (if spread evenly); half-open tiles in integer file units, so a point on a
+    border belongs to one tile only."""
+    from laspy import CopcReader
+    from laspy.copc import Bounds
+
+    tiles = max(1, math.ceil(n / max(chunk, 1)))
+    nx = max(1, math.ceil(math.sqrt(tiles)))
+    ny = max(1, math.ceil(tiles / nx))
+    with CopcReader.open(str(path)) as copc:
+        scales = np.asarray(copc.header.scales, dtype=np.float64)
+        offsets = np.asarray(copc.header.offsets, dtype=np.float64)
+        # integer bounds of the data, one unit of slack each way (header bounds are rounded)
+        imin = np.floor((mins - offsets) / scales).astype(np.int64) - 1
+        imax = np.ceil((maxs - offsets) / scales).astype(np.int64) + 1
+        xs = np.linspace(imin[0], imax[0] + 1, nx + 1).round().astype(np.int64)
+        ys = np.linspace(imin[1], imax[1] + 1, ny + 1).round().astype(np.int64)
+        zlo = mins[2] - 2 * scales[2]
+        zhi = maxs[2] + 2 * scales[2]
+        for j in range(ny):
+            for i in range(nx):
+                x0, x1, y0, y1 = int(xs[i]), int(xs[i + 1]), int(ys[j]), int(ys[j + 1])
+                if x1 <= x0 or y1 <= y0:
+                    continue
+                lo = np.array([x0 * scales[0] + offsets[0], y0 * scales[1] + offsets[1], zlo])
+                hi = np.array([x1 * scales[0] + offsets[0], y1 * scales[1] + offsets[1], zhi])
+                points = copc.query(Bounds(lo, hi))
+                px, py = np.asarray(points.X), np.asarray(points.Y)
+                keep = (px >= x0) & (px < x1) & (py >= y0) & (py < y1)
+                if not keep.all():
+                    points.array = points.array[keep]
+                yield points

@@ -22,6 +22,7 @@ import struct
 import tokenize
 import zipfile
 import zlib
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import IO
 
@@ -30,8 +31,9 @@ import numpy as np
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import CorruptFileError, MissingFieldsError, UnsupportedDtypeError
 from cloud2grid.io.readers._common import file_size, native, split_structured, stack_xyz
+from cloud2grid.io.readers.chunked import ChunkedReader, ChunkInfo
 
-__all__ = ["NpzArchive", "cloud_from_array", "load_array", "read_npy"]
+__all__ = ["NpzArchive", "cloud_from_array", "load_array", "npy_chunks", "read_npy"]
 
 _NPY_MAGIC = b"\x93NUMPY"
 _ZIP_MAGIC = b"PK"  # local file header, or end of central directory for an empty archive
@@ -40,19 +42,25 @@ _NUMERIC = "fiu"
 
 def _header(fp: IO[bytes], what: str) -> tuple[tuple[int, ...], np.dtype]:
     """Read an NPY header from ``fp``; returns (shape, dtype) and leaves ``fp`` at the data."""
+    shape, dtype, _fortran = _header_order(fp, what)
+    return shape, dtype
+
+
+def _header_order(fp: IO[bytes], what: str) -> tuple[tuple[int, ...], np.dtype, bool]:
+    """``_header`` and whether the array is stored in Fortran (column) order."""
     try:
         version = np.lib.format.read_magic(fp)
         if version == (1, 0):
-            shape, _fortran, dtype = np.lib.format.read_array_header_1_0(fp)
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(fp)
         else:
-            shape, _fortran, dtype = np.lib.format.read_array_header_2_0(fp)
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(fp)
         dtype = np.dtype(dtype)
     except (ValueError, TypeError, SyntaxError, OverflowError, RecursionError, tokenize.TokenError) as exc:
         # numpy parses the header dict with ast / tokenize: any of these means a damaged header
         raise CorruptFileError(f"bad NPY header in {what}: {type(exc).__name__}: {exc}") from None
     except (EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise CorruptFileError(f"{what} is truncated or corrupt: {exc}") from None
-    return tuple(int(s) for s in shape), dtype
+    return tuple(int(s) for s in shape), dtype, bool(fortran)
 
 
 def _check_dtype(dtype: np.dtype, what: str) -> None:
@@ -251,3 +259,146 @@ def read_npy(path: Path) -> PointCloud:
     raise CorruptFileError(
         f"not an NPY or NPZ file: starts with {magic!r}, expected {_NPY_MAGIC!r} or a zip archive"
     )
+
+
+# --------------------------------------------------------------------------- chunks
+
+
+def _row_shape(shape: tuple[int, ...], dtype: np.dtype, what: str) -> tuple[int, int, tuple[int, int] | None]:
+    """(rows, values per row, organized shape) of a points array streamed row by row."""
+    if dtype.names is not None:
+        if len(shape) not in (1, 2):
+            raise MissingFieldsError(f"{what} is a structured array of shape {shape}; need (N,) or (H, W)")
+        return math.prod(shape), 1, (int(shape[0]), int(shape[1])) if len(shape) == 2 else None
+    if len(shape) not in (2, 3) or shape[-1] < 3:
+        raise MissingFieldsError(
+            f"{what} has shape {shape}; need (N, k) or (H, W, k) with k >= 3 columns x, y, z[, intensity, ...]"
+        )
+    return math.prod(shape[:-1]), int(shape[-1]), (int(shape[0]), int(shape[1])) if len(shape) == 3 else None
+
+
+def _row_dtype(dtype: np.dtype, k: int) -> np.dtype:
+    return np.dtype((dtype, (k,))) if dtype.names is None else dtype
+
+
+def _names_of(dtype: np.dtype, k: int) -> tuple[str, ...]:
+    if dtype.names is not None:
+        return tuple(n for n in dtype.names if n not in ("x", "y", "z"))
+    return tuple("intensity" if j == 3 else f"c{j}" for j in range(3, k))
+
+
+def _fields_of(cloud: PointCloud, fields: Sequence[str] | None) -> PointCloud:
+    if fields is None:
+        return cloud
+    return PointCloud(cloud.xyz, {k: v for k, v in cloud.fields.items() if k in fields})
+
+
+def _blocks(fp: IO[bytes], row: np.dtype, rows: int, n: int, what: str) -> Iterator[np.ndarray]:
+    """(m, k) plain or (m,) structured blocks of at most ``n`` rows from ``fp``."""
+    done = 0
+    while done < rows:
+        m = min(n, rows - done)
+        try:
+            raw = fp.read(m * row.itemsize)
+        except (zipfile.BadZipFile, EOFError, OSError, zlib.error) as exc:
+            raise CorruptFileError(f"{what} is corrupt: {exc}") from None
+        if len(raw) != m * row.itemsize:
+            raise CorruptFileError(f"{what} ends after {done + len(raw) // row.itemsize} of {rows} rows")
+        if row.names is None and row.subdtype is not None:
+            base, sub = row.subdtype
+            yield np.frombuffer(raw, dtype=base).reshape(m, *sub)
+        else:
+            yield np.frombuffer(raw, dtype=row)
+        done += m
+
+
+def npy_chunks(path: Path) -> ChunkedReader:
+    """Open a ``.npy`` array (C order) or an ``.npz`` archive for reading in blocks of rows; the
+    header and every size are checked as by ``read_npy``. An .npz archive's other per-point
+    arrays are read alongside, block for block."""
+    size = file_size(path, "NPY")
+    with path.open("rb") as fp:
+        magic = fp.read(6)
+    if magic.startswith(_ZIP_MAGIC):
+        return _npz_chunks(path)
+    if magic != _NPY_MAGIC:
+        raise CorruptFileError(
+            f"not an NPY or NPZ file: starts with {magic!r}, expected {_NPY_MAGIC!r} or a zip archive"
+        )
+    with path.open("rb") as fp:
+        shape, dtype, fortran = _header_order(fp, "NPY file")
+        offset = fp.tell()
+    _check_dtype(dtype, "NPY array")
+    _check_size(shape, dtype, size - offset, "NPY")
+    rows, k, organized = _row_shape(shape, dtype, "NPY array")
+    if fortran and len(shape) > 1:
+        raise UnsupportedDtypeError(
+            "NPY array is stored in Fortran (column) order; streaming reads rows: save it in C order"
+        )
+    row = _row_dtype(dtype, k)
+    info = ChunkInfo(rows, organized, _names_of(dtype, k), float(row.itemsize))
+
+    def read(n: int, fields: Sequence[str] | None) -> Iterator[PointCloud]:
+        with path.open("rb") as fp:
+            fp.seek(offset)
+            for block in _blocks(fp, row, rows, n, "NPY data"):
+                yield _fields_of(cloud_from_array(block, "NPY array"), fields)
+
+    return ChunkedReader(path, info, read)
+
+
+def _npz_chunks(path: Path) -> ChunkedReader:
+    with NpzArchive(path) as archive:
+        infos = archive.infos
+        if not infos:
+            raise MissingFieldsError("NPZ archive holds no arrays")
+        named: list[str] = [k for k in ("xyz", "points") if k in infos] or list(infos)
+        if len(named) != 1 and "xyz" not in infos and "points" not in infos:
+            raise MissingFieldsError(
+                f"NPZ archive has no 'xyz' or 'points' array (arrays found: {', '.join(list(infos)[:20])})"
+            )
+        main: str = named[0]
+        shape, dtype = archive.header(main)
+        _check_dtype(dtype, f"NPZ array {main!r}")
+        rows, k, organized = _row_shape(shape, dtype, f"NPZ array {main!r}")
+        extra: dict[str, tuple[np.dtype, int]] = {}
+        for name in infos:
+            if name == main:
+                continue
+            eshape, edtype = archive.header(name)
+            if edtype.hasobject or edtype.names is not None or edtype.kind not in _NUMERIC + "b":
+                continue
+            if eshape[:1] == (rows,):
+                extra[name] = (edtype, math.prod(eshape[1:]))
+            elif organized is not None and eshape[:2] == organized:
+                extra[name] = (edtype, math.prod(eshape[2:]))
+    row = _row_dtype(dtype, k)
+    chunk_info = ChunkInfo(rows, organized, (*_names_of(dtype, k), *extra), float(row.itemsize))
+
+    def read(n: int, fields: Sequence[str] | None) -> Iterator[PointCloud]:
+        with NpzArchive(path) as z:
+            fp = z._zf.open(z.infos[main])
+            _header(fp, f"NPZ array {main!r}")
+            streams = {}
+            for name, (edtype, per) in extra.items():
+                if fields is not None and name not in fields:
+                    continue
+                efp = z._zf.open(z.infos[name])
+                _header(efp, f"NPZ array {name!r}")
+                streams[name] = (efp, edtype, per)
+            for block in _blocks(fp, row, rows, n, f"NPZ array {main!r}"):
+                cloud = _fields_of(cloud_from_array(block, f"NPZ array {main!r}"), fields)
+                more = {}
+                for name, (efp, edtype, per) in streams.items():
+                    (arr,) = _blocks(
+                        efp,
+                        _row_dtype(edtype, per) if per > 1 else edtype,
+                        len(cloud),
+                        len(cloud),
+                        f"NPZ array {name!r}",
+                    )
+                    arr = arr.reshape(len(cloud), per)
+                    more[name] = native(arr[:, 0] if per == 1 else arr)
+                yield cloud.with_fields(**more) if more else cloud
+
+    return ChunkedReader(path, chunk_info, read)

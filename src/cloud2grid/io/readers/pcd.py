@@ -20,7 +20,11 @@ identity at the origin, means "sensor at the origin").
 from __future__ import annotations
 
 import io
+import os
 import struct
+import tempfile
+import warnings
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,8 +33,17 @@ import numpy as np
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import CorruptFileError, UnsupportedDtypeError
 from cloud2grid.io.readers._common import XYZ, file_size, missing_xyz, native, pose_from_viewpoint, stack_xyz
+from cloud2grid.io.readers.chunked import (
+    ChunkedReader,
+    ChunkInfo,
+    column_blocks,
+    line_blocks,
+    lzf_to_file,
+    record_blocks,
+    scratch_dir,
+)
 
-__all__ = ["read_pcd"]
+__all__ = ["pcd_chunks", "read_pcd"]
 
 _ENCODINGS = ("ascii", "binary", "binary_compressed")
 _KEYWORDS = (
@@ -48,6 +61,8 @@ _KEYWORDS = (
 )
 _TYPES = {("F", 4), ("F", 8), *((t, s) for t in "UI" for s in (1, 2, 4, 8))}
 _MAX_HEADER_LINES = 200
+#: bytes read for the header by the chunked reader (200 lines of FIELDS/SIZE/TYPE… fit easily)
+_HEADER_BYTES = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -287,6 +302,25 @@ def _decode(raw: bytes, h: PcdHeader) -> np.ndarray:
     return _decode_compressed(body, h)
 
 
+def _cloud_of(
+    data: np.ndarray | dict[str, np.ndarray],
+    h: PcdHeader,
+    pose: np.ndarray,
+    fields: Sequence[str] | None = None,
+    shape: tuple[int, int] | None = None,
+) -> PointCloud:
+    """The cloud of decoded records (one column f<i> per header field): x, y, z and the
+    ``fields`` asked for (None = all)."""
+    cols = {name: i for i, name in enumerate(h.fields)}
+    xyz = stack_xyz(*(data[f"f{cols[c]}"] for c in XYZ))
+    out = {
+        name: native(data[f"f{i}"])
+        for i, name in enumerate(h.fields)
+        if name != "_" and name not in XYZ and (fields is None or name in fields)
+    }
+    return PointCloud(xyz, out, shape=shape, sensor_pose=pose)
+
+
 def read_pcd(path: Path) -> PointCloud:
     """Read a ``.pcd`` file (coordinates in metres, float32; other fields as stored)."""
     file_size(path, "PCD")
@@ -295,10 +329,108 @@ def read_pcd(path: Path) -> PointCloud:
     if h.points == 0:
         return PointCloud(np.empty((0, 3), dtype=np.float32))
     data = _decode(raw, h)
-    cols = {name: i for i, name in enumerate(h.fields)}
-    xyz = stack_xyz(*(data[f"f{cols[c]}"] for c in XYZ))
-    fields = {
-        name: native(data[f"f{i}"]) for i, name in enumerate(h.fields) if name != "_" and name not in XYZ
-    }
     shape = (h.height, h.width) if h.height > 1 else None
-    return PointCloud(xyz, fields, shape=shape, sensor_pose=pose_from_viewpoint(h.viewpoint))
+    return _cloud_of(data, h, pose_from_viewpoint(h.viewpoint), shape=shape)
+
+
+def pcd_chunks(path: Path) -> ChunkedReader:
+    """Open a ``.pcd`` file for reading in chunks: binary bodies in blocks of records,
+    binary_compressed ones decompressed (bounded memory) into a scratch file of PCL's field
+    planes read in blocks, ascii ones in blocks of lines. The header and every size in it are
+    checked as by ``read_pcd`` before anything is read."""
+    size = file_size(path, "PCD")
+    with path.open("rb") as fp:
+        head = fp.read(_HEADER_BYTES)
+    h = parse_header(head)
+    dtype = _record_dtype(h)
+    pose = pose_from_viewpoint(h.viewpoint)
+    body = size - h.data_offset
+    need = h.points * h.point_size
+    organized = (h.height, h.width) if h.height > 1 else None
+    names = tuple(f for f in h.fields if f not in XYZ and f != "_")
+    reader = ChunkedReader(path, ChunkInfo(h.points, organized, names, h.point_size), lambda n, f: iter(()))
+    if h.points == 0:
+        return reader
+
+    def wanted(fields: Sequence[str] | None) -> list[str]:
+        return [
+            f"f{i}"
+            for i, name in enumerate(h.fields)
+            if name in XYZ or (name != "_" and (fields is None or name in fields))
+        ]
+
+    if h.encoding == "binary":
+        if body < need or body - need >= h.point_size:
+            extra = body % h.point_size
+            held = f"{body // h.point_size} points" + (f" and {extra} stray bytes" if extra else "")
+            raise CorruptFileError(_points_msg(h, held))
+
+        def read_binary(n: int, fields: Sequence[str] | None) -> Iterator[PointCloud]:
+            for block in record_blocks(path, h.data_offset, dtype, h.points, n):
+                yield _cloud_of(block, h, pose, fields)
+
+        reader.read = read_binary
+        return reader
+    if h.encoding == "binary_compressed":
+        with path.open("rb") as fp:
+            fp.seek(h.data_offset)
+            sizes = fp.read(8)
+        if len(sizes) < 8:
+            raise CorruptFileError(
+                f"PCD binary_compressed data is truncated: {len(sizes)} bytes where the 8-byte size header belongs"
+            )
+        compressed, uncompressed = struct.unpack("<II", sizes)
+        if uncompressed != need:
+            held = (
+                f"{uncompressed // h.point_size} points ({uncompressed} bytes uncompressed, expected {need})"
+            )
+            raise CorruptFileError(_points_msg(h, held))
+        if compressed > body - 8:
+            raise CorruptFileError(
+                f"PCD binary_compressed data is truncated: the compressed block is {compressed} bytes "
+                f"but only {body - 8} bytes follow the header"
+            )
+        if need > LZF_MAX_RATIO * compressed:
+            raise CorruptFileError(
+                f"PCD binary_compressed header claims {need} bytes from a {compressed}-byte LZF block, more than "
+                f"LZF can expand ({LZF_MAX_RATIO}x): the sizes are corrupt"
+            )
+        planes: list[Path] = []
+
+        def read_compressed(n: int, fields: Sequence[str] | None) -> Iterator[PointCloud]:
+            if not planes:
+                fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".planes", dir=scratch_dir())
+                os.close(fd)
+                target = Path(name)
+                reader.cleanup.append(target)
+                with path.open("rb") as src:
+                    src.seek(h.data_offset + 8)
+                    lzf_to_file(src, compressed, uncompressed, target)
+                planes.append(target)
+            for block in column_blocks(planes[0], dtype, h.points, n, wanted(fields)):
+                yield _cloud_of(block, h, pose, fields)
+
+        reader.read = read_compressed
+        return reader
+
+    def read_ascii(n: int, fields: Sequence[str] | None) -> Iterator[PointCloud]:
+        got = 0
+        for _line, text in line_blocks(path, h.data_offset):
+            try:
+                with warnings.catch_warnings():
+                    warnings.filterwarnings("ignore", message="loadtxt: input contained no data")
+                    data = np.loadtxt(io.StringIO(text), dtype=dtype, comments="#", ndmin=1)
+            except ValueError as exc:
+                raise CorruptFileError(
+                    f"PCD ascii data does not match the header ({sum(h.count)} values per point): {exc}"
+                ) from None
+            got += len(data)
+            if got > h.points:
+                raise CorruptFileError(_points_msg(h, f"more than {h.points} points"))
+            for a in range(0, len(data), n):
+                yield _cloud_of(data[a : a + n], h, pose, fields)
+        if got != h.points:
+            raise CorruptFileError(_points_msg(h, f"{got} points"))
+
+    reader.read = read_ascii
+    return reader

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import io
 import warnings
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -20,8 +22,9 @@ import numpy as np
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import CorruptFileError, MissingFieldsError
 from cloud2grid.io.readers._common import XYZ, file_size, stack_xyz
+from cloud2grid.io.readers.chunked import ChunkedReader, ChunkInfo, line_blocks
 
-__all__ = ["read_text"]
+__all__ = ["read_text", "text_chunks"]
 
 _SNIFF = 1 << 16
 
@@ -68,21 +71,22 @@ def _column_names(header: list[str] | None, k: int) -> list[str]:
     return out
 
 
-def read_text(path: Path) -> PointCloud:
-    """Read a whitespace- or comma-separated text file of points (see the module docstring)."""
-    file_size(path, "text", empty_ok=True)
-    raw = path.read_bytes()
-    nul = raw.find(b"\x00", 0, _SNIFF)
-    if nul >= 0:
-        raise CorruptFileError(f"not a text file: binary data (NUL byte at offset {nul})")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise CorruptFileError(f"not a text file: invalid UTF-8 at byte {exc.start}") from None
-    del raw
+@dataclass(frozen=True)
+class _Layout:
+    """How the text is laid out: delimiter, lines to skip, column names and the x, y, z columns."""
+
+    delimiter: str | None
+    skip: int
+    header: list[str] | None
+    names: list[str]
+    cols: list[int]
+
+
+def _layout(text: str) -> _Layout | None:
+    """The layout from the start of the text (None: no content line)."""
     first = _first_content_line(text)
     if first is None:
-        return PointCloud(np.empty((0, 3), dtype=np.float32))
+        return None
     index, line = first
     delimiter = "," if "," in line else None
     tokens = _tokens(line, delimiter)
@@ -95,19 +99,7 @@ def read_text(path: Path) -> PointCloud:
         raise CorruptFileError(
             f"line {index + 1} mixes numbers and names, so it is neither data nor a header: {line[:80]!r}"
         )
-    try:
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message="loadtxt: input contained no data")
-            data = np.loadtxt(io.StringIO(text), delimiter=delimiter, comments="#", skiprows=skip, ndmin=2)
-    except ValueError as exc:
-        msg = str(exc)
-        problem = "non-numeric value" if "could not convert" in msg else "malformed rows"
-        raise CorruptFileError(f"{problem} in the text data ({msg})") from None
-    k = len(header) if header is not None else data.shape[1]
-    if data.size == 0:
-        data = np.empty((0, k))
-    elif header is not None and data.shape[1] != k:
-        raise CorruptFileError(f"the header names {k} columns but the data rows have {data.shape[1]}")
+    k = len(header) if header is not None else len(tokens)
     names = _column_names(header, k)
     if k < 3:
         raise MissingFieldsError(f"text data has {k} columns ({', '.join(names)}); need at least 3: x, y, z")
@@ -118,6 +110,85 @@ def read_text(path: Path) -> PointCloud:
         raise MissingFieldsError(f"text header has no {missing} column (columns found: {', '.join(names)})")
     else:
         cols = [0, 1, 2]
-    xyz = stack_xyz(data[:, cols[0]], data[:, cols[1]], data[:, cols[2]])
-    fields = {name: np.ascontiguousarray(data[:, j]) for j, name in enumerate(names) if j not in cols}
-    return PointCloud(xyz, fields)
+    return _Layout(delimiter, skip, header, names, cols)
+
+
+def _parse(text: str, lay: _Layout, skip: int) -> np.ndarray:
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="loadtxt: input contained no data")
+            data = np.loadtxt(
+                io.StringIO(text), delimiter=lay.delimiter, comments="#", skiprows=skip, ndmin=2
+            )
+    except ValueError as exc:
+        msg = str(exc)
+        problem = "non-numeric value" if "could not convert" in msg else "malformed rows"
+        raise CorruptFileError(f"{problem} in the text data ({msg})") from None
+    k = len(lay.names)
+    if data.size == 0:
+        return np.empty((0, k))
+    if data.shape[1] != k:
+        if lay.header is not None:
+            raise CorruptFileError(f"the header names {k} columns but the data rows have {data.shape[1]}")
+        raise CorruptFileError(f"malformed rows in the text data (rows of {k} and {data.shape[1]} values)")
+    return data
+
+
+def _cloud(data: np.ndarray, lay: _Layout, fields: Sequence[str] | None = None) -> PointCloud:
+    c = lay.cols
+    xyz = stack_xyz(data[:, c[0]], data[:, c[1]], data[:, c[2]])
+    out = {
+        name: np.ascontiguousarray(data[:, j])
+        for j, name in enumerate(lay.names)
+        if j not in c and (fields is None or name in fields)
+    }
+    return PointCloud(xyz, out)
+
+
+def read_text(path: Path) -> PointCloud:
+    """Read a whitespace- or comma-separated text file of points (see the module docstring)."""
+    file_size(path, "text", empty_ok=True)
+    raw = path.read_bytes()
+    nul = raw.find(b"\x00", 0, _SNIFF)
+    if nul >= 0:
+        raise CorruptFileError(f"not a text file: binary data (NUL byte at offset {nul})")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise CorruptFileError(f"not a text file: invalid UTF-8 at byte {exc.start}") from None
+    del raw
+    lay = _layout(text)
+    if lay is None:
+        return PointCloud(np.empty((0, 3), dtype=np.float32))
+    return _cloud(_parse(text, lay, lay.skip), lay)
+
+
+def text_chunks(path: Path) -> ChunkedReader:
+    """Open a text file of points for reading in blocks of whole lines; the layout (delimiter,
+    header line, columns) comes from its first content line, as for ``read_text``."""
+    size = file_size(path, "text", empty_ok=True)
+    with path.open("rb") as fp:
+        head = fp.read(_SNIFF)
+    nul = head.find(b"\x00")
+    if nul >= 0:
+        raise CorruptFileError(f"not a text file: binary data (NUL byte at offset {nul})")
+    cut = head.rfind(b"\n") if len(head) == _SNIFF else len(head)
+    lay = _layout(head[: max(cut, 0)].decode("utf-8", errors="replace"))
+    others = () if lay is None else tuple(n for j, n in enumerate(lay.names) if j not in lay.cols)
+    info = ChunkInfo(None, None, others, 0.0 if size == 0 else 30.0)
+
+    def read(n: int, fields: Sequence[str] | None) -> Iterator[PointCloud]:
+        layout = lay
+        skip = 0 if layout is None else layout.skip
+        for _line, text in line_blocks(path):
+            if layout is None:
+                layout = _layout(text)
+                if layout is None:
+                    continue
+                skip = layout.skip
+            data = _parse(text, layout, skip)
+            skip = 0
+            for a in range(0, len(data), n):
+                yield _cloud(data[a : a + n], layout, fields)
+
+    return ChunkedReader(path, info, read)
