@@ -259,3 +259,24 @@ def test_params_model_documents_units() -> None:
     assert (fields["clamp_min"].default, fields["clamp_max"].default) == (0.12, 0.97)
     assert (fields["occupied_thresh"].default, fields["free_thresh"].default) == (0.65, 0.196)
     assert all(f.description for f in fields.values())
+
+
+def test_point_evidence_equals_the_methods_grid() -> None:
+    """The height method's per-point evidence (no per-frame grid) gives the map its grids give."""
+    world = street_world(length=40.0)
+    grids = []
+    for fast in (True, False):
+        f = Fuser(
+            {"resolution": 0.2, "clear_band": (0.1, 2.0)}, "height", {"ground_z": 0.0, "max_range": 30.0}
+        )
+        f.point_evidence = fast
+        f.reserve(-40.0, -40.0, 90.0, 40.0)
+        for k in range(6):
+            fr = lidar_frame(
+                world, k, yaw_pose(5 + 2.0 * k, 0.0, 1.73, 0.0), rings=16, azimuths=400, range_max=50
+            )
+            f.insert(fr.cloud, fr.pose, no_return=fr.no_return, range_max=fr.range_max)
+        grids.append(f.grid())
+    assert grids[0].spec == grids[1].spec
+    np.testing.assert_array_equal(grids[0].data, grids[1].data)
+    assert grids[0].counts()["occupied"] > 100

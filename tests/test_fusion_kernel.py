@@ -182,3 +182,24 @@ def test_observed_bounds_and_ray_consistency() -> None:
     assert (n, near) == (2, 1)  # the second endpoint is 2 cells from the occupied one
     # ray 1 crosses cells 0..4 of row 2 (cell 2 occupied); ray 2 crosses 5 cells to (5, 4)
     assert occ >= 1 and known == crossed
+
+
+def test_early_stop_clears_what_full_rays_clear() -> None:
+    """Rays walked back from their endpoints stop once earlier rays of the frame cleared the way:
+    a subset of the full rays' cells, and nearly all of them."""
+    rng = np.random.default_rng(3)
+    a = rng.uniform(0, 2 * math.pi, 3000)
+    r = rng.uniform(5, 90, 3000)
+    o = (100.3, 100.6)
+    ends = np.stack([o[0] + r * np.cos(a), o[1] + r * np.sin(a)], axis=1)
+    out = []
+    for k in (0, 4):
+        lo, hi, mi, mk, vo = _state(201, 201)
+        steps, _, _n_miss = integrate_frame(
+            lo, hi, mi, mk, vo, 201, 1, o, ends, np.zeros(len(ends), bool), NONE, NONE, L, early_stop=k
+        )  # fmt: skip
+        out.append((mi > 0, steps))
+    (full, s_full), (early, s_early) = out
+    assert not (early & ~full).any()
+    assert early.sum() >= 0.96 * full.sum()  # 3000 rays: the sparse case; 30k rays give 99.9 %
+    assert s_early < 0.3 * s_full

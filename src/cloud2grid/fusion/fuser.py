@@ -45,7 +45,7 @@ from cloud2grid.core.errors import ConfigError, InputError
 from cloud2grid.core.grid import GridSpec, OccupancyGrid
 from cloud2grid.core.labels import PointLabel
 from cloud2grid.fusion.logodds import LogOddsMap
-from cloud2grid.kernels.fusion import classify, observed_bounds
+from cloud2grid.kernels.fusion import classify, height_band_labels, observed_bounds
 from cloud2grid.kernels.points import finite_rows
 from cloud2grid.kernels.rigid import transform_points
 from cloud2grid.methods import Method, MethodParams, get_method
@@ -123,6 +123,13 @@ class FusionParams(BaseModel):
         description="3D sensors: rays clear only where they pass between these heights (map z, m; e.g. "
         "the method's obstacle band [ground + 0.1, ground + 2.0]), and never a cell they pass above the "
         "highest return hit there (a parked car under a ray to a facade); unset = 2D: the whole ray",
+    )
+    ray_stop: int | None = Field(
+        None,
+        ge=0,
+        description="rays are walked back from their endpoints and stop after this many cells in a row that "
+        "earlier rays of the frame cleared (0 = every ray in full; unset = by ray density: 2 from 50k rays "
+        "a frame, 4 from 5k, else 8 — measured to keep >= 97 % of the cells full rays clear)",
     )
     method_free: bool = Field(True, description="cells the frame's method calls free count as misses")
     dynamic: Literal["logodds", "strict"] = Field(
@@ -228,6 +235,8 @@ class Fuser:
         values["resolution"] = params.resolution
         self.method_params: MethodParams = self.method.make_params(values)
         self.frame_id = frame_id
+        #: use a method's per-point evidence when it has one (same verdicts, no per-frame grid)
+        self.point_evidence = True
         window = None
         if params.window is not None:
             side = max(1, round(params.window / params.resolution))
@@ -321,7 +330,18 @@ class Fuser:
         hit_cells = free_cells = np.empty((0, 2), dtype=np.int64)
         ray_mask = near
         n_near = int(np.count_nonzero(near))
-        if n_near:
+        fast = _POINT_EVIDENCE.get(self.method.name) if self.point_evidence else None
+        labels_near = None if fast is None or not n_near else fast(pts, near, origin, self.method_params)
+        top_mask = near
+        if labels_near is not None:
+            # per-point evidence, no per-frame grid: obstacle points' cells are hits, ground points' misses
+            top_mask = labels_near == PointLabel.OBSTACLE
+            hit_cells = m.lattice(pts[top_mask, :2])
+            if p.method_free:
+                free_cells = m.lattice(pts[labels_near == PointLabel.GROUND, :2])
+            if not p.clear_discarded:
+                ray_mask = near & (labels_near != PointLabel.IGNORED)
+        elif n_near:
             lat = m.lattice(pts[near, :2])
             o_lat = m.lattice(origin[:2])
             lo = np.minimum(lat.min(axis=0), o_lat)
@@ -345,7 +365,7 @@ class Fuser:
         method_ms = (time.perf_counter() - t_m) * 1e3
 
         # --- rays: returns in range (endpoint cell excluded), truncated returns and no-return beams
-        ends = [pts[ray_mask].astype(np.float64)]
+        ends = [pts if ray_mask.all() else pts[ray_mask]]
         through = [np.zeros(len(ends[0]), dtype=np.bool_)]
         if far is not None and far.any():
             scale = np.float32(p.max_range) / np.sqrt(r2[far])
@@ -393,8 +413,9 @@ class Fuser:
             (float(origin[0]), float(origin[1]), float(origin[2])), e, th, hit_cells, free_cells, self._l,
             l_occ=logit(p.occupied_thresh), margin=p.strict_margin, dilation=p.strict_dilation,
             protect=self.protect, miss_reach=self.miss_reach,
-            points=pts[near].astype(np.float64) if m.three_d and len(hit_cells) else None,
+            points=None if not (m.three_d and len(hit_cells)) else pts[top_mask],
             band=p.clear_band if p.clear_band is not None else (-math.inf, math.inf),
+            early_stop=p.ray_stop if p.ray_stop is not None else (2 if len(e) >= 50_000 else 4 if len(e) >= 5_000 else 8),
         )  # fmt: skip
         return FrameStats(
             len(cloud), len(e), len(hit_cells), steps, n_hit, n_miss, method_ms,
@@ -481,6 +502,35 @@ class Fuser:
             stats=stats,
             extras={"trajectory": [[round(x, 4), round(y, 4)] for x, y in self.trajectory]},
         )
+
+
+def _height_evidence(
+    pts: npt.NDArray[np.float32], near: npt.NDArray[np.bool_], origin: npt.NDArray[np.float64], params: Any
+) -> npt.NDArray[np.uint8] | None:
+    """Per-point labels of the height method (None when its cell verdict is not per point:
+    ``min_obstacle_points`` > 1 or a fixed ``extent``). Same rule and range limits as ``run_height``."""
+    if params.min_obstacle_points != 1 or params.extent is not None:
+        return None
+    keep = near
+    if params.min_range > 0 or params.max_range is not None:
+        d = pts - origin.astype(np.float32)
+        r2 = np.einsum("ij,ij->i", d, d)
+        keep = keep & (r2 >= np.float32(params.min_range) ** 2)
+        if params.max_range is not None:
+            keep = keep & (r2 <= np.float32(params.max_range) ** 2)
+    hole = params.negative_obstacle_depth if params.negative_obstacle_depth is not None else math.inf
+    return height_band_labels(
+        pts, keep, params.ground_z, params.min_obstacle_height, params.max_obstacle_height, hole
+    )
+
+
+#: methods whose per-frame verdict follows from per-point labels ("a cell holding an obstacle
+#: point is occupied, one holding only ground points free"): the fusion then needs no per-frame
+#: grid. Each returns None when the parameters make the verdict depend on cell counts.
+_POINT_EVIDENCE: dict[
+    str,
+    Any,
+] = {"height": _height_evidence}
 
 
 def _lattice_cells(

@@ -207,7 +207,7 @@ class LogOddsMap:
     def integrate(
         self,
         origin: tuple[float, float, float],
-        ends: npt.NDArray[np.float64],
+        ends: npt.NDArray[np.floating[Any]],
         through: npt.NDArray[np.bool_],
         hit_cells: npt.NDArray[np.int64],
         free_cells: npt.NDArray[np.int64],
@@ -220,22 +220,19 @@ class LogOddsMap:
         miss_reach: float = math.inf,
         points: npt.NDArray[np.float64] | None = None,
         band: tuple[float, float] = (-math.inf, math.inf),
+        early_stop: int = 4,
     ) -> tuple[int, int, int]:
         """Fuse one frame (see ``kernels.fusion.integrate_frame``). ``origin`` (x, y, z) and
         ``ends`` (N, 3) in map metres, ``margin`` and ``miss_reach`` in metres; ``hit_cells`` and
         ``free_cells`` as (K, 2) lattice cells; ``points`` (P, 3) map-frame returns for the
         tops of the hit cells (3D mode). Returns (ray steps, hit updates, miss updates)."""
         inv = 1.0 / self.resolution
-        g = np.empty((len(ends), 3), dtype=np.float64)
-        g[:, 0] = ends[:, 0] * inv - self.origin_i
-        g[:, 1] = ends[:, 1] * inv - self.origin_j
-        g[:, 2] = ends[:, 2]
+        scale = np.array([inv, inv, 1.0])
+        shift = np.array([self.origin_i, self.origin_j, 0.0])
+        g = np.asarray(ends, dtype=np.float64) * scale - shift
         pg = None
         if self.three_d and points is not None:
-            pg = np.empty((len(points), 3), dtype=np.float64)
-            pg[:, 0] = points[:, 0] * inv - self.origin_i
-            pg[:, 1] = points[:, 1] * inv - self.origin_j
-            pg[:, 2] = points[:, 2]
+            pg = np.asarray(points, dtype=np.float64) * scale - shift
         stamp = self.next_stamp()
         self.frames += 1
         return integrate_frame(
@@ -244,6 +241,7 @@ class LogOddsMap:
             g if self.three_d else g[:, :2], through, self._flat(hit_cells), self._flat(free_cells),
             log_odds, margin * inv, dilation, protect, miss_reach * inv, l_occ,
             top=self.top if self.three_d else None, origin_z=origin[2], points=pg, band=band,
+            early_stop=early_stop,
         )  # fmt: skip
 
     def _flat(self, cells: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:

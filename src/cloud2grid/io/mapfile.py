@@ -154,15 +154,19 @@ def encode_pixels(
     Returns (height, width) uint8 grey for trinary / raw, (height, width, 4)
     uint8 BGRA for scale.
     """
+    if mode == "trinary":  # a lookup over every int8 value (fast on large maps)
+        v = np.arange(-128, 128, dtype=np.int16)
+        unk = (v < 0) | (v > 100)
+        free_v = ~unk & (v <= free_thresh * 100.0 + _THRESH_EPS)
+        occ_v = ~unk & ~free_v & (v >= occupied_thresh * 100.0 - _THRESH_EPS)
+        lut = np.where(free_v, FREE_PIXEL, np.where(occ_v, OCCUPIED_PIXEL, UNKNOWN_PIXEL)).astype(np.uint8)
+        a = np.asarray(data)
+        if a.dtype != np.int8:
+            a = np.clip(a.astype(np.int16), -128, 127).astype(np.int8)
+        return np.ascontiguousarray(lut[a.view(np.uint8) ^ 0x80][::-1])
     d = np.asarray(data).astype(np.int16)
     unknown = (d < 0) | (d > 100)
-    if mode == "trinary":
-        px = np.full(d.shape, UNKNOWN_PIXEL, dtype=np.uint8)
-        free = ~unknown & (d <= free_thresh * 100.0 + _THRESH_EPS)
-        occ = ~unknown & ~free & (d >= occupied_thresh * 100.0 - _THRESH_EPS)
-        px[free] = FREE_PIXEL
-        px[occ] = OCCUPIED_PIXEL
-    elif mode == "raw":
+    if mode == "raw":
         px = np.where(unknown, RAW_UNKNOWN_PIXEL, d).astype(np.uint8)
     elif mode == "scale":
         grey = np.where(unknown, UNKNOWN_PIXEL, 255 - d).astype(np.uint8)

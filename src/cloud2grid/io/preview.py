@@ -79,8 +79,9 @@ def render_preview(grid: OccupancyGrid, *, scale: int = 1, scale_bar: bool = Tru
     """
     if isinstance(scale, bool) or not isinstance(scale, int) or scale < 1:
         raise ConfigError(f"preview scale must be an integer >= 1, got {scale!r}")
-    d = grid.data.astype(np.int16)
-    grey = np.where(d < 0, UNKNOWN_GREY, 255 - np.rint(d * 2.55)).astype(np.uint8)
+    v = np.arange(-128, 128, dtype=np.int16)  # every int8 value, looked up (fast on large maps)
+    lut = np.where(v < 0, UNKNOWN_GREY, 255 - np.rint(v * 2.55)).astype(np.uint8)
+    grey = lut[grid.data.astype(np.int8).view(np.uint8) ^ 0x80]
     img = grey[::-1]
     if scale > 1:
         img = np.repeat(np.repeat(img, scale, axis=0), scale, axis=1)

@@ -43,6 +43,7 @@ import numpy.typing as npt
 __all__ = [
     "MARK_STAMPS",
     "classify",
+    "height_band_labels",
     "integrate_frame",
     "observed_bounds",
     "ray_consistency",
@@ -131,6 +132,7 @@ def _integrate(
     zmin: float,
     zmax: float,
     z_tol: float,
+    early_stop: int,
 ) -> tuple[int, int, int]:
     n = width * height
     strict = void.shape[0] == n
@@ -193,6 +195,8 @@ def _integrate(
         update, state, counted = _miss_state(m0, False)
         if m0 == _PROTECT and logodds[c] >= l_occ:
             update = False
+        if state == _MISS:
+            state = _MISS_NEAR  # a method's free cell: updated, but never a reason for rays to stop
         mark[c] = base + state
         if update:
             v = logodds[c] + l_miss
@@ -200,19 +204,20 @@ def _integrate(
             if misses[c] < _U16_MAX:
                 misses[c] += 1
             n_miss += 1
-    # 4. rays
+    # 4. rays, walked from their endpoint back to the sensor
     for q in range(ends.shape[0]):
         ex = ends[q, 0]
         ey = ends[q, 1]
         if not (math.isfinite(ex) and math.isfinite(ey)):
             continue
         thru = through[q]
-        t0, t1 = _clip(ox, oy, ex, ey, width, height)
-        if t0 > t1:
+        # u: 0 at the endpoint, 1 at the sensor; [u0, u1] inside the grid
+        u0, u1 = _clip(ex, ey, ox, oy, width, height)
+        if u0 > u1:
             continue
-        # the part [ta, tb] of the ray inside the clearing band (3D)
-        ta = 0.0
-        tb = 1.0
+        # the part of the ray inside the clearing band (3D), as u
+        ua = 0.0
+        ub = 1.0
         dz = 0.0
         if three_d:
             dz = ends[q, 2] - oz
@@ -226,50 +231,64 @@ def _integrate(
                 tb = min(max(a, b), 1.0)
                 if ta > tb:
                     continue
-        dx = ex - ox
-        dy = ey - oy
+                ua = 1.0 - tb
+                ub = 1.0 - ta
+        u_start = max(u0, ua)  # skip the part of the ray above / below the band outright
+        if u_start > min(u1, ub):
+            continue
+        dx = ox - ex
+        dy = oy - ey
         length = math.sqrt(dx * dx + dy * dy)
-        i = min(max(math.floor(ox + t0 * dx), 0), width - 1)
-        j = min(max(math.floor(oy + t0 * dy), 0), height - 1)
-        ei = math.floor(ex)
-        ej = math.floor(ey)
+        i = min(max(math.floor(ex + u_start * dx), 0), width - 1)
+        j = min(max(math.floor(ey + u_start * dy), 0), height - 1)
+        oi = math.floor(ox)
+        oj = math.floor(oy)
         step_i = 1 if dx > 0 else -1
         step_j = 1 if dy > 0 else -1
         if dx != 0.0:
-            t_max_x = ((i + 1.0 if dx > 0 else float(i)) - ox) / dx
-            t_dx = abs(1.0 / dx)
+            u_max_x = ((i + 1.0 if dx > 0 else float(i)) - ex) / dx
+            u_dx = abs(1.0 / dx)
         else:
-            t_max_x = np.inf
-            t_dx = np.inf
+            u_max_x = np.inf
+            u_dx = np.inf
         if dy != 0.0:
-            t_max_y = ((j + 1.0 if dy > 0 else float(j)) - oy) / dy
-            t_dy = abs(1.0 / dy)
+            u_max_y = ((j + 1.0 if dy > 0 else float(j)) - ey) / dy
+            u_dy = abs(1.0 / dy)
         else:
-            t_max_y = np.inf
-            t_dy = np.inf
-        t_enter = t0
+            u_max_y = np.inf
+            u_dy = np.inf
+        u_enter = u_start
+        first = u_start == 0.0  # the walk starts in the endpoint's own cell
+        run = 0  # consecutive cells already cleared by earlier rays of this frame
         while True:
-            t_exit = min(t_max_x, t_max_y)
-            at_end = i == ei and j == ej
-            if (at_end and not thru) or t_enter > tb:
+            u_exit = min(u_max_x, u_max_y)
+            at_origin = i == oi and j == oj
+            if u_enter > ub:
                 break
-            steps += 1
-            if t_exit >= ta:
+            # the endpoint's own cell only for through rays, and only if the ray really enters it
+            if (not first or (thru and u_exit > u_start)) and u_exit >= ua:
+                steps += 1
                 c = j * width + i
+                m0 = int(mark[c]) - base
+                if m0 in (_MISS, _VOID):
+                    run += 1
+                    if early_stop > 0 and run >= early_stop:
+                        break  # earlier rays of this frame cleared the rest of the way
+                else:
+                    run = 0
                 clear = True
                 if three_d and top[c] != _NO_TOP:
                     # a ray passing above what was hit here does not contradict it
-                    z_low = oz + (t_enter if dz > 0 else min(t_exit, 1.0)) * dz
+                    z_low = oz + dz - (min(u_exit, 1.0) if dz > 0 else u_enter) * dz
                     clear = z_low * 100.0 <= top[c] + z_tol * 100.0
                 if clear:
-                    m0 = int(mark[c]) - base
-                    eligible = strict and not thru and (1.0 - t_exit) * length >= margin
+                    eligible = strict and not thru and u_enter * length >= margin
                     update, state, counted = _miss_state(m0, eligible)
                     if m0 == _PROTECT and logodds[c] >= l_occ:
                         update = False
                     mark[c] = base + state
                     if update:
-                        dist = t_exit * length
+                        dist = (1.0 - u_enter) * length
                         v = logodds[c] + (l_miss if dist <= miss_reach else l_miss * miss_reach / dist)
                         logodds[c] = v if v > l_min else l_min
                         if misses[c] < _U16_MAX:
@@ -277,17 +296,18 @@ def _integrate(
                         n_miss += 1
                     if counted and void[c] < _U16_MAX:
                         void[c] += 1
-            if at_end or t_exit >= t1:
+            first = False
+            if at_origin or u_exit >= u1:
                 break
-            t_enter = t_exit
-            if t_max_x < t_max_y:
+            u_enter = u_exit
+            if u_max_x < u_max_y:
                 i += step_i
-                t_max_x += t_dx
+                u_max_x += u_dx
                 if i < 0 or i >= width:
                     break
             else:
                 j += step_j
-                t_max_y += t_dy
+                u_max_y += u_dy
                 if j < 0 or j >= height:
                     break
     return steps, n_hit, n_miss
@@ -318,6 +338,7 @@ def integrate_frame(
     points: npt.NDArray[np.float64] | None = None,
     band: tuple[float, float] = (-math.inf, math.inf),
     z_tolerance: float = 0.05,
+    early_stop: int = 4,
 ) -> tuple[int, int, int]:
     """Fuse one frame into the map state (updated in place); see the module docstring.
 
@@ -349,6 +370,10 @@ def integrate_frame(
         points: 3D mode: (P, 3) returns (grid x, grid y, height m) for the tops of this frame's hits.
         band: 3D mode: rays clear only where they pass between these heights, m.
         z_tolerance: 3D mode: slack above a cell's top, m.
+        early_stop: walk each ray from its endpoint towards the sensor only until it has crossed this
+            many consecutive cells earlier rays of this frame already cleared (rays from one origin
+            converge: the rest of the way is, up to the odd cell beside it, what those rays
+            cleared); 0 = every ray in full.
 
     Returns:
         (cells traversed by rays, hit updates, miss updates).
@@ -372,7 +397,7 @@ def integrate_frame(
         np.ascontiguousarray(hit_cells, dtype=np.int64),
         np.ascontiguousarray(free_cells, dtype=np.int64), pts,
         l_hit, l_miss, l_min, l_max, float(margin), int(dilation), int(protect), float(miss_reach),
-        float(l_occ), float(band[0]), float(band[1]), float(z_tolerance),
+        float(l_occ), float(band[0]), float(band[1]), float(z_tolerance), int(early_stop),
     )  # fmt: skip
     return int(steps), int(n_hit), int(n_miss)
 
@@ -549,3 +574,44 @@ def ray_consistency(
     )  # fmt: skip
     a, b, c, d, e = (int(v) for v in out)
     return a, b, c, d, e
+
+
+@nb.njit(cache=True, nogil=True)
+def _height_band_labels(
+    xyz: npt.NDArray[np.float32],
+    keep: npt.NDArray[np.bool_],
+    ground_z: float,
+    lo: float,
+    hi: float,
+    hole_depth: float,
+) -> npt.NDArray[np.uint8]:
+    n = xyz.shape[0]
+    out = np.empty(n, dtype=np.uint8)
+    for k in range(n):
+        if not keep[k]:
+            out[k] = 3
+            continue
+        h = xyz[k, 2] - ground_z
+        if h > hi:
+            out[k] = 3
+        elif h >= lo or h < -hole_depth:
+            out[k] = 2
+        else:
+            out[k] = 1
+    return out
+
+
+def height_band_labels(
+    xyz: npt.NDArray[np.float32],
+    keep: npt.NDArray[np.bool_],
+    ground_z: float,
+    min_height: float,
+    max_height: float,
+    hole_depth: float = math.inf,
+) -> npt.NDArray[np.uint8]:
+    """Per-point height-band labels without any grid (1 ground, 2 obstacle, 3 ignored): the rule of
+    the height method's ``kernels.height.classify_height``, for the fusion's per-point evidence."""
+    return _height_band_labels(
+        np.ascontiguousarray(xyz, dtype=np.float32), np.ascontiguousarray(keep, dtype=np.bool_),
+        float(ground_z), float(min_height), float(max_height), float(hole_depth),
+    )  # fmt: skip
