@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import signal
@@ -251,3 +252,103 @@ def test_node_on_the_real_bag_played_by_rosbag(ros_env: dict[str, str], tmp_path
     assert (out["width"], out["height"]) == (expected.spec.width, expected.spec.height)
     assert out["stamp"] == last.stamp_ns
     np.testing.assert_array_equal(np.array(out["data"], np.int8), expected.flat_data())
+
+
+FUSE_PROBE = textwrap.dedent(
+    """
+    import json, math, sys, time
+    import numpy as np
+    import rospy, tf2_ros
+    from geometry_msgs.msg import TransformStamped
+    from nav_msgs.msg import OccupancyGrid
+    from sensor_msgs.msg import LaserScan
+
+    rospy.init_node("probe_fuse")
+    ranges = np.load(sys.argv[1])
+    ts = TransformStamped()
+    ts.header.stamp = rospy.Time.now()
+    ts.header.frame_id, ts.child_frame_id = "odom", "laser"
+    ts.transform.translation.x, ts.transform.translation.y, ts.transform.translation.z = 2.0, 1.5, 0.3
+    ts.transform.rotation.w = 1.0
+    tf2_ros.StaticTransformBroadcaster().sendTransform(ts)
+    got = []
+    rospy.Subscriber("/grid", OccupancyGrid, lambda m: got.append(m))
+    pub = rospy.Publisher("/scan", LaserScan, queue_size=20)
+    deadline = time.time() + 30
+    while pub.get_num_connections() == 0 and time.time() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    for k in range(6):
+        m = LaserScan()
+        m.header.frame_id = "laser"
+        m.header.stamp = rospy.Time.now()
+        m.angle_min, m.angle_increment = -math.pi + math.pi / 360, 2 * math.pi / 360
+        m.angle_max = math.pi - math.pi / 360
+        m.range_min, m.range_max = 0.05, 20.0
+        m.ranges = ranges.tolist()
+        pub.publish(m)
+        time.sleep(0.3)
+    time.sleep(1.5)
+    g = got[-1] if got else None
+    print(json.dumps(None if g is None else {
+        "n": len(got), "frame": g.header.frame_id, "width": g.info.width, "height": g.info.height,
+        "resolution": g.info.resolution, "origin": [g.info.origin.position.x, g.info.origin.position.y],
+        "data": list(g.data)}))
+    """
+)
+
+
+def test_node_fuses_laserscans_into_a_rolling_map(ros_env: dict[str, str], tmp_path: Path) -> None:
+    """~fuse:=true: LaserScans at their TF pose, fused into a rolling window published at
+    ~publish_rate; the published map is the one an offline Fuser makes from the same scans."""
+    from cloud2grid.fusion import Fuser
+    from cloud2grid.ros.laserscan import scan_arrays
+    from cloud2grid.synthetic import laser_frame, room_world, yaw_pose
+
+    pose = yaw_pose(2.0, 1.5, 0.3, 0.0)
+    fr = laser_frame(room_world(), 0, pose, beams=360, range_max=20.0)
+    a = -math.pi + 2 * math.pi * (np.arange(360) + 0.5) / 360
+    r = np.full(360, np.inf)
+    xy = fr.cloud.xyz[:, :2].astype(np.float64)
+    r[np.rint((np.arctan2(xy[:, 1], xy[:, 0]) - a[0]) / (2 * math.pi / 360)).astype(int) % 360] = np.hypot(
+        xy[:, 0], xy[:, 1]
+    )
+    np.save(tmp_path / "ranges.npy", r.astype(np.float32))
+    (tmp_path / "probe.py").write_text(FUSE_PROBE)
+    log = (tmp_path / "node.log").open("wb")
+    args = [
+        "_fuse:=true",
+        "_target_frame:=odom",
+        "_resolution:=0.1",
+        "_publish_rate:=4.0",
+        "_fusion:={window: 8.0}",
+    ]
+    node = subprocess.Popen(
+        [sys.executable, "-m", "cloud2grid.nodes.ros1", *args],
+        env=ros_env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
+    try:
+        probe = subprocess.run(
+            [sys.executable, str(tmp_path / "probe.py"), str(tmp_path / "ranges.npy")],
+            env=ros_env, capture_output=True, timeout=120, text=True,
+        )  # fmt: skip
+        assert probe.returncode == 0, probe.stderr
+        out = json.loads(probe.stdout.strip().splitlines()[-1])
+        assert out is not None, (tmp_path / "node.log").read_text()
+        assert node.poll() is None, "the node died"
+    finally:
+        _stop(node)
+        log.close()
+    assert out["frame"] == "odom" and (out["width"], out["height"]) == (80, 80)
+    assert out["n"] >= 2  # published repeatedly while scans arrived
+    f = Fuser({"resolution": 0.1, "window": 8.0}, frame_id="odom")
+    pts, free, _, _ = scan_arrays(r, -math.pi + math.pi / 360, 2 * math.pi / 360, 0.05, 20.0)
+    from cloud2grid.core.cloud import PointCloud
+
+    for _ in range(6):
+        f.insert(PointCloud(pts), pose, no_return=free, range_max=20.0)
+    g = f.grid(layers=False)
+    assert out["origin"] == pytest.approx([g.spec.origin_x, g.spec.origin_y])
+    np.testing.assert_array_equal(np.array(out["data"], np.int8).reshape(80, 80), g.data)

@@ -15,27 +15,40 @@ parameter of the method under its own name — ``~search_radius``,
 (see ``cloud2grid methods NAME``). A malformed message is logged and skipped.
 Processing time per frame is logged at debug level.
 
+Multi-frame mode (``~fuse:=true``, needs ``~target_frame``, the TF fixed frame such as odom
+or map): every cloud on ``points`` and every sensor_msgs/LaserScan on ``scan`` is fused at its
+TF pose into one rolling log-odds map around the sensor (``cloud2grid.fusion.Fuser``), and
+the map is published on ``grid`` at ``~publish_rate`` Hz (default 1) whenever a frame was
+fused since. ``~fusion`` holds the fusion parameters as a dictionary (``FusionParams``:
+``window`` m, default 20; ``p_hit``, ``p_miss``, ``max_range``, ``dynamic`` …; the resolution
+is the method's).
+
     rosrun-style:  cloud2grid ros1 points:=/camera/depth/points _method:=slope _deviation:=30
 """
 
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from cloud2grid.core.errors import Cloud2GridError
+from cloud2grid.core.errors import Cloud2GridError, ConfigError
 from cloud2grid.frames.transforms import quaternion_to_matrix, transform_cloud
+from cloud2grid.fusion import Fuser, fusion_params
 from cloud2grid.nodes.common import converter_from_params
+from cloud2grid.ros.laserscan import decode_scan
 from cloud2grid.ros.messages import GRID_TYPE, grid_message, labelled_cloud_message
 from cloud2grid.ros.pointcloud2 import decode
 
 __all__ = ["Node", "main"]
 
-_RESERVED = {"method", "config", "target_frame", "tf_timeout"}
+_RESERVED = {"method", "config", "target_frame", "tf_timeout", "fuse", "publish_rate", "fusion"}
+#: fused mode's default rolling window, m (FusionParams' own default grows the map without bound)
+FUSED_WINDOW = 20.0
 
 
 class Node:
@@ -47,6 +60,9 @@ class Node:
 
         self.rospy = rospy
         private = {k.lstrip("~"): v for k, v in _private_params(rospy).items()}
+        nested = {k.split("/", 1)[1]: private.pop(k) for k in list(private) if k.startswith("fusion/")}
+        if nested:  # ~fusion given as a dictionary arrives as fusion/NAME parameters
+            private["fusion"] = {**(private.get("fusion") or {}), **nested}
         self.converter, warnings = converter_from_params(private, _RESERVED)
         for w in warnings:
             rospy.logwarn("cloud2grid: %s", w)
@@ -60,15 +76,83 @@ class Node:
             self._tf_listener = tf2_ros.TransformListener(self.tf_buffer)
         self.grid_pub = rospy.Publisher("grid", GridMsg, queue_size=1, latch=True)
         self.cloud_pub = rospy.Publisher("labelled_points", PointCloud2, queue_size=1)
+        self.fuser: Fuser | None = None
+        self._lock = threading.Lock()
+        self._fused_stamp: Any = None
+        if private.get("fuse", False):
+            self._start_fusion(rospy, private)
         self.sub = rospy.Subscriber("points", PointCloud2, self.callback, queue_size=1, buff_size=1 << 24)
         rospy.loginfo(
             "cloud2grid: method %s on %s -> %s, %s", self.converter.method.name, self.sub.resolved_name,
             self.grid_pub.resolved_name, self.cloud_pub.resolved_name,
         )  # fmt: skip
 
+    def _start_fusion(self, rospy: Any, private: dict[str, Any]) -> None:
+        """Fused mode: the Fuser, the LaserScan subscriber and the publishing timer."""
+        from sensor_msgs.msg import LaserScan
+
+        if not self.target_frame:
+            raise ConfigError("~fuse needs ~target_frame: the TF fixed frame the map is built in (odom, map)")
+        values = private.get("fusion") or {}
+        if not isinstance(values, dict):
+            raise ConfigError(f"~fusion must be a dictionary of fusion parameters, got {values!r}")
+        values = {"window": FUSED_WINDOW, **values, "resolution": self.converter.params.resolution}
+        self.fuser = Fuser(
+            fusion_params(values), self.converter.method, self.converter.params, frame_id=self.target_frame
+        )
+        rate = float(private.get("publish_rate", 1.0))
+        if not rate > 0:
+            raise ConfigError(f"~publish_rate must be a positive rate in Hz, got {rate}")
+        self.scan_sub = rospy.Subscriber("scan", LaserScan, self.scan_callback, queue_size=10)
+        self.timer = rospy.Timer(rospy.Duration(1.0 / rate), self._publish_fused)
+        rospy.loginfo(
+            "cloud2grid: fusing into a rolling map in %r published at %g Hz", self.target_frame, rate
+        )
+
+    def scan_callback(self, msg: Any) -> None:
+        """Fused mode: fuse one LaserScan at its TF pose."""
+        try:
+            scan = decode_scan(msg)
+            self._fuse(scan.cloud, msg.header, scan.no_return, scan.range_max)
+        except Cloud2GridError as exc:
+            self.rospy.logwarn("cloud2grid: skipped a scan: %s", exc)
+        except Exception as exc:  # a live node must survive whatever arrives
+            self.rospy.logerr("cloud2grid: skipped a scan (%s: %s)", type(exc).__name__, exc)
+
+    def _fuse(self, cloud: Any, header: Any, no_return: Any = None, range_max: float | None = None) -> None:
+        assert self.fuser is not None
+        if not cloud.frame_id:
+            raise Cloud2GridError("empty header.frame_id: the frame is unknown")
+        pose = self._lookup(cloud.frame_id, header.stamp)
+        with self._lock:
+            self.fuser.insert(cloud, pose, no_return=no_return, range_max=range_max)
+            self._fused_stamp = header.stamp
+
+    def _publish_fused(self, _event: Any = None) -> None:
+        """Publish the rolling map if a frame was fused since the last time."""
+        if self.fuser is None:
+            return
+        with self._lock:
+            if self._fused_stamp is None:
+                return
+            stamp, self._fused_stamp = self._fused_stamp, None
+            grid = self.fuser.grid(layers=False)
+        header = self._header(
+            type("H", (), {"stamp": stamp, "frame_id": grid.spec.frame_id})(), grid.spec.frame_id
+        )
+        self.grid_pub.publish(grid_message(grid, header, _make_ros1))
+
     def callback(self, msg: Any) -> None:
-        """Convert one cloud; log and survive anything wrong with it."""
+        """Convert one cloud (fused mode: fuse it); log and survive anything wrong with it."""
         t0 = time.perf_counter()
+        if self.fuser is not None:
+            try:
+                self._fuse(decode(msg), msg.header)
+            except Cloud2GridError as exc:
+                self.rospy.logwarn("cloud2grid: skipped a cloud: %s", exc)
+            except Exception as exc:  # a live node must survive whatever arrives
+                self.rospy.logerr("cloud2grid: skipped a cloud (%s: %s)", type(exc).__name__, exc)
+            return
         try:
             cloud = decode(msg)
             frame = None
