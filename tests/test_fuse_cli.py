@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from cloud2grid.cli import app
@@ -82,3 +83,21 @@ def test_bag_fuse_command(tmp_path: Path) -> None:
     assert res.exit_code == 2 and "/scan" in res.output and "LaserScan" in res.output
     res = runner.invoke(app, ["bag", str(bag), "--fuse", "-t", "/scan"])
     assert res.exit_code == 2 and "--odom-topic" in res.output
+
+
+@pytest.mark.shared
+def test_fuse_slambook_depth_sequence_levelled_on_its_floor(shared: Path, tmp_path: Path) -> None:
+    seq = shared / "sequences" / "slambook2_rgbd"
+    args = [
+        "fuse",
+        str(seq / "depth"),
+        "--poses",
+        str(seq / "pose.txt"),
+        "--intrinsics",
+        "518,519,325.5,253.5",
+    ]
+    args += ["--depth-scale", "0.001", "-r", "0.05", "--clear-band=0.1,2.0", "-o", str(tmp_path)]
+    res = runner.invoke(app, [*args, "--world", "floor"])
+    assert res.exit_code == 0, res.output
+    c = read_map(tmp_path / "map.yaml").counts()
+    assert c["free"] > 1000 and c["occupied"] > 1000  # the floor cleared, furniture and walls marked

@@ -47,6 +47,7 @@ class WorldName(str, Enum):
     enu = "enu"
     optical = "optical"
     ned = "ned"
+    floor = "floor"
 
 
 HoldoutOpt = Annotated[

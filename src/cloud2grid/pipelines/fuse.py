@@ -43,7 +43,7 @@ from cloud2grid.core.errors import (
 )
 from cloud2grid.core.grid import OccupancyGrid
 from cloud2grid.frames.poses import PoseLookupError, Trajectory, read_trajectory
-from cloud2grid.frames.transforms import get_frame, matrix_to_quaternion
+from cloud2grid.frames.transforms import get_frame, invert, matrix_to_quaternion
 from cloud2grid.fusion import Fuser, FusionParams
 from cloud2grid.kernels.fusion import ray_consistency
 from cloud2grid.kernels.rigid import transform_points
@@ -442,6 +442,20 @@ def world_to_map(world: str) -> F64:
     return get_frame(world).transform
 
 
+def _floor_level(cloud: PointCloud, pose0: F64, path: Path) -> F64:
+    """map ← world for ``world="floor"``: the floor found in the first scan (in its sensor frame,
+    camera profile for optical clouds) becomes z = 0 with +z up, the first sensor above the map origin."""
+    from cloud2grid.core.errors import NoFloorError
+    from cloud2grid.frames.floor import CAMERA_GROUND, LIDAR_GROUND, estimate_ground
+    from cloud2grid.frames.transforms import convention_of
+
+    conv = "optical" if convention_of(cloud.frame_id) else "body"
+    est = estimate_ground(cloud, CAMERA_GROUND if conv == "optical" else LIDAR_GROUND, conv)
+    if est.transform is None:
+        raise NoFloorError(f"--world floor: no floor in the first scan: {est.describe()}", path)
+    return np.asarray(est.transform @ invert(pose0), dtype=np.float64)
+
+
 def folder_frames(
     folder: str | Path,
     trajectory: Trajectory,
@@ -459,7 +473,8 @@ def folder_frames(
     stamps and every file name is a time in seconds, the pose interpolated at that time.
     ``sensor_pose`` is the sensor in the trajectory's child frame (e.g. KITTI's velodyne in
     the camera frame); ``world`` names the convention of the trajectory's frame (``optical``
-    for camera trajectories such as KITTI's and slambook's, whose world is the first camera).
+    for camera trajectories such as KITTI's and slambook's, whose world is the first camera), or
+    is ``floor``: level the map on the floor found in the first scan.
 
     Raises:
         PoseLookupError: counts do not match, or a time outside the trajectory.
@@ -482,13 +497,17 @@ def folder_frames(
         else trajectory.matrices()
     )
     ext = np.eye(4) if sensor_pose is None else np.asarray(sensor_pose, dtype=np.float64)
-    level = world_to_map(world)
     opts = dict(reader_options or {})
     selected = list(range(0, len(files), every))
+    first = read_cloud(files[selected[0]], format, **opts) if selected else None
+    if world == "floor" and first is not None:
+        level = _floor_level(first, mats[selected[0]] @ ext, files[selected[0]])
+    else:
+        level = world_to_map(world)
     if on_total is not None:
         on_total(len(selected))
     for k in selected:
-        cloud = read_cloud(files[k], format, **opts)
+        cloud = first if k == selected[0] and first is not None else read_cloud(files[k], format, **opts)
         stamp = round(float(files[k].stem) * 1e9) if by_time else k
         yield PosedFrame(k, stamp, cloud, level @ mats[k] @ ext)
 
