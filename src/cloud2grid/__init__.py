@@ -7,6 +7,8 @@ The short verbs::
     grid = c2g.convert(cloud, "height", ground_z=-1.9)   # OccupancyGrid
     c2g.write_map(grid, "scan.yaml")                     # Nav2 map: yaml + pgm, atomically
     c2g.read_map("scan.yaml")                            # back, with Nav2's map_io semantics
+    fuser = c2g.Fuser({"resolution": 0.05})              # many posed frames → one log-odds map
+    fuser.insert(cloud, pose); grid = fuser.grid()       # (pose: the sensor in the map, 4 x 4)
 
 Importing the package loads nothing heavy: each name is imported on first use.
 """
@@ -33,6 +35,8 @@ _LAZY = {
     "read": "cloud2grid.io.readers",
     "read_map": "cloud2grid.io.mapfile",
     "write_map": "cloud2grid.io.mapfile",
+    "Fuser": "cloud2grid.fusion",
+    "read_trajectory": "cloud2grid.frames.poses",
 }
 _RENAMED = {"read": "read_cloud"}
 
@@ -42,6 +46,7 @@ __all__ = [
     "UNKNOWN",
     "Cloud2GridError",
     "Converter",
+    "Fuser",
     "GridSpec",
     "OccupancyGrid",
     "PointCloud",
@@ -50,6 +55,7 @@ __all__ = [
     "convert",
     "read",
     "read_map",
+    "read_trajectory",
     "write_map",
 ]
 
@@ -58,6 +64,8 @@ if TYPE_CHECKING:
     from cloud2grid.core.errors import Cloud2GridError
     from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid
     from cloud2grid.core.labels import PointLabel
+    from cloud2grid.frames.poses import read_trajectory
+    from cloud2grid.fusion import Fuser
     from cloud2grid.io.mapfile import read_map, write_map
     from cloud2grid.io.readers import read_cloud as read
     from cloud2grid.pipelines.convert import Converter, convert
