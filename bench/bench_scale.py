@@ -3,7 +3,7 @@
 A synthetic accumulated map is generated once into a scratch directory (``--workdir``,
 default ``$TMPDIR/cloud2grid-bench-scale``): real LiDAR scans from ../shared/data (Velodyne
 VLS-128, HDL-32E, Hesai XT32, VLP-16, Ouster-128 and the PCL room scan), each cropped to
-25 m, levelled to its ground and laid out as copies on a 19 m lattice with a random yaw,
+25 m, levelled to its ground and laid out as copies on an 11 m lattice with a random yaw,
 a random shift and 1 cm Gaussian noise on every coordinate, until ``--points`` points are
 written (PCD binary x y z, float32; written block by block, never held). A ``--small``
 map (10^7 points) is made the same way.
@@ -45,7 +45,7 @@ SCANS = (
     "lidar/pcldata_room_scan1.pcd",
 )
 CROP = 25.0  # m around each scan's sensor
-SPACING = 19.0  # m between the copies
+SPACING = 11.0  # m between the copies (neighbours overlap, as in an accumulated SLAM map)
 NOISE = 0.01  # m, per coordinate
 RESOLUTION = 0.1  # m/cell of the benchmark maps
 
@@ -307,6 +307,8 @@ def main() -> None:
                     ],
                 )
             )
+    for f in out.glob("*"):
+        f.unlink()  # no map of an earlier run may pass for this run's
     for name, a in cases:
         r = run(name, a)
         runs.append(r)
@@ -317,10 +319,15 @@ def main() -> None:
             f"{name}: {r.seconds:.1f} s, peak RSS {r.peak_mb:,.0f} MB, load {r.load[0]:.2f} -> {r.load[1]:.2f}{status}",
             flush=True,
         )
-    same = None
-    if all((out / f).exists() for f in ("h1.pgm", "h2.pgm")):
-        same = (out / "h1.pgm").read_bytes() == (out / "h2.pgm").read_bytes()
-        print(f"{sl} height: streamed map == one-pass map: {same}")
+    same: dict[str, bool] = {}
+    for what, a, b in (
+        ("height", "h1.pgm", "h2.pgm"),
+        ("slope", "s1.pgm", "s2.pgm"),
+        ("terrain", "t1.pgm", "t2.pgm"),
+    ):
+        if (out / a).exists() and (out / b).exists():
+            same[what] = (out / a).read_bytes() == (out / b).read_bytes()
+            print(f"{sl} {what}: streamed map == one-pass map: {same[what]}")
     pps, secs = throughput()
     print(f"height reduction: {pps / 1e6:.1f} M points/s on one core ({secs * 1e3:.0f} ms for 10 M points)")
     lines = [
@@ -340,8 +347,8 @@ def main() -> None:
         "",
         f"Height reduction kernel: **{pps / 1e6:.0f} M points/s per core** (one thread, 10 M points in memory, median of 7).",
     ]
-    if same is not None:
-        lines.append(f"{sl} streamed height map identical to the one-pass map: {same}.")
+    for what, ok in same.items():
+        lines.append(f"{sl} streamed {what} map identical to the one-pass map: {ok}.")
     text = "\n".join(lines) + "\n"
     print(text)
     if args.markdown:

@@ -292,6 +292,28 @@ def test_streamed_slope_tiles_are_the_one_pass_grid(tmp_path: Path) -> None:
             assert res.stats[key] == one.stats[key], key
 
 
+@pytest.mark.parametrize("footprint", ["rectangle", "convex_hull"])
+def test_streamed_fogg_grows_windows_to_whole_clusters(tmp_path: Path, footprint: str) -> None:
+    """The 8 m wall and the box cross many 2 m tiles: each tile's window grows until their clusters
+    are whole, so footprints, noise, rays and the fitted grid are the one-pass ones."""
+    path = write_pcd(tmp_path / "y.pcd", yard(40_000))
+    params = {
+        "depth_max": 50.0, "leaf_x": 0.05, "leaf_y": 0.05, "leaf_z": 0.05, "cluster_tolerance": 0.12,
+        "min_cluster_size": 5, "max_cluster_size": 100_000, "footprint": footprint, "voxel_frame": "cloud",
+        "ground_tolerance": 0.05,
+    }  # fmt: skip
+    one = convert_file(path, tmp_path / "one.yaml", method="fogg", params=params, png=False).grid
+    assert one.stats["clusters"] == 2 and one.stats["noise_points"] > 0 and one.layers["ray_free"].any()
+    conv = Converter.from_options("fogg", params=params)
+    res = stream_convert(
+        path, tmp_path / "s.yaml", conv, options=StreamOptions(chunk_points=7_000, tile_cells=40)
+    )
+    assert res.grid is not None
+    _grids_equal(res.grid, one)
+    mine = sorted((c["points"], c["polygon"]) for c in res.grid.extras["clusters"])
+    assert mine == sorted((c["points"], c["polygon"]) for c in one.extras["clusters"])
+
+
 def test_tiny_budget_splits_dense_tiles(tmp_path: Path) -> None:
     path = write_pcd(tmp_path / "y.pcd", yard(40_000))
     params = {"search_radius": 0.15}

@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
 import numpy as np
@@ -426,9 +427,27 @@ def _grid(
     return fit_grid(PointCloud(pts, frame_id=cloud.frame_id), params, spec)
 
 
-def run_fogg(cloud: PointCloud, params: FoggParams, spec: GridSpec | None = None) -> OccupancyGrid:
-    """FOGG with ground handling, PCL-exact clusters, conservative footprints and three states;
-    see the module docstring."""
+@dataclass
+class FoggClusters:
+    """Steps 1–5 of fogg on one cloud, before the grid: sensor, band voxels, components,
+    cluster ids, footprint polygons (world x, y) and their records."""
+
+    origin: npt.NDArray[np.float64]
+    rot: npt.NDArray[np.float64]
+    known: bool
+    forward: npt.NDArray[np.float64]
+    bv: BandVoxels
+    comps: Any
+    kept_cluster: npt.NDArray[np.int32]
+    voxel_cluster: npt.NDArray[np.int32]
+    n_clusters: int
+    records: list[dict[str, Any]]
+    polygons: list[npt.NDArray[np.float64]]
+    seconds: tuple[float, float, float]
+
+
+def fogg_clusters(cloud: PointCloud, params: FoggParams) -> FoggClusters:
+    """Range filter, ground cut, voxel grid, Euclidean clusters and footprints of ``cloud``."""
     t0 = time.perf_counter()
     origin, rot, known = _sensor(cloud, params)
     forward = rot[:, 0] if params.depth_axis == "x" else rot[:, 2]
@@ -454,23 +473,36 @@ def run_fogg(cloud: PointCloud, params: FoggParams, spec: GridSpec | None = None
         sel = bv.voxel_kept >= 0
         voxel_cluster[sel] = kept_cluster[bv.voxel_kept[sel]]
     t2 = time.perf_counter()
-
     records, polygons = _footprints(bv, kept_cluster, n_clusters, params)
-    yaw = _heading(forward)
-    grid = _grid(cloud, params, spec, bv, polygons, origin, known, yaw)
-    labels = bv.labels
-    counts = bin_labelled_points(cloud.xyz, labels, bv.point_voxel, voxel_cluster, *grid.raster())
-    t3 = time.perf_counter()
+    return FoggClusters(
+        origin, rot, known, forward, bv, comps, kept_cluster, voxel_cluster, n_clusters, records, polygons,
+        (t0, t1, t2),
+    )  # fmt: skip
 
-    shape = grid.shape
+
+def fogg_cells(
+    spec: GridSpec,
+    params: FoggParams,
+    ground_n: npt.NDArray[np.int32],
+    obstacle_n: npt.NDArray[np.int32],
+    noise_n: npt.NDArray[np.int32],
+    polygons: list[npt.NDArray[np.float64]],
+    origin: npt.NDArray[np.float64],
+    known: bool,
+) -> tuple[npt.NDArray[np.int8], dict[str, npt.NDArray[np.float32]], int, float]:
+    """Steps 6 on a grid from the per-cell point counts and the footprints: (data, layers, ray
+    steps, seconds rastering). Everything here is per grid cell or per polygon: a tiled run
+    assembles the counts of its tiles and calls this once for the whole grid."""
+    t3 = time.perf_counter()
+    shape = spec.shape
     fp = np.zeros(shape, dtype=np.bool_)
     if polygons:
-        verts = np.concatenate([grid.world_to_grid(p) for p in polygons])
+        verts = np.concatenate([spec.world_to_grid(p) for p in polygons])
         starts = np.cumsum([0] + [len(p) for p in polygons]).astype(np.int64)
         fill_convex_polygons(fp, verts, starts)
-    ground = counts.ground.reshape(shape) > 0
-    obstacle = counts.obstacle.reshape(shape) > 0
-    noise = counts.noise.reshape(shape) > 0
+    ground = ground_n.reshape(shape) > 0
+    obstacle = obstacle_n.reshape(shape) > 0
+    noise = noise_n.reshape(shape) > 0
     occupied = fp | obstacle
     if params.noise == "occupied":
         occupied |= noise
@@ -481,24 +513,41 @@ def run_fogg(cloud: PointCloud, params: FoggParams, spec: GridSpec | None = None
     steps = 0
     if known and params.raycast:
         targets = np.flatnonzero(ground | obstacle | noise)
-        ray_free, steps = cast_free(blocked, targets, tuple(grid.world_to_grid(origin[None, :2])[0]))
+        ray_free, steps = cast_free(blocked, targets, tuple(spec.world_to_grid(origin[None, :2])[0]))
     data = np.full(shape, UNKNOWN, dtype=np.int8)
     data[(ground | ray_free) & ~blocked] = FREE
     data[occupied] = OCCUPIED
+    layers = {
+        "ground_points": ground_n.astype(np.float32).reshape(shape),
+        "obstacle_points": obstacle_n.astype(np.float32).reshape(shape),
+        "noise_points": noise_n.astype(np.float32).reshape(shape),
+        "footprint": fp.astype(np.float32),
+        "ray_free": ray_free.astype(np.float32),
+    }
+    return data, layers, steps, t4 - t3
+
+
+def run_fogg(cloud: PointCloud, params: FoggParams, spec: GridSpec | None = None) -> OccupancyGrid:
+    """FOGG with ground handling, PCL-exact clusters, conservative footprints and three states;
+    see the module docstring."""
+    fc = fogg_clusters(cloud, params)
+    t0, t1, t2 = fc.seconds
+    bv = fc.bv
+    yaw = _heading(fc.forward)
+    grid = _grid(cloud, params, spec, bv, fc.polygons, fc.origin, fc.known, yaw)
+    labels = bv.labels
+    counts = bin_labelled_points(cloud.xyz, labels, bv.point_voxel, fc.voxel_cluster, *grid.raster())
+    t3 = time.perf_counter()
+    data, layers, steps, t_raster = fogg_cells(
+        grid, params, counts.ground, counts.obstacle, counts.noise, fc.polygons, fc.origin, fc.known
+    )
     t5 = time.perf_counter()
 
     if params.noise == "unknown":
         labels[(labels == PointLabel.OBSTACLE) & (counts.cluster < 0)] = PointLabel.IGNORED
     n_noise = int(counts.noise.sum())
-    layers = {
-        "ground_points": counts.ground.astype(np.float32).reshape(shape),
-        "obstacle_points": counts.obstacle.astype(np.float32).reshape(shape),
-        "noise_points": counts.noise.astype(np.float32).reshape(shape),
-        "footprint": fp.astype(np.float32),
-        "ray_free": ray_free.astype(np.float32),
-    }
-    n_small = int(np.count_nonzero(comps.sizes < params.min_cluster_size))
-    n_over = sum(1 for r in records if r["oversize"])
+    n_small = int(np.count_nonzero(fc.comps.sizes < params.min_cluster_size))
+    n_over = sum(1 for r in fc.records if r["oversize"])
     stats = {
         "points": float(len(cloud)),
         "valid_points": float(bv.n_finite),
@@ -507,7 +556,7 @@ def run_fogg(cloud: PointCloud, params: FoggParams, spec: GridSpec | None = None
         "out_of_band_points": float(bv.n_finite - bv.n_ground - bv.n_obstacle),
         "outside_grid_points": float(counts.n_outside),
         "voxels": float(len(bv.centroids)),
-        "clusters": float(n_clusters),
+        "clusters": float(fc.n_clusters),
         "oversize_clusters": float(n_over),
         "small_clusters": float(n_small),
         "noise_points": float(n_noise),
@@ -515,12 +564,12 @@ def run_fogg(cloud: PointCloud, params: FoggParams, spec: GridSpec | None = None
         "time_filter_voxel_ms": (t1 - t0) * 1e3,
         "time_cluster_ms": (t2 - t1) * 1e3,
         "time_footprint_bin_ms": (t3 - t2) * 1e3,
-        "time_raster_ms": (t4 - t3) * 1e3,
-        "time_raycast_ms": (t5 - t4) * 1e3,
+        "time_raster_ms": t_raster * 1e3,
+        "time_raycast_ms": (t5 - t3 - t_raster) * 1e3,
     }
     extras: dict[str, Any] = {
-        "clusters": records,
-        "sensor_origin": [float(v) for v in origin] if known else None,
+        "clusters": fc.records,
+        "sensor_origin": [float(v) for v in fc.origin] if fc.known else None,
     }
     return OccupancyGrid(grid, data, layers, labels, "fogg", stats, {"cluster": counts.cluster}, extras)
 

@@ -21,6 +21,7 @@ band (``"strips"``); see ``io.bigmap``. Everything is written atomically as one 
 
 from __future__ import annotations
 
+import importlib
 import math
 import os
 import queue
@@ -53,6 +54,10 @@ __all__ = [
 ]
 
 MapLayout = Literal["single", "tiles", "strips"]
+
+#: methods that stream their own way (neither a per-cell reduction nor a fixed tile margin):
+#: method name → ``module:function(inp, yaml_path, group, png, npz) -> StreamResult``
+STREAMERS: dict[str, str] = {"fogg": "cloud2grid.pipelines.cluster_tiles:tiled_clusters"}
 LAYOUTS: tuple[str, ...] = ("single", "tiles", "strips")
 
 #: one-pass peak memory per input point (measured: a 10 M-point PCD peaks at 0.9-1.0 GB)
@@ -180,7 +185,7 @@ def should_stream(
     if not can_chunk(path, format):
         return False, f"the {spec.name} reader reads in one pass only"
     method = converter.method
-    if method.reduction is None and method.tiling is None:
+    if not _streams(method):
         return False, f"method {method.name!r} converts in one pass only"
     with open_chunks(path, format, **_reader_options(path, format, converter)) as reader:
         info = reader.info
@@ -194,6 +199,10 @@ def should_stream(
     return verdict, (
         f"{points:,} points: one pass would need about {need / 2**30:.1f} GiB, the budget is {budget / 2**30:.1f} GiB"
     )
+
+
+def _streams(method: Any) -> bool:
+    return method.reduction is not None or method.tiling is not None or method.name in STREAMERS
 
 
 def _reader_options(path: Path, format: str | None, converter: Converter) -> dict[str, Any]:
@@ -469,7 +478,7 @@ def stream_convert(
     path = Path(input_path)
     yaml_path = Path(output_yaml)
     method = converter.method
-    if method.reduction is None and method.tiling is None:
+    if not _streams(method):
         raise ConfigError(f"method {method.name!r} cannot stream; convert in one pass (--no-stream)")
     t0 = time.perf_counter()
     reader = open_chunks(path, format, **_reader_options(path, format, converter))
@@ -486,10 +495,13 @@ def stream_convert(
         with atomic_group() as group:
             if method.reduction is not None:
                 res = _reduce(inp, yaml_path, group, png, npz)
-            else:
+            elif method.tiling is not None:
                 from cloud2grid.pipelines.tiles import tiled
 
                 res = tiled(inp, yaml_path, group, png, npz)
+            else:
+                module, _, attr = STREAMERS[method.name].partition(":")
+                res = getattr(importlib.import_module(module), attr)(inp, yaml_path, group, png, npz)
         t2 = time.perf_counter()
     except Cloud2GridError as exc:
         if exc.path is None and isinstance(exc, InputError):

@@ -74,14 +74,20 @@ def tiled(inp: _Input, yaml_path: Any, group: Any, png: bool, npz: bool) -> Stre
     margin = tl.margin(params)
     m_cells = math.ceil(margin / res) + 1
     tc = opts.tile_cells
+    budget = opts.budget() - opts.chunk_points * _CHUNK_BYTES_PER_POINT * 3
     k = _blocks_per_tile(tc, m_cells)
     bc = math.ceil(tc / k)  # block edge, cells
+    if ext is not None and ext[2] > 0:
+        # blocks small enough that one block and its ring of neighbours hold, at 8 x the mean
+        # density, a quarter of what the budget allows
+        per_cell = ext[2] / spec.n_cells
+        side = math.sqrt(budget / (4 * 8 * 9 * TILE_BYTES_PER_POINT * per_cell))
+        bc = max(min(bc, math.floor(side)), m_cells, 8)
     ring = math.ceil(m_cells / bc)  # blocks of margin around a tile
     nbx, nby = math.ceil(spec.width / bc), math.ceil(spec.height / bc)
     lo_u, lo_v = -m_cells, -m_cells
     hi_u, hi_v = spec.width + m_cells, spec.height + m_cells
 
-    budget = opts.budget() - opts.chunk_points * _CHUNK_BYTES_PER_POINT * 3
     keep_layers = spec.n_cells * 48 <= budget
     emit = _Emitter(spec, method.name, opts, yaml_path, group, keep_layers)
     like = None
