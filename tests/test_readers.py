@@ -212,9 +212,11 @@ def test_pcd_binary_compressed_organized_keeps_shape_nans_and_rgb() -> None:
     assert cloud.dropped_nonfinite == 0
     assert_bounds(cloud, [-0.64390, 0.57515, 2.34300], [-0.26350, 1.48836, 5.28200])
     assert cloud.fields["rgb"].dtype == np.float32  # packed PCL colour stays packed float32
-    # office1.pcd's VIEWPOINT is "0 0 0 0 1 0 0": a half turn about x at the origin
+    # office1.pcd's VIEWPOINT is "0 0 0 0 1 0 0": PCL's viewer flip (a half turn about x), not the
+    # camera's pose — the camera looks along +z at these points; only the position is kept, with a note
     assert cloud.sensor_pose is not None
-    np.testing.assert_allclose(cloud.sensor_pose, np.diag([1.0, -1.0, -1.0, 1.0]), atol=1e-12)
+    np.testing.assert_allclose(cloud.sensor_pose, np.eye(4), atol=1e-12)
+    assert any("viewer flip" in n for n in cloud.notes)
     np.testing.assert_array_equal(cloud.sensor_origin, [0.0, 0.0, 0.0])
     np.testing.assert_allclose(cloud.xyz[0], [-0.431360006, 0.575146675, 2.35899997], rtol=1e-7)
     # row-major (H, W) image layout: in the camera frame x grows along a row, y down the columns

@@ -410,17 +410,18 @@ def _grid(
         )
         grid.check_cells(params.max_cells)
         return grid
-    corners = [bv.lo, bv.hi] if bv.n_ground + bv.n_obstacle > 0 else []
+    seen = bv.n_ground + bv.n_obstacle > 0
+    if fitted and not seen and not polygons:  # a grid of the sensor's own cell would be a silent blank
+        raise EmptyCloudError(
+            "no points left after the range filter and the height band "
+            f"(depth {params.depth_min}..{params.depth_max} m along the sensor's viewing direction, "
+            f"ground_z {params.ground_z} m, band -{params.ground_tolerance}..{params.max_obstacle_height} m); "
+            "check the frame (z up?), the sensor pose, ground_z and depth_max"
+        )
+    corners = [bv.lo, bv.hi] if seen else []
     corners += polygons
     if known:
         corners.append(origin[None, :2])
-    if fitted and not corners:
-        raise EmptyCloudError(
-            "no points left after the range filter and the height band "
-            f"(depth {params.depth_min}..{params.depth_max} m, ground_z {params.ground_z} m, "
-            f"band -{params.ground_tolerance}..{params.max_obstacle_height} m); "
-            "check the frame (z up?), ground_z and depth_max"
-        )
     pts = np.zeros((sum(np.asarray(a).size // 2 for a in corners), 3), dtype=np.float32)
     if corners:
         pts[:, :2] = np.concatenate([np.asarray(a, dtype=np.float64).reshape(-1, 2) for a in corners])

@@ -302,10 +302,25 @@ def _decode(raw: bytes, h: PcdHeader) -> np.ndarray:
     return _decode_compressed(body, h)
 
 
+#: PCL's OpenNI grabbers write VIEWPOINT 0 0 0 0 1 0 0 (a half turn about x) into camera clouds
+#: so that pcl_viewer shows them upright; the points are in the camera optical frame itself
+_OPENNI_DISPLAY_FLIP = (0.0, 1.0, 0.0, 0.0)
+
+
+def _viewpoint_pose(h: PcdHeader) -> tuple[np.ndarray, tuple[str, ...]]:
+    """The sensor pose the VIEWPOINT gives, and a note when its orientation is PCL's display flip
+    (then only its position is used: the camera looks along the cloud's +z, not away from it)."""
+    pose = pose_from_viewpoint(h.viewpoint)
+    if tuple(float(v) for v in h.viewpoint[3:]) == _OPENNI_DISPLAY_FLIP:
+        pose[:3, :3] = np.eye(3)
+        note = "VIEWPOINT orientation 0 1 0 0 is PCL's viewer flip, not the camera's pose: only its position is used"
+        return pose, (note,)
+    return pose, ()
+
+
 def _cloud_of(
     data: np.ndarray | dict[str, np.ndarray],
     h: PcdHeader,
-    pose: np.ndarray,
     fields: Sequence[str] | None = None,
     shape: tuple[int, int] | None = None,
 ) -> PointCloud:
@@ -318,7 +333,8 @@ def _cloud_of(
         for i, name in enumerate(h.fields)
         if name != "_" and name not in XYZ and (fields is None or name in fields)
     }
-    return PointCloud(xyz, out, shape=shape, sensor_pose=pose)
+    pose, notes = _viewpoint_pose(h)
+    return PointCloud(xyz, out, shape=shape, sensor_pose=pose, notes=notes)
 
 
 def read_pcd(path: Path) -> PointCloud:
@@ -330,7 +346,7 @@ def read_pcd(path: Path) -> PointCloud:
         return PointCloud(np.empty((0, 3), dtype=np.float32))
     data = _decode(raw, h)
     shape = (h.height, h.width) if h.height > 1 else None
-    return _cloud_of(data, h, pose_from_viewpoint(h.viewpoint), shape=shape)
+    return _cloud_of(data, h, shape=shape)
 
 
 def pcd_chunks(path: Path) -> ChunkedReader:
@@ -343,7 +359,7 @@ def pcd_chunks(path: Path) -> ChunkedReader:
         head = fp.read(_HEADER_BYTES)
     h = parse_header(head)
     dtype = _record_dtype(h)
-    pose = pose_from_viewpoint(h.viewpoint)
+    _viewpoint_pose(h)  # a bad VIEWPOINT fails before anything is read
     body = size - h.data_offset
     need = h.points * h.point_size
     organized = (h.height, h.width) if h.height > 1 else None
@@ -367,7 +383,7 @@ def pcd_chunks(path: Path) -> ChunkedReader:
 
         def read_binary(n: int, fields: Sequence[str] | None) -> Iterator[PointCloud]:
             for block in record_blocks(path, h.data_offset, dtype, h.points, n):
-                yield _cloud_of(block, h, pose, fields)
+                yield _cloud_of(block, h, fields)
 
         reader.read = read_binary
         return reader
@@ -408,7 +424,7 @@ def pcd_chunks(path: Path) -> ChunkedReader:
                     lzf_to_file(src, compressed, uncompressed, target)
                 planes.append(target)
             for block in column_blocks(planes[0], dtype, h.points, n, wanted(fields)):
-                yield _cloud_of(block, h, pose, fields)
+                yield _cloud_of(block, h, fields)
 
         reader.read = read_compressed
         return reader
@@ -428,7 +444,7 @@ def pcd_chunks(path: Path) -> ChunkedReader:
             if got > h.points:
                 raise CorruptFileError(_points_msg(h, f"more than {h.points} points"))
             for a in range(0, len(data), n):
-                yield _cloud_of(data[a : a + n], h, pose, fields)
+                yield _cloud_of(data[a : a + n], h, fields)
         if got != h.points:
             raise CorruptFileError(_points_msg(h, f"{got} points"))
 
