@@ -133,3 +133,81 @@ def test_classify_voxelize_min_points() -> None:
     assert len(res.centroids) == 1 and res.counts.tolist() == [2]
     kept = res.voxel_kept[res.point_voxel[:3]]
     assert kept.tolist() == [0, 0, -1]
+
+
+def test_bounds_on_the_integer_order_of_floats() -> None:
+    """finite_bounds / range_bounds reduce float32 bit patterns as integers: negatives, −0.0,
+    infinities, NaN rows, a mask and the range limits all as a plain-numpy reference."""
+    from cloud2grid.kernels.points import finite_bounds, finite_rows, range_bounds
+
+    pts = _cloud(5000, seed=3)
+    pts[7] = [np.inf, 0.0, 0.0]
+    pts[8] = [-0.0, -np.inf, 1.0]
+    pts[9] = [-0.0, -0.0, 0.0]
+    finite = np.isfinite(pts).all(axis=1)
+    np.testing.assert_array_equal(finite_rows(pts), finite)
+    lo, hi, n = finite_bounds(pts)
+    assert n == finite.sum()
+    np.testing.assert_array_equal(lo, pts[finite, :2].min(axis=0))
+    np.testing.assert_array_equal(hi, pts[finite, :2].max(axis=0))
+    mask = np.zeros(len(pts), bool)
+    mask[100:110] = True
+    lo, hi, n = finite_bounds(pts, mask)
+    sel = pts[finite & mask]
+    assert n == len(sel)
+    np.testing.assert_array_equal(lo, sel[:, :2].min(axis=0))
+    np.testing.assert_array_equal(hi, sel[:, :2].max(axis=0))
+    origin = np.array([0.5, -0.25, 0.1])
+    d = pts - origin.astype(np.float32)
+    r2 = np.einsum("ij,ij->i", d, d)
+    for rmin, rmax in ((1.0, 2.5), (0.0, 1.5), (2.0, np.inf)):
+        with np.errstate(invalid="ignore"):
+            keep = finite & (r2 >= np.float32(rmin) ** 2) & (r2 <= np.float32(rmax) ** 2)
+        lo, hi, n = range_bounds(pts, origin, rmin, rmax)
+        assert n == keep.sum()
+        np.testing.assert_array_equal(lo, pts[keep, :2].min(axis=0))
+        np.testing.assert_array_equal(hi, pts[keep, :2].max(axis=0))
+    lo, hi, n = finite_bounds(np.full((4, 3), np.nan, np.float32))
+    assert n == 0 and np.all(np.isinf(lo)) and np.all(np.isinf(hi))
+
+
+def test_height_grid_matches_numpy() -> None:
+    """The two height passes (labels + cells, then per-cell scatter) against numpy, with range
+    limits, a grid smaller than the cloud (points outside it ignored) and the hole test."""
+    from cloud2grid.kernels.height import height_grid
+
+    pts = _cloud(20000, seed=4)
+    origin = np.array([0.2, 0.1, 0.5])
+    geom = np.array([-1.0, -1.5, 1.0, 0.0, 1 / 0.25])  # 0.25 m cells from (-1, -1.5)
+    w, h = 12, 10
+    cells = height_grid(
+        pts, geom, w, h, origin=origin, range_min=0.5, range_max=3.0,
+        ground_z=0.2, min_obstacle_height=0.3, max_obstacle_height=1.5, hole_depth=1.0,
+    )  # fmt: skip
+    finite = np.isfinite(pts).all(axis=1)
+    d = pts - origin.astype(np.float32)
+    with np.errstate(invalid="ignore"):
+        r2 = np.einsum("ij,ij->i", d, d)
+        in_range = finite & (r2 >= np.float32(0.5) ** 2) & (r2 <= np.float32(3.0) ** 2)
+        i = np.floor((pts[:, 0] + 1.0) / 0.25)
+        j = np.floor((pts[:, 1] + 1.5) / 0.25)
+    inside = (i >= 0) & (i < w) & (j >= 0) & (j < h)
+    hh = pts[:, 2].astype(np.float64) - 0.2
+    counted = in_range & inside & (hh <= 1.5)
+    obstacle = counted & ((hh >= 0.3) | (hh < -1.0))
+    ground = counted & ~obstacle
+    labels = np.where(finite, 3, 0)
+    labels[ground] = 1
+    labels[obstacle] = 2
+    np.testing.assert_array_equal(cells.labels, labels)
+    flat = np.where(counted, j * w + i, -1).astype(np.int64)
+    np.testing.assert_array_equal(cells.obstacle, np.bincount(flat[obstacle], minlength=w * h))
+    np.testing.assert_array_equal(cells.ground, np.bincount(flat[ground], minlength=w * h))
+    top = np.full(w * h, np.nan, np.float32)
+    np.fmax.at(top, flat[counted], hh[counted].astype(np.float32))
+    bottom = np.full(w * h, np.nan, np.float32)
+    np.fmin.at(bottom, flat[counted], hh[counted].astype(np.float32))
+    np.testing.assert_array_equal(cells.max_height, top)
+    np.testing.assert_array_equal(cells.min_height, bottom)
+    assert cells.per_label.tolist() == [np.count_nonzero(labels == v) for v in range(4)]
+    assert cells.in_range == in_range.sum()

@@ -23,7 +23,7 @@ import numpy.typing as npt
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.frames.floor import CAMERA_GROUND, LIDAR_GROUND, GroundEstimate, GroundParams, estimate_ground
 from cloud2grid.frames.presets import Preset
-from cloud2grid.frames.transforms import body_frame_id, convention_of, get_frame, to_body, transform_cloud
+from cloud2grid.frames.transforms import body_frame_id, convention_of, get_frame, transform_cloud
 
 __all__ = [
     "BASE_FRAME",
@@ -110,13 +110,16 @@ def depth_plausibility(cloud: PointCloud, preset: Preset | None) -> list[str]:
     (median depth over twice the preset's ``max_range``): a wrong depth encoding or scale."""
     if preset is None or preset.kind != "rgbd" or not cloud.is_organized:
         return []
-    z = cloud.xyz[:, 2]
+    # the median of every 16th pixel: a plausibility check needs no exact median (full: ~4 ms a frame)
+    z = cloud.xyz[::16, 2]
     z = z[np.isfinite(z) & (z > 0)]
     if len(z) == 0:
         return []
     median = float(np.median(z))
     if median <= 2.0 * preset.max_range:
         return []
+    z = cloud.xyz[:, 2]
+    z = z[np.isfinite(z) & (z > 0)]
     return [
         f"implausible depths for preset {preset.name} (range {preset.min_range:g}-{preset.max_range:g} m): "
         f"median {median:.1f} m, up to {float(z.max()):.1f} m; check --depth-encoding / --depth-scale"
@@ -167,11 +170,26 @@ def prepare_cloud(
 
 
 def _to_base(cloud: PointCloud, prep: Preparation) -> PointCloud:
-    """Steps 1 and 2 of ``prepare_cloud``: body axes, then the extrinsic."""
-    conv = prep.convention
-    out = to_body(cloud, conv, body_frame_id(cloud.frame_id) if conv == "optical" else None)
-    if prep.sensor_pose is not None:
-        out = transform_cloud(out, prep.sensor_pose, BASE_FRAME)
+    """Steps 1 and 2 of ``prepare_cloud``: body axes, then the extrinsic — in one pass over the
+    points (the convention change C and the extrinsic P composed first, P · C). The sensor pose
+    changes convention with the cloud (P · C · S · Cᵀ, see ``to_body``); a cloud that needs
+    neither is returned as it is."""
+    conv = get_frame(prep.convention)
+    c = conv.transform
+    if prep.sensor_pose is None:
+        if conv.name == "optical":
+            frame_id = body_frame_id(cloud.frame_id)
+        elif np.array_equal(conv.to_body, np.eye(3)):
+            return cloud
+        else:
+            frame_id = cloud.frame_id
+        m = c
+    else:
+        m = prep.sensor_pose @ c
+        frame_id = BASE_FRAME
+    out = transform_cloud(cloud, m, frame_id)
+    s = cloud.sensor_pose if cloud.sensor_pose is not None else np.eye(4)
+    out.sensor_pose = m @ s @ c.T
     return out
 
 

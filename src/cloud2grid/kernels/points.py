@@ -1,4 +1,10 @@
-"""Single-pass scans over point arrays."""
+"""Single-pass scans over point arrays.
+
+Points are read raveled (constant stride 3) and the loops are branch-free so that they
+vectorize and run at memory speed. Bounds are reduced on the float32 bit patterns mapped to
+integers of the same order (``_ordered``): integer min/max vectorize, float min/max (with
+their NaN rules) do not.
+"""
 
 from __future__ import annotations
 
@@ -8,53 +14,117 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["finite_bounds", "finite_rows"]
+__all__ = ["finite_bounds", "finite_rows", "range_bounds"]
+
+_EXP = np.int32(0x7F800000)  # float32 exponent bits: all set = inf or NaN
+_LOW31 = np.int32(0x7FFFFFFF)
 
 
 @nb.njit(cache=True, nogil=True)
-def _finite_rows(xyz: npt.NDArray[np.float32]) -> npt.NDArray[np.bool_]:
-    n = xyz.shape[0]
+def _finite_rows(flat: npt.NDArray[np.float32]) -> npt.NDArray[np.bool_]:
+    n = flat.shape[0] // 3
+    bits = flat.view(np.int32)
     out = np.empty(n, dtype=np.bool_)
     for k in range(n):
-        out[k] = math.isfinite(xyz[k, 0]) and math.isfinite(xyz[k, 1]) and math.isfinite(xyz[k, 2])
+        out[k] = (
+            ((bits[3 * k] & _EXP) != _EXP)
+            & ((bits[3 * k + 1] & _EXP) != _EXP)
+            & ((bits[3 * k + 2] & _EXP) != _EXP)
+        )
     return out
 
 
 def finite_rows(xyz: npt.NDArray[np.float32]) -> npt.NDArray[np.bool_]:
     """(N,) True where all three coordinates of a row are finite."""
-    return _finite_rows(np.ascontiguousarray(xyz, dtype=np.float32))
+    return _finite_rows(np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1))
 
 
 @nb.njit(cache=True, nogil=True)
-def _finite_bounds(
-    xyz: npt.NDArray[np.float32], mask: npt.NDArray[np.bool_], use_mask: bool
+def _bounds(
+    flat: npt.NDArray[np.float32],
+    mask: npt.NDArray[np.bool_],
+    use_mask: bool,
+    limits: npt.NDArray[np.float64],
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], int]:
-    lo = np.full(3, np.inf)
-    hi = np.full(3, -np.inf)
+    """x, y bounds of the finite rows (with ``mask`` True if used; within the range limits
+    ``limits`` = [ox, oy, oz, range_min², range_max²] of the float32 distance)."""
+    ox = np.float32(limits[0])
+    oy = np.float32(limits[1])
+    oz = np.float32(limits[2])
+    rmin2 = np.float32(limits[3])
+    rmax2 = np.float32(limits[4])
+    ranged = rmin2 > 0 or rmax2 < np.inf
+    bits = flat.view(np.int32)
+    lo0 = lo1 = _LOW31
+    hi0 = hi1 = -_LOW31
     count = 0
-    for k in range(xyz.shape[0]):
-        if use_mask and not mask[k]:
-            continue
-        x = xyz[k, 0]
-        y = xyz[k, 1]
-        z = xyz[k, 2]
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-            continue
-        count += 1
-        for a in range(3):
-            v = xyz[k, a]
-            if v < lo[a]:
-                lo[a] = v
-            if v > hi[a]:
-                hi[a] = v
+    for k in range(flat.shape[0] // 3):
+        bx = bits[3 * k]
+        by = bits[3 * k + 1]
+        bz = bits[3 * k + 2]
+        ok = ((bx & _EXP) != _EXP) & ((by & _EXP) != _EXP) & ((bz & _EXP) != _EXP)
+        if ranged:
+            dx = flat[3 * k] - ox
+            dy = flat[3 * k + 1] - oy
+            dz = flat[3 * k + 2] - oz
+            r2 = dx * dx + dy * dy + dz * dz
+            ok = ok & (r2 >= rmin2) & (r2 <= rmax2)
+        if use_mask:
+            ok = ok & mask[k]
+        count += np.int64(ok)
+        # the float order as integers: negative floats count down from the sign bit
+        sx = bx ^ ((bx >> 31) & _LOW31)
+        sy = by ^ ((by >> 31) & _LOW31)
+        lo0 = min(lo0, sx if ok else _LOW31)
+        lo1 = min(lo1, sy if ok else _LOW31)
+        hi0 = max(hi0, sx if ok else -_LOW31)
+        hi1 = max(hi1, sy if ok else -_LOW31)
+    s = np.empty(4, dtype=np.int32)
+    s[0], s[1], s[2], s[3] = lo0, lo1, hi0, hi1
+    for i in range(4):
+        s[i] = s[i] ^ ((s[i] >> 31) & _LOW31)
+    f = s.view(np.float32)
+    lo = np.empty(2)
+    hi = np.empty(2)
+    for i in range(2):
+        lo[i] = f[i] if count > 0 else np.inf
+        hi[i] = f[2 + i] if count > 0 else -np.inf
     return lo, hi, count
+
+
+_NO_RANGE = np.array([0.0, 0.0, 0.0, -1.0, np.inf])
 
 
 def finite_bounds(
     xyz: npt.NDArray[np.float32], mask: npt.NDArray[np.bool_] | None = None
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], int]:
-    """(min (3,), max (3,), count) over the rows whose coordinates are all finite
-    (and, if given, whose ``mask`` entry is True)."""
+    """(min (2,), max (2,) of x and y, count) over the rows whose coordinates are all finite
+    (and, if given, whose ``mask`` entry is True); inf / −inf bounds when there are none."""
     use = mask is not None
     m = np.ascontiguousarray(mask, dtype=np.bool_) if mask is not None else np.empty(0, np.bool_)
-    return _finite_bounds(np.ascontiguousarray(xyz, dtype=np.float32), m, use)
+    return _bounds(np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1), m, use, _NO_RANGE)
+
+
+def range_limits(
+    origin: npt.NDArray[np.float64] | None, range_min: float, range_max: float
+) -> npt.NDArray[np.float64]:
+    """[ox, oy, oz, range_min², range_max²] (squares of the float32 limits) for the kernels that
+    keep points whose float32 distance from ``origin`` (frame origin if None) lies in
+    [range_min, range_max]; range_min 0 and range_max inf are no limit."""
+    o = np.zeros(3) if origin is None else np.asarray(origin, dtype=np.float64)
+    return np.array(
+        [
+            o[0], o[1], o[2],
+            float(np.float32(range_min) ** 2) if range_min > 0 else -1.0,
+            float(np.float32(range_max) ** 2) if math.isfinite(range_max) else math.inf,
+        ]
+    )  # fmt: skip
+
+
+def range_bounds(
+    xyz: npt.NDArray[np.float32], origin: npt.NDArray[np.float64] | None, range_min: float, range_max: float
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], int]:
+    """``finite_bounds`` of the finite rows whose distance from ``origin`` (frame origin if None)
+    lies in [range_min, range_max] (computed in float32, as the points; 0 and inf = no limit)."""
+    pts = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1)
+    return _bounds(pts, np.empty(0, np.bool_), False, range_limits(origin, range_min, range_max))

@@ -9,6 +9,7 @@ parameter model inherits from ``MethodParams``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -31,8 +32,10 @@ __all__ = [
     "Tiling",
     "fit_grid",
     "grid_from_extent",
+    "is_ranged",
     "kernel_limits",
     "merge_extents",
+    "range_extent",
     "range_mask",
     "validate_params",
 ]
@@ -216,15 +219,38 @@ def range_mask(cloud: PointCloud, params: MethodParams) -> npt.NDArray[np.bool_]
 
 
 def fit_grid(
-    cloud: PointCloud, params: MethodParams, spec: GridSpec | None, keep: npt.NDArray[np.bool_] | None = None
+    cloud: PointCloud,
+    params: MethodParams,
+    spec: GridSpec | None,
+    keep: npt.NDArray[np.bool_] | None = None,
+    *,
+    in_range: bool = False,
 ) -> GridSpec:
     """The grid a method works on: ``spec`` if given, else ``params.extent``, else fitted to the
-    cloud's points selected by ``keep`` (all points when None)."""
+    cloud's points selected by ``keep`` (all points when None) — or, with ``in_range``, to the
+    points within ``params``' range limits of the sensor (``range_mask`` without the mask)."""
+    ranged = keep is not None or (in_range and is_ranged(params))
     if spec is not None or params.extent is not None:
-        return grid_from_extent(None, params, spec, cloud.frame_id, keep is not None)
+        return grid_from_extent(None, params, spec, cloud.frame_id, ranged)
+    if in_range:
+        return grid_from_extent(range_extent(cloud, params), params, None, cloud.frame_id, ranged)
     from cloud2grid.kernels.points import finite_bounds
 
-    return grid_from_extent(finite_bounds(cloud.xyz, keep), params, None, cloud.frame_id, keep is not None)
+    return grid_from_extent(finite_bounds(cloud.xyz, keep), params, None, cloud.frame_id, ranged)
+
+
+def is_ranged(params: MethodParams) -> bool:
+    """True when ``params`` limit the range (min_range > 0 or a max_range)."""
+    return params.min_range > 0 or params.max_range is not None
+
+
+def range_extent(cloud: PointCloud, params: MethodParams) -> Extent:
+    """(min, max, count) of the finite points within ``params``' range limits of the sensor origin
+    — the bounds of ``range_mask``'s points in one pass, without the mask."""
+    from cloud2grid.kernels.points import range_bounds
+
+    rmax = math.inf if params.max_range is None else params.max_range
+    return range_bounds(cloud.xyz, cloud.sensor_origin, params.min_range, rmax)
 
 
 Extent = tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], int]

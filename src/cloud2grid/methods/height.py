@@ -26,7 +26,7 @@ from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid
 from cloud2grid.core.labels import PointLabel
 from cloud2grid.kernels.height import HEIGHT_LABELS, accumulate_height
-from cloud2grid.methods.base import CellReduction, Extent, Method, MethodParams, fit_grid, range_mask
+from cloud2grid.methods.base import CellReduction, Extent, Method, MethodParams, fit_grid, range_extent
 
 __all__ = ["HEIGHT", "HeightParams", "HeightStats", "run_height"]
 
@@ -91,14 +91,14 @@ def add_height(
     labels: npt.NDArray[np.uint8] | None = None,
 ) -> None:
     """Accumulate ``cloud`` into ``stats`` (and give each point its label in ``labels``)."""
-    in_range = range_mask(cloud, params)
-    accumulate_height(
-        cloud.xyz, in_range, *spec.raster(), params.ground_z, params.min_obstacle_height,
-        params.max_obstacle_height, _hole(params), stats.n_obstacle, stats.n_ground, stats.hmax,
-        stats.hmin, stats.per_label, labels,
+    stats.in_range += accumulate_height(
+        cloud.xyz, *spec.raster(), origin=cloud.sensor_origin, range_min=params.min_range,
+        range_max=math.inf if params.max_range is None else params.max_range, ground_z=params.ground_z,
+        min_obstacle_height=params.min_obstacle_height, max_obstacle_height=params.max_obstacle_height,
+        hole_depth=_hole(params), n_obstacle=stats.n_obstacle, n_ground=stats.n_ground, hmax=stats.hmax,
+        hmin=stats.hmin, per_label=stats.per_label, labels=labels,
     )  # fmt: skip
     stats.points += len(cloud)
-    stats.in_range += int(np.count_nonzero(in_range))
 
 
 def merge_height(a: HeightStats, b: HeightStats) -> HeightStats:
@@ -141,15 +141,12 @@ def finish_height(stats: HeightStats, params: HeightParams, spec: GridSpec) -> O
 
 
 def _extent(cloud: PointCloud, params: HeightParams) -> Extent:
-    from cloud2grid.kernels.points import finite_bounds
-
-    return finite_bounds(cloud.xyz, range_mask(cloud, params))
+    return range_extent(cloud, params)
 
 
 def run_height(cloud: PointCloud, params: HeightParams, spec: GridSpec | None = None) -> OccupancyGrid:
     """Project ``cloud`` onto a grid by the height band; see the module docstring."""
-    in_range = range_mask(cloud, params)
-    spec = fit_grid(cloud, params, spec, in_range)
+    spec = fit_grid(cloud, params, spec, in_range=True)
     stats = start_height(spec, params)
     labels = np.empty(len(cloud), dtype=np.uint8)
     add_height(stats, cloud, params, spec, labels)
