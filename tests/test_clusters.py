@@ -89,3 +89,63 @@ def test_group_by_label() -> None:
     order, starts = group_by_label(labels, 3)
     assert starts.tolist() == [0, 2, 3, 6]
     assert order[0:2].tolist() == [2, 5] and order[2:3].tolist() == [4] and order[3:6].tolist() == [0, 3, 7]
+
+
+def _reference_hull(xy: npt.NDArray[np.float64]) -> set[tuple[float, float]]:
+    """Vertices of the convex hull by a plain monotone chain over every point (collinear dropped)."""
+    pts = sorted(set(map(tuple, xy.tolist())))
+    if len(pts) <= 2:
+        return set(pts)
+
+    def half(seq: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        out: list[tuple[float, float]] = []
+        for p in seq:
+            while (
+                len(out) >= 2
+                and (
+                    (out[-1][0] - out[-2][0]) * (p[1] - out[-2][1])
+                    - (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0])
+                )
+                <= 0
+            ):
+                out.pop()
+            out.append(p)
+        return out
+
+    return set(half(pts)[:-1] + half(pts[::-1])[:-1])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_convex_hull_and_footprints_against_a_plain_chain(seed: int) -> None:
+    """The hull drops the points inside the polygon of the extreme points before sorting
+    (Akl–Toussaint); blobs, thin walls, lines, duplicates and grid-aligned sets give the
+    same vertices as a monotone chain over every point, and the per-group footprints agree."""
+    from cloud2grid.kernels.clusters import cluster_footprints, convex_hull
+
+    rng = np.random.default_rng(seed)
+    wall = np.stack([np.full(3000, 2.0) + rng.normal(0, 0.01, 3000), rng.uniform(-2, 2, 3000)], axis=1)
+    grid = np.stack(np.meshgrid(np.arange(20) * 0.03, np.arange(15) * 0.03), axis=-1).reshape(-1, 2)
+    line = np.stack([np.linspace(0, 1, 50), np.linspace(0, 2, 50)], axis=1)
+    sets = [
+        rng.normal(0, 1, size=(5000, 2)),
+        wall,
+        grid,
+        line,
+        np.repeat(rng.uniform(0, 1, size=(30, 2)), 5, axis=0),
+        np.array([[1.0, 1.0]] * 4),
+        rng.uniform(0, 1, size=(3, 2)),
+    ]
+    for xy in sets:
+        hull = convex_hull(xy)
+        assert set(map(tuple, hull.tolist())) == _reference_hull(xy)
+        assert len(hull) == len(_reference_hull(xy))
+    xyz = np.concatenate([np.column_stack([s, np.full(len(s), float(i))]) for i, s in enumerate(sets)])
+    labels = np.concatenate([np.full(len(s), i, np.int32) for i, s in enumerate(sets)])
+    order, starts = group_by_label(labels, len(sets))
+    weights = np.arange(len(xyz), dtype=np.int32) % 3
+    hulls, hull_start, rects, stats = cluster_footprints(xyz.astype(np.float32), order, starts, weights, 0.5)
+    for i, s in enumerate(sets):
+        got = hulls[hull_start[i] : hull_start[i + 1]]
+        assert set(map(tuple, got.tolist())) == _reference_hull(s.astype(np.float32).astype(np.float64))
+        members = labels == i
+        assert stats[i].tolist() == [weights[members].sum(), i - 0.5, i - 0.5]

@@ -440,11 +440,53 @@ def group_by_label(
 
 
 @nb.njit(cache=True, nogil=True)
+def _merge_order(
+    x: npt.NDArray[np.float64], y: npt.NDArray[np.float64], order: npt.NDArray[np.int64]
+) -> None:
+    """Sort ``order`` by (x, y) in place: bottom-up merge sort (stable, O(n log n))."""
+    n = order.shape[0]
+    buf = np.empty(n, dtype=np.int64)
+    width = 1
+    src = order
+    dst = buf
+    while width < n:
+        for lo in range(0, n, 2 * width):
+            mid = min(lo + width, n)
+            hi = min(lo + 2 * width, n)
+            i = lo
+            j = mid
+            for k in range(lo, hi):
+                if j >= hi:
+                    take_left = True
+                elif i >= mid:
+                    take_left = False
+                else:
+                    a = src[i]
+                    b = src[j]
+                    take_left = not (x[b] < x[a] or (x[b] == x[a] and y[b] < y[a]))
+                if take_left:
+                    dst[k] = src[i]
+                    i += 1
+                else:
+                    dst[k] = src[j]
+                    j += 1
+        src, dst = dst, src
+        width *= 2
+    if src is not order:
+        for k in range(n):
+            order[k] = src[k]
+
+
+@nb.njit(cache=True, nogil=True)
 def _lex_order(x: npt.NDArray[np.float64], y: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
     """Indices sorting the points by (x, y): buckets along x, then an insertion sort of the
     nearly sorted result; a merge sort when a bucket gets crowded (O(n log n) worst case)."""
     n = x.shape[0]
-    xmin, xmax = x.min(), x.max()
+    xmin = np.inf
+    xmax = -np.inf
+    for p in range(n):
+        xmin = min(xmin, x[p])
+        xmax = max(xmax, x[p])
     nb_ = max(1, n // 2)
     scale = nb_ / (xmax - xmin) if xmax > xmin else 0.0
     bstart = np.zeros(nb_ + 1, dtype=np.int64)
@@ -457,10 +499,12 @@ def _lex_order(x: npt.NDArray[np.float64], y: npt.NDArray[np.float64]) -> npt.ND
     for b in range(nb_):
         crowded |= bstart[b + 1] > 128
         bstart[b + 1] += bstart[b]
-    if crowded:
-        by_y = np.argsort(y, kind="mergesort")
-        return by_y[np.argsort(x[by_y], kind="mergesort")]
     order = np.empty(n, dtype=np.int64)
+    if crowded:
+        for p in range(n):
+            order[p] = p
+        _merge_order(x, y, order)
+        return order
     for p in range(n):
         order[bstart[bucket[p]]] = p
         bstart[bucket[p]] += 1
@@ -479,16 +523,83 @@ def _lex_order(x: npt.NDArray[np.float64], y: npt.NDArray[np.float64]) -> npt.ND
 
 
 @nb.njit(cache=True, nogil=True)
-def _hull(x: npt.NDArray[np.float64], y: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
-    """Indices of the convex hull vertices in order around it (either orientation), collinear
-    points dropped (one index for coincident points, two for collinear ones)."""
+def _candidates(x: npt.NDArray[np.float64], y: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
+    """Indices of the points that may be hull vertices (Akl–Toussaint): the points strictly
+    inside the polygon of the extreme points along x, y, x + y and x − y (hull vertices
+    themselves, in order around it) are inside the hull and dropped. A margin of 1e-9 of the
+    extent keeps every point that rounding could put on the hull."""
     n = x.shape[0]
-    if n == 0:
-        return np.empty(0, dtype=np.int64)
+    ext = np.zeros(8, dtype=np.int64)  # max x, max x+y, max y, max y−x, min x, min x+y, min y, max x−y
+    for p in range(1, n):
+        if x[p] > x[ext[0]]:
+            ext[0] = p
+        if x[p] + y[p] > x[ext[1]] + y[ext[1]]:
+            ext[1] = p
+        if y[p] > y[ext[2]]:
+            ext[2] = p
+        if y[p] - x[p] > y[ext[3]] - x[ext[3]]:
+            ext[3] = p
+        if x[p] < x[ext[4]]:
+            ext[4] = p
+        if x[p] + y[p] < x[ext[5]] + y[ext[5]]:
+            ext[5] = p
+        if y[p] < y[ext[6]]:
+            ext[6] = p
+        if x[p] - y[p] > x[ext[7]] - y[ext[7]]:
+            ext[7] = p
+    span = max(x[ext[0]] - x[ext[4]], y[ext[2]] - y[ext[6]])
+    margin = 1e-9 * span * span
+    # the polygon's edges; a repeated extreme point gives no edge (never excludes a point)
+    ax = np.empty(8)
+    ay = np.empty(8)
+    ex = np.zeros(8)
+    ey = np.zeros(8)
+    off = np.zeros(8)
+    for e in range(8):
+        a = ext[e]
+        b = ext[(e + 1) % 8]
+        ax[e] = x[a]
+        ay[e] = y[a]
+        ex[e] = x[b] - x[a]
+        ey[e] = y[b] - y[a]
+        if ex[e] == 0.0 and ey[e] == 0.0:
+            off[e] = np.inf
+    inside = np.empty(n, dtype=np.bool_)
+    for p in range(n):  # branch-free: it vectorizes
+        lowest = np.inf
+        for e in range(8):
+            lowest = min(lowest, ex[e] * (y[p] - ay[e]) - ey[e] * (x[p] - ax[e]) + off[e])
+        inside[p] = lowest > margin
+    if not span > 0.0:
+        return np.arange(n)
+    m = 0
+    for p in range(n):
+        m += not inside[p]
+    out = np.empty(m, dtype=np.int64)
+    m = 0
+    for p in range(n):
+        if not inside[p]:
+            out[m] = p
+            m += 1
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _chain(x: npt.NDArray[np.float64], y: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
+    """Andrew's monotone chain over all the points: hull vertex indices in order around it
+    (either orientation), collinear points dropped."""
+    n = x.shape[0]
+    xmin = xmax = x[0]
+    ymin = ymax = y[0]
+    for p in range(1, n):
+        xmin = min(xmin, x[p])
+        xmax = max(xmax, x[p])
+        ymin = min(ymin, y[p])
+        ymax = max(ymax, y[p])
     # sort along the longer extent (a wall seen face-on is thin in one axis); sweeping along y
     # instead of x only mirrors the chain's orientation
-    order = _lex_order(y, x) if y.max() - y.min() > x.max() - x.min() else _lex_order(x, y)
-    # Andrew's monotone chain: lower hull left to right, then upper hull right to left
+    order = _lex_order(y, x) if ymax - ymin > xmax - xmin else _lex_order(x, y)
+    # lower hull left to right, then upper hull right to left
     out = np.empty(2 * n + 1, dtype=np.int64)
     k = 0
     for a in range(n):
@@ -515,8 +626,28 @@ def _hull(x: npt.NDArray[np.float64], y: npt.NDArray[np.float64]) -> npt.NDArray
     k = max(k - 1, 1)  # the last point repeats the first
     if k == 2 and x[out[0]] == x[out[1]] and y[out[0]] == y[out[1]]:
         k = 1
-    hull: npt.NDArray[np.int64] = out[:k].copy()
-    return hull
+    return out[:k].copy()
+
+
+@nb.njit(cache=True, nogil=True)
+def _hull(x: npt.NDArray[np.float64], y: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
+    """Indices of the convex hull vertices in order around it (either orientation), collinear
+    points dropped (one index for coincident points, two for collinear ones)."""
+    n = x.shape[0]
+    if n == 0:
+        return np.empty(0, dtype=np.int64)
+    cand = _candidates(x, y)
+    m = cand.shape[0]
+    cx = np.empty(m)
+    cy = np.empty(m)
+    for i in range(m):
+        cx[i] = x[cand[i]]
+        cy[i] = y[cand[i]]
+    local = _chain(cx, cy)
+    out = np.empty(local.shape[0], dtype=np.int64)
+    for i in range(local.shape[0]):
+        out[i] = cand[local[i]]
+    return out
 
 
 @nb.njit(cache=True, nogil=True)
@@ -559,23 +690,47 @@ def _min_rect(
 
 @nb.njit(cache=True, nogil=True)
 def _footprints(
-    xy: npt.NDArray[np.float64], order: npt.NDArray[np.int64], starts: npt.NDArray[np.int64]
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+    xyz: npt.NDArray[np.float32],
+    weights: npt.NDArray[np.int32],
+    z0: float,
+    order: npt.NDArray[np.int64],
+    starts: npt.NDArray[np.int64],
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     n = starts.shape[0] - 1
     hull_start = np.zeros(n + 1, dtype=np.int64)
     hulls = np.empty((order.shape[0], 2), dtype=np.float64)
     rects = np.empty((n, 6), dtype=np.float64)
+    stats = np.empty((n, 3), dtype=np.float64)
     k = 0
     for c in range(n):
-        idx = order[starts[c] : starts[c + 1]]
-        x = xy[idx, 0].copy()
-        y = xy[idx, 1].copy()
+        s0 = starts[c]
+        m = starts[c + 1] - s0
+        x = np.empty(m)
+        y = np.empty(m)
+        total = 0.0
+        zlo = np.inf
+        zhi = -np.inf
+        for i in range(m):
+            q = order[s0 + i]
+            x[i] = xyz[q, 0]
+            y[i] = xyz[q, 1]
+            total += weights[q]
+            z = np.float64(xyz[q, 2]) - z0
+            zlo = min(zlo, z)
+            zhi = max(zhi, z)
+        stats[c, 0] = total
+        stats[c, 1] = zlo
+        stats[c, 2] = zhi
         hi = _hull(x, y)
-        hx = x[hi]
-        hy = y[hi]
-        hulls[k : k + hi.shape[0], 0] = hx
-        hulls[k : k + hi.shape[0], 1] = hy
-        k += hi.shape[0]
+        h = hi.shape[0]
+        hx = np.empty(h)
+        hy = np.empty(h)
+        for i in range(h):
+            hx[i] = x[hi[i]]
+            hy[i] = y[hi[i]]
+            hulls[k + i, 0] = hx[i]
+            hulls[k + i, 1] = hy[i]
+        k += h
         hull_start[c + 1] = k
         cx, cy, lu, lv, ux, uy, _ = _min_rect(hx, hy)
         rects[c, 0] = cx
@@ -584,7 +739,7 @@ def _footprints(
         rects[c, 3] = lv
         rects[c, 4] = ux
         rects[c, 5] = uy
-    return hulls[:k].copy(), hull_start, rects
+    return hulls[:k].copy(), hull_start, rects, stats
 
 
 def convex_hull(xy: npt.ArrayLike) -> npt.NDArray[np.float64]:
@@ -595,18 +750,29 @@ def convex_hull(xy: npt.ArrayLike) -> npt.NDArray[np.float64]:
 
 
 def cluster_footprints(
-    xy: npt.ArrayLike, order: npt.NDArray[np.int64], starts: npt.NDArray[np.int64]
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64]]:
-    """Convex hull and minimum-area rectangle (cv2.minAreaRect's definition) of every group.
+    xyz: npt.NDArray[np.float32],
+    order: npt.NDArray[np.int64],
+    starts: npt.NDArray[np.int64],
+    weights: npt.NDArray[np.int32] | None = None,
+    z0: float = 0.0,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Convex hull and minimum-area rectangle (cv2.minAreaRect's definition) of every group, on
+    the x, y of the points.
 
     Args:
-        xy: (M, 2) points, m.
+        xyz: (M, 3) points, m (z only for the height range).
         order, starts: the groups, as ``group_by_label`` returns them.
+        weights: (M,) int32 weight of every point (e.g. raw points per voxel); 1 if None.
+        z0: heights are given as ``z − z0`` (e.g. the ground height), m.
 
     Returns:
         hulls (H, 2) float64, hull of group c = ``hulls[hull_start[c]:hull_start[c + 1]]``
         (in order around it; 1 or 2 vertices when degenerate); ``hull_start`` (C + 1,);
-        rects (C, 6): centre x, centre y, side along u, side across u, unit u (x, y).
+        rects (C, 6): centre x, centre y, side along u, side across u, unit u (x, y);
+        stats (C, 3): sum of the weights, lowest and highest ``z − z0``.
     """
-    p = np.ascontiguousarray(np.asarray(xy, dtype=np.float64).reshape(-1, 2))
-    return _footprints(p, np.ascontiguousarray(order, np.int64), np.ascontiguousarray(starts, np.int64))
+    p = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1, 3)
+    w = np.ones(len(p), np.int32) if weights is None else np.ascontiguousarray(weights, dtype=np.int32)
+    return _footprints(
+        p, w, float(z0), np.ascontiguousarray(order, np.int64), np.ascontiguousarray(starts, np.int64)
+    )

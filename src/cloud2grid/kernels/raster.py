@@ -46,6 +46,8 @@ def _bin(
     labels: npt.NDArray[np.uint8],
     point_voxel: npt.NDArray[np.int32],
     voxel_cluster: npt.NDArray[np.int32],
+    band: npt.NDArray[np.int32],
+    use_band: bool,
     g: npt.NDArray[np.float64],
     width: int,
     height: int,
@@ -54,16 +56,17 @@ def _bin(
     ground = np.zeros(width * height, dtype=np.int32)
     obstacle = np.zeros(width * height, dtype=np.int32)
     noise = np.zeros(width * height, dtype=np.int32)
-    cluster = np.empty(n, dtype=np.int32)
+    cluster = np.full(n, -1, dtype=np.int32)
     outside = 0
-    for p in range(n):
+    for q in range(band.shape[0] if use_band else n):
+        p = band[q] if use_band else q
         lab = labels[p]
+        if lab != _GROUND and lab != _OBSTACLE:
+            continue
         cl = np.int32(-1)
         if lab == _OBSTACLE:
             cl = voxel_cluster[point_voxel[p]]
         cluster[p] = cl
-        if lab != _GROUND and lab != _OBSTACLE:
-            continue
         k = cell_of(xyz[p, 0], xyz[p, 1], g, width, height)
         if k < 0:
             labels[p] = _IGNORED
@@ -86,6 +89,7 @@ def bin_labelled_points(
     geom: npt.NDArray[np.float64],
     width: int,
     height: int,
+    band: npt.NDArray[np.int32] | None = None,
 ) -> CellCounts:
     """Count ground, clustered-obstacle and noise points per cell, and give every point its cluster.
 
@@ -96,12 +100,16 @@ def bin_labelled_points(
         point_voxel: (N,) voxel id of each OBSTACLE point (indexes ``voxel_cluster``).
         voxel_cluster: (V,) cluster id per voxel, −1 for voxels that belong to no cluster.
         geom, width, height: the grid (``GridSpec.raster()``).
+        band: indices of every GROUND and OBSTACLE point (e.g. ``BandVoxels.band``), so that
+            only those are visited; None = look at every point.
     """
     ground, obstacle, noise, cluster, outside = _bin(
         np.ascontiguousarray(xyz, dtype=np.float32),
         labels,
         point_voxel,
         voxel_cluster,
+        np.empty(0, np.int32) if band is None else np.ascontiguousarray(band, dtype=np.int32),
+        band is not None,
         geom,
         width,
         height,

@@ -7,10 +7,8 @@ sorting.
 
 Two phases: a streaming pass computes each selected point's packed voxel
 key, then the keys go through an open-addressing table (key and voxel id side
-by side, one cache line per probe) sized from an estimate and doubled when
-half full. Before probing, the previous point's voxel and — in organized
-clouds — the voxel last seen in the same image column are checked, so that
-the spatial coherence of camera frames skips most probes.
+by side, one cache line per probe) sized from an estimate and rehashed into a
+table twice as large whenever it is half full (no second pass over the points).
 
 ``classify_voxelize`` fuses the FOGG input stage into the first phase: range
 filter, ground cut and clearance band label every point, and only obstacle
@@ -90,99 +88,97 @@ def _voxel_key(x: float, y: float, z: float, ix: float, iy: float, iz: float) ->
     return pack_key(i, j, k)
 
 
-@nb.njit(cache=True)
-def _table_for(capacity: int) -> npt.NDArray[np.int64]:
-    """An empty (size, 2) [key, voxel] table, size a power of two ≥ 2 × capacity."""
-    size = 64
-    while size < 2 * capacity:
-        size *= 2
-    return np.full((size, 2), -1, dtype=np.int64)
-
-
-@nb.njit(cache=True, inline="always")
-def _probe(table: npt.NDArray[np.int64], key: int, new_id: int) -> int:
-    """Voxel id of ``key``; inserts it as ``new_id`` when absent (and returns ``new_id``)."""
-    tmask = table.shape[0] - 1
-    s = _slot_hash(key, tmask)
-    while True:
-        kk = table[s, 0]
-        if kk == key:
-            return table[s, 1]  # type: ignore[no-any-return]
-        if kk == -1:
-            table[s, 0] = key
-            table[s, 1] = new_id
-            return new_id
-        s = (s + 1) & tmask
+@nb.njit(cache=True, nogil=True)
+def _grow(table: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    """The [key, voxel] table rehashed into one twice as large."""
+    size = 2 * table.shape[0]
+    tmask = size - 1
+    out = np.full((size, 2), -1, dtype=np.int64)
+    for t in range(table.shape[0]):
+        key = table[t, 0]
+        if key == -1:
+            continue
+        s = _slot_hash(key, tmask)
+        while out[s, 0] != -1:
+            s = (s + 1) & tmask
+        out[s, 0] = key
+        out[s, 1] = table[t, 1]
+    return out
 
 
 @nb.njit(cache=True, nogil=True)
-def _accumulate_try(
-    keys: npt.NDArray[np.int64], xyz: npt.NDArray[np.float32], capacity: int
-) -> tuple[bool, int, npt.NDArray[np.int32], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """One attempt at hashing the points whose key is ≥ 0; gives up (ok False) when more than
-    ``capacity`` voxels turn up, so that the caller can retry with a larger table (the hot
-    loop never reallocates). Also returns the x, y bounds of the points with key ≥ 0 or −2."""
+def _fill(
+    table: npt.NDArray[np.int64],
+    keys: npt.NDArray[np.int64],
+    flat: npt.NDArray[np.float32],
+    start: int,
+    n_vox: int,
+    sums: npt.NDArray[np.float64],
+    point_voxel: npt.NDArray[np.int32],
+    bounds: npt.NDArray[np.float64],
+    band: npt.NDArray[np.int32],
+    n_band: int,
+) -> tuple[int, int, int]:
+    """Hash the points from ``start`` on into ``table`` until it is half full; returns the next
+    point, the number of voxels and of band (ground and obstacle) points listed in ``band``.
+    (A separate function: a table replaced inside the loop would cost the loop its registers.)"""
     n = keys.shape[0]
-    table = _table_for(capacity)
-    sums = np.empty((capacity, 4), dtype=np.float64)  # x, y, z sums and count; rows touched when used
-    point_voxel = np.empty(n, dtype=np.int32)
-    bounds = np.array([np.inf, np.inf, -np.inf, -np.inf])
-    n_vox = 0
-    for p in range(n):
+    size = table.shape[0]
+    tmask = size - 1
+    for p in range(start, n):
         key = keys[p]
         if key < 0:
             point_voxel[p] = -1
             if key == _GROUND_KEY:
-                x = xyz[p, 0]
-                y = xyz[p, 1]
+                band[n_band] = p
+                n_band += 1
+                x = flat[3 * p]
+                y = flat[3 * p + 1]
                 bounds[0] = min(bounds[0], x)
                 bounds[1] = min(bounds[1], y)
                 bounds[2] = max(bounds[2], x)
                 bounds[3] = max(bounds[3], y)
             continue
-        v = _probe(table, key, n_vox)
-        if v == n_vox:
-            if n_vox == capacity:
-                return False, n_vox, point_voxel, sums, bounds
-            sums[v, 0] = 0.0
-            sums[v, 1] = 0.0
-            sums[v, 2] = 0.0
-            sums[v, 3] = 0.0
-            n_vox += 1
+        s = _slot_hash(key, tmask)
+        while True:
+            kk = table[s, 0]
+            if kk == key:
+                v = table[s, 1]
+                break
+            if kk == -1:
+                v = n_vox
+                table[s, 0] = key
+                table[s, 1] = v
+                sums[v, 0] = 0.0
+                sums[v, 1] = 0.0
+                sums[v, 2] = 0.0
+                sums[v, 3] = 0.0
+                n_vox += 1
+                break
+            s = (s + 1) & tmask
         point_voxel[p] = v
-        x = xyz[p, 0]
-        y = xyz[p, 1]
+        band[n_band] = p
+        n_band += 1
+        x = flat[3 * p]
+        y = flat[3 * p + 1]
         sums[v, 0] += x
         sums[v, 1] += y
-        sums[v, 2] += xyz[p, 2]
+        sums[v, 2] += flat[3 * p + 2]
         sums[v, 3] += 1.0
         bounds[0] = min(bounds[0], x)
         bounds[1] = min(bounds[1], y)
         bounds[2] = max(bounds[2], x)
         bounds[3] = max(bounds[3], y)
-    return True, n_vox, point_voxel, sums, bounds
+        if 2 * n_vox > size:
+            return p + 1, n_vox, n_band
+    return n, n_vox, n_band
 
 
 @nb.njit(cache=True, nogil=True)
-def _accumulate(
-    keys: npt.NDArray[np.int64], xyz: npt.NDArray[np.float32], capacity: int, min_points: int
-) -> tuple[
-    npt.NDArray[np.int32],
-    npt.NDArray[np.float32],
-    npt.NDArray[np.int32],
-    npt.NDArray[np.int64],
-    npt.NDArray[np.float64],
-]:
-    """Voxel id per point (raw, −1 for unselected), kept centroids and counts, raw → kept map,
-    and the x, y bounds [xmin, ymin, xmax, ymax] of the selected and ground points.
-
-    ``capacity`` is the first guess of the number of voxels; a wrong guess costs a retry."""
-    capacity = max(capacity, 256)
-    while True:
-        ok, n_vox, point_voxel, sums, bounds = _accumulate_try(keys, xyz, capacity)
-        if ok:
-            break
-        capacity *= 4
+def _centroids(
+    sums: npt.NDArray[np.float64], n_vox: int, min_points: int
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float32], npt.NDArray[np.int32]]:
+    """Raw voxel → kept row (−1 for voxels under ``min_points``), the kept centroids and counts."""
     keep = np.empty(n_vox, dtype=np.int64)
     kept = 0
     for v in range(n_vox):
@@ -201,7 +197,45 @@ def _accumulate(
             centroids[r, 1] = sums[v, 1] / c
             centroids[r, 2] = sums[v, 2] / c
             counts[r] = np.int32(c)
-    return point_voxel, centroids, counts, keep, bounds
+    return keep, centroids, counts
+
+
+@nb.njit(cache=True, nogil=True)
+def _accumulate(
+    keys: npt.NDArray[np.int64], flat: npt.NDArray[np.float32], guess: int, n_keyed: int, min_points: int
+) -> tuple[
+    npt.NDArray[np.int32],
+    npt.NDArray[np.float32],
+    npt.NDArray[np.int32],
+    npt.NDArray[np.int64],
+    npt.NDArray[np.float64],
+    npt.NDArray[np.int32],
+]:
+    """Voxel id per point (raw, −1 for unselected), kept centroids and counts, raw → kept map,
+    the x, y bounds [xmin, ymin, xmax, ymax] of the selected (key ≥ 0) and ground (key −2)
+    points, and the indices of those points in order, in one pass over the points (``flat``: the (N, 3) points raveled).
+
+    The [key, voxel] table (one cache line per probe) starts at 2 × ``guess`` slots and is
+    rehashed into one twice as large whenever it is half full; ``n_keyed`` (the number of
+    keys ≥ 0) bounds the number of voxels."""
+    n = keys.shape[0]
+    size = 64
+    while size < 2 * guess:
+        size *= 2
+    table = np.full((size, 2), -1, dtype=np.int64)
+    sums = np.empty((max(n_keyed, 1), 4), dtype=np.float64)  # x, y, z sums and count; rows set when used
+    point_voxel = np.empty(n, dtype=np.int32)
+    bounds = np.array([np.inf, np.inf, -np.inf, -np.inf])
+    band = np.empty(n, dtype=np.int32)
+    p = 0
+    n_vox = 0
+    n_band = 0
+    while p < n:
+        p, n_vox, n_band = _fill(table, keys, flat, p, n_vox, sums, point_voxel, bounds, band, n_band)
+        if p < n:
+            table = _grow(table)
+    keep, centroids, counts = _centroids(sums, n_vox, min_points)
+    return point_voxel, centroids, counts, keep, bounds, band[:n_band]
 
 
 # ---------------------------------------------------------------- plain voxel grid
@@ -273,7 +307,7 @@ def voxelize(
     keys, n_sel, overflow = _keys(pts, m, mask is not None, 1.0 / lx, 1.0 / ly, 1.0 / lz)
     if overflow:
         raise _overflow_error((lx, ly, lz))
-    pv, cent, counts, keep, _ = _accumulate(keys, pts, n_sel // 2, min_points)
+    pv, cent, counts, keep, _, _ = _accumulate(keys, pts.reshape(-1), n_sel // 2, n_sel, min_points)
     out = pv.astype(np.int64)
     if min_points > 1:
         sel = out >= 0
@@ -324,6 +358,8 @@ class BandVoxels(NamedTuple):
         counts: (M,) int32 points per kept voxel.
         lo, hi: (2,) float64 x, y bounds of the ground and obstacle points, m (inf / −inf if none).
         n_finite, n_ground, n_obstacle: numbers of finite, ground and obstacle points.
+        band: (n_ground + n_obstacle,) int32 indices of the ground and obstacle points, ascending
+            (None: not listed).
     """
 
     labels: npt.NDArray[np.uint8]
@@ -336,26 +372,18 @@ class BandVoxels(NamedTuple):
     n_finite: int
     n_ground: int
     n_obstacle: int
+    band: npt.NDArray[np.int32] | None = None
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def _classify(
-    flat: npt.NDArray[np.float32],
-    f: npt.NDArray[np.float64],
-    ix: float,
-    iy: float,
-    iz: float,
-    trav: npt.NDArray[np.uint8],
-    use_trav: bool,
-) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.int64], int, int, int]:
-    """Label and voxel key of every point, branch-free so that the loop vectorizes.
-
-    ``flat`` is the (N, 3) array raveled (constant stride 3). Keys: ≥ 0 obstacle,
-    −2 ground, −1 otherwise (and −1 for an obstacle whose voxel index would overflow).
-    Also returns the numbers of finite, ground and obstacle points. With ``use_trav``, ground
-    is decided per point by ``trav``: 1 = traversable (ground up to f[25] above ground_z),
-    0 = steep (never ground), 2 = unknown (the plane test).
-    """
+def _band_labels(
+    flat: npt.NDArray[np.float32], f: npt.NDArray[np.float64], trav: npt.NDArray[np.uint8], use_trav: bool
+) -> npt.NDArray[np.uint8]:
+    """PointLabel of every point by the range filter, ground cut and clearance band, branch-free
+    so that the loop vectorizes (``flat``: the (N, 3) points raveled; ``f``: the filter numbers
+    of ``classify_voxelize``). With ``use_trav``, ground is decided per point by ``trav``:
+    1 = traversable (ground up to f[25] above ground_z), 0 = steep (never ground), 2 = unknown
+    (the plane test)."""
     ox, oy, oz = f[0], f[1], f[2]
     ax, ay, az = f[3], f[4], f[5]
     euclid = ax == 0.0 and ay == 0.0 and az == 0.0
@@ -368,27 +396,10 @@ def _classify(
     g_lo = f[10] - f[11]
     g_hi = f[10] + f[11]
     top = f[10] + f[12]
-    vo0, vo1, vo2 = f[13], f[14], f[15]
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = (
-        f[16],
-        f[17],
-        f[18],
-        f[19],
-        f[20],
-        f[21],
-        f[22],
-        f[23],
-        f[24],
-    )
     g_flat = f[10] + f[25]
     fe = 0.0 if euclid else 1.0
-    lim = float(_OFFSET)
     n = flat.shape[0] // 3
     labels = np.empty(n, dtype=np.uint8)
-    keys = np.empty(n, dtype=np.int64)
-    n_finite = 0
-    n_ground = 0
-    n_obstacle = 0
     for p in range(n):
         x = np.float64(flat[3 * p])
         y = np.float64(flat[3 * p + 1])
@@ -405,25 +416,198 @@ def _classify(
             ground = keep & (((t == 1) & (z <= g_flat)) | ((t == 2) & (z <= g_hi)))
         else:
             ground = keep & (z <= g_hi)
-        qx = x - vo0
-        qy = y - vo1
-        qz = z - vo2
+        obstacle = keep & ~ground
+        # INVALID 0, GROUND 1, OBSTACLE 2, IGNORED 3
+        labels[p] = np.uint8(finite) * (np.uint8(3) - np.uint8(2) * np.uint8(ground) - np.uint8(obstacle))
+    return labels
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _band_keys(
+    labels: npt.NDArray[np.uint8],
+    flat: npt.NDArray[np.float32],
+    f: npt.NDArray[np.float64],
+    inv: npt.NDArray[np.float64],
+) -> npt.NDArray[np.int64]:
+    """Voxel key of every obstacle point on the lattice (f[13:25]; ``inv`` = 1 / leaf), −2 for
+    ground points, −1 for the others, branch-free (it vectorizes: for clouds that are mostly
+    obstacle). An obstacle point whose voxel index would overflow is relabelled IGNORED."""
+    vo0, vo1, vo2 = f[13], f[14], f[15]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = (
+        f[16],
+        f[17],
+        f[18],
+        f[19],
+        f[20],
+        f[21],
+        f[22],
+        f[23],
+        f[24],
+    )
+    ix, iy, iz = inv[0], inv[1], inv[2]
+    lim = float(_OFFSET)
+    n = labels.shape[0]
+    keys = np.empty(n, dtype=np.int64)
+    for p in range(n):
+        qx = np.float64(flat[3 * p]) - vo0
+        qy = np.float64(flat[3 * p + 1]) - vo1
+        qz = np.float64(flat[3 * p + 2]) - vo2
         u = math.floor(min(max((r00 * qx + r01 * qy + r02 * qz) * ix, -_BIG), _BIG))
         v = math.floor(min(max((r10 * qx + r11 * qy + r12 * qz) * iy, -_BIG), _BIG))
         w = math.floor(min(max((r20 * qx + r21 * qy + r22 * qz) * iz, -_BIG), _BIG))
         inside = (u >= -lim) & (u < lim) & (v >= -lim) & (v < lim) & (w >= -lim) & (w < lim)
-        obstacle = keep & ~ground & inside
-        i = np.int64(u) + _OFFSET
-        j = np.int64(v) + _OFFSET
-        k = np.int64(w) + _OFFSET
-        key = (i << 42) | (j << 21) | k
-        # INVALID 0, GROUND 1, OBSTACLE 2, IGNORED 3
-        labels[p] = np.uint8(finite) * (np.uint8(3) - np.uint8(2) * np.uint8(ground) - np.uint8(obstacle))
-        keys[p] = key if obstacle else (_GROUND_KEY if ground else np.int64(-1))
-        n_finite += np.int64(finite)
-        n_ground += np.int64(ground)
-        n_obstacle += np.int64(obstacle)
-    return labels, keys, n_finite, n_ground, n_obstacle
+        lab = labels[p]
+        obstacle = lab == _OBSTACLE
+        key = ((np.int64(u) + _OFFSET) << 42) | ((np.int64(v) + _OFFSET) << 21) | (np.int64(w) + _OFFSET)
+        keys[p] = key if obstacle & inside else (_GROUND_KEY if lab == _GROUND else np.int64(-1))
+        labels[p] = np.uint8(_IGNORED) if obstacle & ~inside else lab
+    return keys
+
+
+@nb.njit(cache=True, nogil=True)
+def _unlabelled(word: np.uint64) -> bool:
+    """True when none of the eight uint8 labels packed in ``word`` is GROUND (1) or OBSTACLE (2):
+    every byte is INVALID (0) or IGNORED (3), i.e. its two low bits are equal."""
+    return (word ^ (word >> np.uint64(1))) & np.uint64(0x0101010101010101) == 0
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _fill_labelled(
+    table: npt.NDArray[np.int64],
+    labels: npt.NDArray[np.uint8],
+    flat: npt.NDArray[np.float32],
+    f: npt.NDArray[np.float64],
+    inv: npt.NDArray[np.float64],
+    start: int,
+    n_vox: int,
+    sums: npt.NDArray[np.float64],
+    point_voxel: npt.NDArray[np.int32],
+    bounds: npt.NDArray[np.float64],
+    band: npt.NDArray[np.int32],
+    n_band: int,
+) -> tuple[int, int, int]:
+    """``_fill`` from the labels: the voxel key is computed for the obstacle points only (for
+    clouds that are mostly not obstacle); overflowing obstacle points are relabelled IGNORED."""
+    vo0, vo1, vo2 = f[13], f[14], f[15]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = (
+        f[16],
+        f[17],
+        f[18],
+        f[19],
+        f[20],
+        f[21],
+        f[22],
+        f[23],
+        f[24],
+    )
+    ix, iy, iz = inv[0], inv[1], inv[2]
+    n = labels.shape[0]
+    size = table.shape[0]
+    tmask = size - 1
+    words = labels[: n - n % 8].view(np.uint64)
+    p = start
+    while p < n:
+        if p % 8 == 0 and p + 8 <= n and _unlabelled(words[p // 8]):
+            p += 8  # eight points neither ground nor obstacle: skipped in one test
+            continue
+        q = p
+        lab = labels[q]
+        p += 1
+        if lab != _OBSTACLE:
+            if lab == _GROUND:
+                band[n_band] = q
+                n_band += 1
+                x = flat[3 * q]
+                y = flat[3 * q + 1]
+                bounds[0] = min(bounds[0], x)
+                bounds[1] = min(bounds[1], y)
+                bounds[2] = max(bounds[2], x)
+                bounds[3] = max(bounds[3], y)
+            continue
+        x = flat[3 * q]
+        y = flat[3 * q + 1]
+        z = flat[3 * q + 2]
+        qx = np.float64(x) - vo0
+        qy = np.float64(y) - vo1
+        qz = np.float64(z) - vo2
+        u = math.floor(min(max((r00 * qx + r01 * qy + r02 * qz) * ix, -_BIG), _BIG))
+        v = math.floor(min(max((r10 * qx + r11 * qy + r12 * qz) * iy, -_BIG), _BIG))
+        w = math.floor(min(max((r20 * qx + r21 * qy + r22 * qz) * iz, -_BIG), _BIG))
+        if not (-_OFFSET <= u < _OFFSET and -_OFFSET <= v < _OFFSET and -_OFFSET <= w < _OFFSET):
+            labels[q] = _IGNORED
+            continue
+        key = ((np.int64(u) + _OFFSET) << 42) | ((np.int64(v) + _OFFSET) << 21) | (np.int64(w) + _OFFSET)
+        s = _slot_hash(key, tmask)
+        while True:
+            kk = table[s, 0]
+            if kk == key:
+                vv = table[s, 1]
+                break
+            if kk == -1:
+                vv = n_vox
+                table[s, 0] = key
+                table[s, 1] = vv
+                sums[vv, 0] = 0.0
+                sums[vv, 1] = 0.0
+                sums[vv, 2] = 0.0
+                sums[vv, 3] = 0.0
+                n_vox += 1
+                break
+            s = (s + 1) & tmask
+        point_voxel[q] = vv
+        band[n_band] = q
+        n_band += 1
+        sums[vv, 0] += x
+        sums[vv, 1] += y
+        sums[vv, 2] += z
+        sums[vv, 3] += 1.0
+        bounds[0] = min(bounds[0], x)
+        bounds[1] = min(bounds[1], y)
+        bounds[2] = max(bounds[2], x)
+        bounds[3] = max(bounds[3], y)
+        if 2 * n_vox > size:
+            return p, n_vox, n_band
+    return n, n_vox, n_band
+
+
+@nb.njit(cache=True, nogil=True)
+def _accumulate_labelled(
+    labels: npt.NDArray[np.uint8],
+    flat: npt.NDArray[np.float32],
+    f: npt.NDArray[np.float64],
+    inv: npt.NDArray[np.float64],
+    guess: int,
+    n_keyed: int,
+    min_points: int,
+) -> tuple[
+    npt.NDArray[np.int32],
+    npt.NDArray[np.float32],
+    npt.NDArray[np.int32],
+    npt.NDArray[np.int64],
+    npt.NDArray[np.float64],
+    npt.NDArray[np.int32],
+]:
+    """``_accumulate`` with the voxel keys computed on the way (``_fill_labelled``)."""
+    n = labels.shape[0]
+    size = 64
+    while size < 2 * guess:
+        size *= 2
+    table = np.full((size, 2), -1, dtype=np.int64)
+    sums = np.empty((max(n_keyed, 1), 4), dtype=np.float64)
+    point_voxel = np.full(n, -1, dtype=np.int32)
+    bounds = np.array([np.inf, np.inf, -np.inf, -np.inf])
+    band = np.empty(n, dtype=np.int32)
+    p = 0
+    n_vox = 0
+    n_band = 0
+    while p < n:
+        p, n_vox, n_band = _fill_labelled(
+            table, labels, flat, f, inv, p, n_vox, sums, point_voxel, bounds, band, n_band
+        )
+        if p < n:
+            table = _grow(table)
+    keep, centroids, counts = _centroids(sums, n_vox, min_points)
+    return point_voxel, centroids, counts, keep, bounds, band[:n_band]
 
 
 def classify_voxelize(
@@ -471,11 +655,32 @@ def classify_voxelize(
     if traversable is not None and np.shape(traversable) != (len(pts),):
         raise ValueError(f"traversable has shape {np.shape(traversable)}, the cloud has {len(pts)} points")
     trav = np.empty(0, np.uint8) if traversable is None else np.ascontiguousarray(traversable, dtype=np.uint8)
-    labels, keys, n_finite, n_ground, n_obstacle = _classify(
-        pts.reshape(-1), f, 1.0 / lx, 1.0 / ly, 1.0 / lz, trav, traversable is not None
-    )
-    pv, cent, counts, keep, bounds = _accumulate(keys, pts, n_obstacle // 4, min_points)
+    flat = pts.reshape(-1)
+    labels = _band_labels(flat, f, trav, traversable is not None)
+    n_obstacle = int(np.count_nonzero(labels == _OBSTACLE))
+    inv = np.array([1.0 / lx, 1.0 / ly, 1.0 / lz])
+    if 8 * n_obstacle < len(labels):  # few obstacle points: keys only for them, on the way
+        pv, cent, counts, keep, bounds, band = _accumulate_labelled(
+            labels, flat, f, inv, n_obstacle // 4, n_obstacle, min_points
+        )
+    else:  # mostly obstacle: all keys in one vectorized pass first
+        keys = _band_keys(labels, flat, f, inv)
+        pv, cent, counts, keep, bounds, band = _accumulate(
+            keys, flat, n_obstacle // 4, n_obstacle, min_points
+        )
+    n_finite = len(labels) - int(np.count_nonzero(labels == _INVALID))
+    n_obstacle = int(counts.sum()) if min_points == 1 else int(np.count_nonzero(labels == _OBSTACLE))
+    n_ground = len(band) - n_obstacle  # the band lists the ground and obstacle points (less overflows)
     return BandVoxels(
-        labels, pv, keep, cent, counts, bounds[:2].copy(), bounds[2:].copy(),
-        int(n_finite), int(n_ground), int(n_obstacle),
-    )  # fmt: skip
+        labels,
+        pv,
+        keep,
+        cent,
+        counts,
+        bounds[:2].copy(),
+        bounds[2:].copy(),
+        n_finite,
+        n_ground,
+        n_obstacle,
+        band,
+    )

@@ -345,16 +345,15 @@ def _footprints(
     if pad is None:
         pad = 0.5 * max(params.leaf_x, params.leaf_y)
     order, starts = group_by_label(kept_cluster, n_clusters)
-    hulls, hull_start, rects = cluster_footprints(bv.centroids[:, :2], order, starts)
-    sel = kept_cluster >= 0
-    raw = np.bincount(kept_cluster[sel], weights=bv.counts[sel], minlength=n_clusters)
-    z = bv.centroids[:, 2].astype(np.float64) - params.ground_z
+    hulls, hull_start, rects, cstats = cluster_footprints(
+        bv.centroids, order, starts, bv.counts, params.ground_z
+    )
     records: list[dict[str, Any]] = []
     polygons: list[npt.NDArray[np.float64]] = []
     for c in range(n_clusters):
-        members = order[starts[c] : starts[c + 1]]
+        n_members = int(starts[c + 1] - starts[c])
         corners, centre, size, angle = _rectangle(rects[c])
-        oversize = len(members) > params.max_cluster_size
+        oversize = n_members > params.max_cluster_size
         kind = "cells" if oversize and params.oversize == "cells" else params.footprint
         poly: npt.NDArray[np.float64] | None = None
         if kind == "rectangle":
@@ -364,16 +363,15 @@ def _footprints(
             poly = _grow_hull(hull, pad) if pad > 0 else hull
         if poly is not None:
             polygons.append(poly)
-        zc = z[members]
         records.append(
             {
                 "id": c,
-                "points": len(members),
-                "raw_points": int(raw[c]),
+                "points": n_members,
+                "raw_points": int(cstats[c, 0]),
                 "centre": centre,
                 "size": size,
                 "angle_deg": angle,
-                "height_range": [float(zc.min()), float(zc.max())],
+                "height_range": [float(cstats[c, 1]), float(cstats[c, 2])],
                 "oversize": oversize,
                 "footprint": kind,
                 "polygon": None if poly is None else poly.round(6).tolist(),
@@ -537,7 +535,7 @@ def run_fogg(cloud: PointCloud, params: FoggParams, spec: GridSpec | None = None
     yaw = _heading(fc.forward)
     grid = _grid(cloud, params, spec, bv, fc.polygons, fc.origin, fc.known, yaw)
     labels = bv.labels
-    counts = bin_labelled_points(cloud.xyz, labels, bv.point_voxel, fc.voxel_cluster, *grid.raster())
+    counts = bin_labelled_points(cloud.xyz, labels, bv.point_voxel, fc.voxel_cluster, *grid.raster(), bv.band)
     t3 = time.perf_counter()
     data, layers, steps, t_raster = fogg_cells(
         grid, params, counts.ground, counts.obstacle, counts.noise, fc.polygons, fc.origin, fc.known
