@@ -149,3 +149,19 @@ def test_convex_hull_and_footprints_against_a_plain_chain(seed: int) -> None:
         assert set(map(tuple, got.tolist())) == _reference_hull(s.astype(np.float32).astype(np.float64))
         members = labels == i
         assert stats[i].tolist() == [weights[members].sum(), i - 0.5, i - 0.5]
+        # the rectangle holds every point, and no rectangle on a hull edge is smaller
+        cx, cy, lu, lv, ux, uy = rects[i]
+        q = s.astype(np.float32).astype(np.float64) - [cx, cy]
+        assert np.all(np.abs(q @ [ux, uy]) <= lu / 2 + 1e-9) and np.all(
+            np.abs(q @ [-uy, ux]) <= lv / 2 + 1e-9
+        )
+        best = np.inf
+        for a, b in zip(got, np.roll(got, -1, axis=0), strict=True):
+            e = b - a
+            if np.hypot(*e) == 0:
+                continue
+            u = e / np.hypot(*e)
+            pu, pv = got @ u, got @ [-u[1], u[0]]
+            best = min(best, np.ptp(pu) * np.ptp(pv))
+        if len(got) >= 3:
+            assert lu * lv == pytest.approx(best, rel=1e-9, abs=1e-12)
