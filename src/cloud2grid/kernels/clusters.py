@@ -626,7 +626,8 @@ def _chain(x: npt.NDArray[np.float64], y: npt.NDArray[np.float64]) -> npt.NDArra
     k = max(k - 1, 1)  # the last point repeats the first
     if k == 2 and x[out[0]] == x[out[1]] and y[out[0]] == y[out[1]]:
         k = 1
-    return out[:k].copy()
+    chain: npt.NDArray[np.int64] = out[:k].copy()
+    return chain
 
 
 @nb.njit(cache=True, nogil=True)

@@ -468,7 +468,7 @@ def _band_keys(
 def _unlabelled(word: np.uint64) -> bool:
     """True when none of the eight uint8 labels packed in ``word`` is GROUND (1) or OBSTACLE (2):
     every byte is INVALID (0) or IGNORED (3), i.e. its two low bits are equal."""
-    return (word ^ (word >> np.uint64(1))) & np.uint64(0x0101010101010101) == 0
+    return bool((word ^ (word >> np.uint64(1))) & np.uint64(0x0101010101010101) == 0)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -660,17 +660,17 @@ def classify_voxelize(
     n_obstacle = int(np.count_nonzero(labels == _OBSTACLE))
     inv = np.array([1.0 / lx, 1.0 / ly, 1.0 / lz])
     if 8 * n_obstacle < len(labels):  # few obstacle points: keys only for them, on the way
-        pv, cent, counts, keep, bounds, band = _accumulate_labelled(
+        pv, cent, counts, keep, bounds, listed = _accumulate_labelled(
             labels, flat, f, inv, n_obstacle // 4, n_obstacle, min_points
         )
     else:  # mostly obstacle: all keys in one vectorized pass first
         keys = _band_keys(labels, flat, f, inv)
-        pv, cent, counts, keep, bounds, band = _accumulate(
+        pv, cent, counts, keep, bounds, listed = _accumulate(
             keys, flat, n_obstacle // 4, n_obstacle, min_points
         )
     n_finite = len(labels) - int(np.count_nonzero(labels == _INVALID))
     n_obstacle = int(counts.sum()) if min_points == 1 else int(np.count_nonzero(labels == _OBSTACLE))
-    n_ground = len(band) - n_obstacle  # the band lists the ground and obstacle points (less overflows)
+    n_ground = len(listed) - n_obstacle  # ground and obstacle points are listed (overflows are not)
     return BandVoxels(
         labels,
         pv,
@@ -682,5 +682,5 @@ def classify_voxelize(
         n_finite,
         n_ground,
         n_obstacle,
-        band,
+        listed,
     )
