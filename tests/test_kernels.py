@@ -178,7 +178,7 @@ def test_height_grid_matches_numpy() -> None:
 
     pts = _cloud(20000, seed=4)
     origin = np.array([0.2, 0.1, 0.5])
-    geom = np.array([-1.0, -1.5, 1.0, 0.0, 1 / 0.25])  # 0.25 m cells from (-1, -1.5)
+    geom = np.array([-1.0, -1.5, 1.0, 0.0, 1 / 0.25, 0.0, 0.0])  # 0.25 m cells from (-1, -1.5)
     w, h = 12, 10
     cells = height_grid(
         pts, geom, w, h, origin=origin, range_min=0.5, range_max=3.0,
@@ -209,5 +209,5 @@ def test_height_grid_matches_numpy() -> None:
     np.fmin.at(bottom, flat[counted], hh[counted].astype(np.float32))
     np.testing.assert_array_equal(cells.max_height, top)
     np.testing.assert_array_equal(cells.min_height, bottom)
-    assert cells.per_label.tolist() == [np.count_nonzero(labels == v) for v in range(4)]
+    assert cells.per_label.tolist() == [np.count_nonzero(labels == v) for v in range(5)]
     assert cells.in_range == in_range.sum()

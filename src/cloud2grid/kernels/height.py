@@ -46,7 +46,7 @@ def _labels(
     rmax2 = np.float32(limits[4])
     ranged = rmin2 > 0 or rmax2 < np.inf
     ground_z, lo, hi, hole = band[0], band[1], band[2], band[3]
-    gx0, gy0, gc, gs, ginv = geom[0], geom[1], geom[2], geom[3], geom[4]
+    gx0, gy0, gc, gs, ginv, gi0, gj0 = geom[0], geom[1], geom[2], geom[3], geom[4], geom[5], geom[6]
     wmax = float(width - 1)
     hmax = float(height - 1)
     w32 = np.int32(width)
@@ -68,8 +68,8 @@ def _labels(
         # kernels.binning.cell_of, written out branch-free
         ddx = x - gx0
         ddy = y - gy0
-        fx = (gc * ddx + gs * ddy) * ginv
-        fy = (-gs * ddx + gc * ddy) * ginv
+        fx = (gc * ddx + gs * ddy) * ginv - gi0
+        fy = (-gs * ddx + gc * ddy) * ginv - gj0
         inside = (fx >= 0.0) & (fy >= 0.0) & (fx < width) & (fy < height)
         h = z - ground_z
         counted = in_range & inside & (h <= hi)
@@ -109,9 +109,11 @@ def _scatter(
             n_ground[c] += 1
             out[0] += 1
         h = np.float32(flat[3 * k + 2] - ground_z)
-        # selects, not branches (the heights in a cell come in random order); max(NaN, h) = h
-        top[c] = max(top[c], h)
-        bottom[c] = min(bottom[c], h)
+        # selects, not branches (the heights in a cell come in random order); NaN (none yet) → h
+        t = top[c]
+        b = bottom[c]
+        top[c] = t if t >= h else h
+        bottom[c] = b if b <= h else h
     return out
 
 
