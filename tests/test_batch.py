@@ -4,6 +4,7 @@ and, for tiles of one cloud, the one-pass map of the whole cloud."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import distributed  # the [dask] extra is part of the dev install: CI runs these on a real LocalCluster
@@ -111,3 +112,42 @@ def test_cli_batch_reports_failures_and_exits_3(tmp_path: Path) -> None:
     assert (tmp_path / "out/merged.yaml").is_file()
     r = CliRunner().invoke(app, ["batch", str(inputs[0]), "-o", str(tmp_path / "s"), "--serial", "--no-png"])
     assert r.exit_code == 0 and "1 of 1 inputs converted" in r.output and "(serial)" in r.output
+
+
+def test_bags_one_task_each(tmp_path: Path) -> None:
+    from cloud2grid import PointCloud
+
+    from .bagutil import write_bag
+
+    pts = yard(20_000)
+    sec = 10**9
+    bags = []
+    for b, (a, z) in enumerate(((-1e9, 6.0), (6.0, 1e9))):
+        part = pts[(pts[:, 0] >= a) & (pts[:, 0] < z)]
+        clouds = [(sec * (k + 1), PointCloud(part[k::3], frame_id="lidar")) for k in range(3)]
+        bags.append(
+            write_bag(
+                tmp_path / f"run{b}.bag", clouds, ros1=True, static=[("map", "lidar", (0.0, 0.0, 0.0), 0.0)]
+            )
+        )
+    wrong = write_bag(
+        tmp_path / "other.bag",
+        [(sec, PointCloud(pts[:100], frame_id="lidar"))],
+        ros1=True,
+        topic="/scan_points",
+    )
+    inputs = [bags[0], wrong, bags[1]]
+    job = {"params": {"resolution": 0.1}, "topic": "/points", "target_frame": "map", "png": False}
+    serial = run_batch(inputs, BatchJob(out_dir=str(tmp_path / "s"), **job), serial=True)
+    dask = run_batch(inputs, BatchJob(out_dir=str(tmp_path / "d"), **job), workers=2)
+    for rep in (serial, dask):
+        assert [r.ok for r in rep.results] == [True, False, True]
+        assert "/scan_points" in rep.failed[0].error or "/points" in rep.failed[0].error
+        assert rep.results[0].points == 3  # frames of the bag
+        assert (Path(rep.results[0].written[0]).parent / "map.yaml").is_file()
+    assert dask.merged.spec == serial.merged.spec and np.array_equal(dask.merged.data, serial.merged.data)
+    one = convert_file(
+        write_pcd(tmp_path / "all.pcd", pts), tmp_path / "one.yaml", params={"resolution": 0.1}, png=False
+    ).grid
+    assert dask.merged.spec.frame_id == "map"  # the bags' target frame
+    assert replace(dask.merged.spec, frame_id="") == one.spec and np.array_equal(dask.merged.data, one.data)
