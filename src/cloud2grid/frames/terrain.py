@@ -1,0 +1,398 @@
+"""Terrain: a per-cell ground elevation model estimated from the cloud itself (numpy + kernels).
+
+Every method can measure heights against it instead of one flat plane: on hills,
+embankments, ramps and rough ground the ground is where the cloud says it is.
+
+How (``cloud2grid.kernels.terrain`` has one kernel per step):
+
+* **Ground candidates.** The points are binned on a square lattice of
+  ``cell_size``. Per cell, the *robust low* is the lowest height with at least
+  ``min_consistent - 1`` other points within ``gap`` above it (an isolated return
+  below the rest does not count), and the candidate ground height is the mean of
+  the points within ``band`` above it.
+* **Slope-limited envelope.** The highest surface below every candidate that rises
+  no faster than ``max_slope`` is computed in two raster passes. Candidates within
+  ``tolerance`` of it are ground evidence; box lids, desks, car roofs and
+  buildings stand above the cone rising from the ground beside them and are
+  rejected, while ramps and hills up to ``max_slope`` pass.
+* **Confidence.** Evidence cells get ``min(1, n / full_count)`` from the points in
+  their band, so a far cell hit by one return counts little.
+* **Interpolation.** Every other cell takes the confidence-weighted mean of its
+  known neighbours, visited in square rings outward from the sensor when its
+  position is known (the ground in front of a shadow continues into it), otherwise
+  in breadth-first layers outward from the evidence; confidence decays by
+  ``fill_decay`` per cell. A cell holding points never gets a ground above the
+  lowest of them (``tolerance`` allowed for noise).
+* **Impossible returns.** With a sensor, returns more than ``outlier_depth`` below
+  the terrain whose line of sight passes below confidently known ground on the way
+  (reflections, multipath) are dropped and the model is rebuilt without them.
+
+Inspired by GroundGrid (Steinke et al., RA-L 2023: elevation grid, variance-based
+ground cells, confidence-weighted updates, spiral interpolation from the vehicle,
+occlusion test for outliers); the slope-limited envelope replaces its
+multi-frame update so that one frame is enough.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from pydantic import BaseModel, ConfigDict, Field
+
+from cloud2grid.kernels.points import finite_bounds
+from cloud2grid.kernels.terrain import (
+    bilinear,
+    bin_points,
+    cell_statistics,
+    fill_outward,
+    grow_from_sensor,
+    near_cells,
+    patch_planes,
+    plane_outliers,
+    remove_dips,
+    slope_envelope,
+)
+
+__all__ = ["Terrain", "TerrainParams", "estimate_terrain"]
+
+F32 = npt.NDArray[np.float32]
+
+
+class TerrainParams(BaseModel):
+    """Parameters of the terrain model (metres and degrees). Defaults suit spinning LiDARs on
+    ground vehicles; presets set their own for RGB-D cameras and airborne scans."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    cell_size: float = Field(0.4, gt=0, description="terrain lattice step, m")
+    max_slope: float = Field(
+        35.0, gt=0, lt=90, description="steepest ground the terrain follows, DEGREES from level"
+    )
+    gap_slope: float = Field(
+        20.0,
+        gt=0,
+        lt=90,
+        description="slope the ground may rise at across stretches without ground evidence (shadows, "
+        "obstacles), DEGREES",
+    )
+    max_step: float = Field(
+        0.15,
+        ge=0,
+        description="the terrain climbs at most this across cells holding something that stands on the "
+        "ground (curb faces, box sides, hedges), m",
+    )
+    tolerance: float = Field(
+        0.08,
+        gt=0,
+        description="height noise allowed when a cell's ground candidate is checked against its "
+        "neighbours and the slope envelope, m",
+    )
+    gap: float = Field(
+        0.1, gt=0, description="a cell's low needs min_consistent - 1 other points within this above it, m"
+    )
+    min_consistent: int = Field(2, ge=1, description="points that make a cell's robust low")
+    band: float | None = Field(
+        None,
+        gt=0,
+        description="ground band: the points up to this above a cell's robust low, m; unset = tolerance "
+        "+ the rise of max_slope over one cell",
+    )
+    clearance: float = Field(
+        1.5,
+        gt=0,
+        description="points between the ground band and this above a cell's low stand on it (bushes, "
+        "walls, boxes); higher ones (canopies, ceilings) do not count, m",
+    )
+    max_impurity: float = Field(
+        0.2,
+        ge=0,
+        description="a patch is bare ground only if at most this many points per ground-band point "
+        "stand on it",
+    )
+    max_rms: float = Field(
+        0.04,
+        gt=0,
+        description="a patch is bare ground only if a plane through its ground-band points leaves at "
+        "most this rms residual, m",
+    )
+    ridge: float = Field(
+        0.01,
+        ge=0,
+        description="regularization of the patch planes' gradient, m² per point (points on one scan "
+        "ring still give a level height)",
+    )
+    own_count: int = Field(
+        5, ge=1, description="a cell with this many ground-band points is judged on its own points"
+    )
+    full_count: float = Field(4.0, gt=0, description="ground-band points that give a cell full confidence")
+    fill_decay: float = Field(
+        0.85, gt=0, le=1, description="confidence factor per cell step away from ground evidence"
+    )
+    reach: int = Field(
+        2, ge=1, description="cells farther than this from any point are not grown (they stay unknown), cells"
+    )
+    bridge: float = Field(
+        15.0,
+        ge=0,
+        description="the ground prediction crosses empty stretches up to this long on the way out from "
+        "the sensor, m",
+    )
+    scan_resolution: float = Field(
+        0.0,
+        ge=0,
+        description="angle between neighbouring scan lines (LiDAR beams, camera pixel rows) seen from "
+        "the sensor, DEGREES; where they lie closer than a hole is long, missing ground is evidence of "
+        "a drop; 0 = unknown (no missing-ground test)",
+    )
+    max_hole: float = Field(
+        3.0,
+        gt=0,
+        description="negative obstacles spread over observed ground below a drop edge up to this far, m",
+    )
+    range_noise: float = Field(
+        0.0,
+        ge=0,
+        description="noise that grows with the square of the range (depth cameras), m per m² of range: "
+        "added to max_rms, and 3 x it is the least obstacle height at that range; 0 = none",
+    )
+    outlier_depth: float = Field(
+        0.3,
+        gt=0,
+        description="a cell whose low lies this far below the ground grown so far gets the line-of-sight "
+        "test (sensor known), m",
+    )
+
+    def band_height(self) -> float:
+        """The ground band above a cell's robust low, m."""
+        if self.band is not None:
+            return self.band
+        return self.tolerance + math.tan(math.radians(self.max_slope)) * self.cell_size
+
+
+@dataclass(frozen=True)
+class Terrain:
+    """A terrain estimate on an axis-aligned lattice (cell (i, j) = ``height[j, i]``).
+
+    Attributes:
+        lattice: (ox, oy, cell_size) — the lattice corner and step, m.
+        height: (rows, cols) ground elevation, m; NaN where nothing is known.
+        confidence: (rows, cols) in [0, 1]: 1 = well observed ground, decaying with distance
+            from evidence; 0 where unknown.
+        evidence: (rows, cols) True where the cell's own points were accepted as ground.
+        points: (rows, cols) points binned per cell (outliers included).
+        low: (rows, cols) robust lowest point height per cell, NaN where no point.
+        top: (rows, cols) highest point per cell, NaN where no point.
+        gradient: (2, rows, cols) ∂z/∂x and ∂z/∂y of the plane of each ground-evidence cell, NaN
+            elsewhere: heights inside such a cell follow its own plane (a curb between two cells
+            stays a step), elsewhere they are bilinear between cell centres.
+        outliers: (N,) True for points dropped as impossible below-ground returns.
+    """
+
+    lattice: tuple[float, float, float]
+    height: F32
+    confidence: F32
+    evidence: npt.NDArray[np.bool_]
+    points: npt.NDArray[np.int32]
+    low: F32
+    top: F32
+    gradient: F32
+    outliers: npt.NDArray[np.bool_]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows, cols) of the lattice."""
+        return (int(self.height.shape[0]), int(self.height.shape[1]))
+
+    @property
+    def cell_size(self) -> float:
+        return self.lattice[2]
+
+    def at(self, xy: npt.ArrayLike) -> F32:
+        """(N,) terrain height at world (x, y) (the first two columns), bilinear between cell
+        centres; NaN off the lattice or where unknown."""
+        a = np.asarray(xy, dtype=np.float32)
+        a = a.reshape(-1, a.shape[-1])[:, :2]
+        return bilinear(self.height, self.lattice, self.shape, a, self.gradient)
+
+    def height_above(self, xyz: npt.ArrayLike) -> F32:
+        """(N,) z minus the terrain height under each point, m (NaN where the terrain is unknown)."""
+        p = np.asarray(xyz, dtype=np.float32)
+        out: F32 = (p[:, 2] - self.at(p)).astype(np.float32)
+        return out
+
+    def slope_at(self, xy: npt.ArrayLike) -> F32:
+        """(N,) terrain slope under each (x, y), DEGREES (central differences of the cell heights,
+        one-sided at unknown neighbours); NaN off the lattice or where unknown."""
+        t = self.height.astype(np.float64)
+        s = self.cell_size
+
+        def diff(axis: int) -> npt.NDArray[np.float64]:
+            fwd = (np.roll(t, -1, axis) - t) / s
+            bwd = (t - np.roll(t, 1, axis)) / s
+            if axis == 0:
+                fwd[-1, :] = np.nan
+                bwd[0, :] = np.nan
+            else:
+                fwd[:, -1] = np.nan
+                bwd[:, 0] = np.nan
+            out = np.where(np.isnan(fwd), bwd, np.where(np.isnan(bwd), fwd, 0.5 * (fwd + bwd)))
+            return out
+
+        with np.errstate(invalid="ignore"):
+            g = np.degrees(np.arctan(np.hypot(diff(1), diff(0)))).astype(np.float32)
+        flat, ok = self.cells_of(xy)
+        out = np.full(len(flat), np.nan, dtype=np.float32)
+        out[ok] = g.ravel()[flat[ok]]
+        return out
+
+    def cells_of(self, xy: npt.ArrayLike) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
+        """(flat lattice cell, inside) of each (x, y)."""
+        a = np.asarray(xy, dtype=np.float64)
+        a = a.reshape(-1, a.shape[-1])
+        ox, oy, s = self.lattice
+        with np.errstate(invalid="ignore"):
+            i = np.floor((a[:, 0] - ox) / s)
+            j = np.floor((a[:, 1] - oy) / s)
+        rows, cols = self.shape
+        ok = (i >= 0) & (j >= 0) & (i < cols) & (j < rows)
+        flat = np.where(ok, j * cols + i, -1).astype(np.int64)
+        return flat, ok
+
+
+def _lattice(
+    xyz: F32, keep: npt.NDArray[np.bool_], cell_size: float, extent: tuple[float, float, float, float] | None
+) -> tuple[tuple[float, float, float], tuple[int, int]]:
+    if extent is None:
+        lo, hi, count = finite_bounds(xyz, keep)
+        if count == 0:
+            return (0.0, 0.0, cell_size), (1, 1)
+        xmin, ymin, xmax, ymax = float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+    else:
+        xmin, ymin, xmax, ymax = extent
+    ox = math.floor(xmin / cell_size) * cell_size
+    oy = math.floor(ymin / cell_size) * cell_size
+    cols = max(1, math.floor((xmax - ox) / cell_size) + 1)
+    rows = max(1, math.floor((ymax - oy) / cell_size) + 1)
+    return (ox, oy, cell_size), (rows, cols)
+
+
+def estimate_terrain(
+    xyz: npt.ArrayLike,
+    params: TerrainParams | None = None,
+    *,
+    keep: npt.NDArray[np.bool_] | None = None,
+    sensor: npt.ArrayLike | None = None,
+    sensor_ground: float | None = None,
+    ego_radius: float = 0.0,
+    extent: tuple[float, float, float, float] | None = None,
+) -> Terrain:
+    """Estimate the terrain under a z-up cloud; see the module docstring.
+
+    Args:
+        xyz: (N, 3) points in a gravity-aligned frame (z up), m.
+        params: the model's parameters (defaults: ``TerrainParams()``).
+        keep: (N,) points to use (e.g. the range limits); default all finite points.
+        sensor: (3,) sensor position, m, when known: ring-ordered growth from it and the
+            line-of-sight test for impossible returns.
+        sensor_ground: ground height under the sensor, m, when known (a floor-aligned
+            frame: 0): seeds the cells within ``ego_radius`` of it, where the vehicle's own
+            body hides the ground.
+        ego_radius: radius around the sensor without usable returns, m.
+        extent: (xmin, ymin, xmax, ymax) the lattice must cover, m; default the kept points'.
+    """
+    p = params if params is not None else TerrainParams()
+    pts = np.ascontiguousarray(np.asarray(xyz, dtype=np.float32))
+    use = np.ones(len(pts), dtype=np.bool_) if keep is None else np.ascontiguousarray(keep, dtype=np.bool_)
+    lattice, shape = _lattice(pts, use, p.cell_size, extent)
+    s = p.cell_size
+    cell, start, _order, sorted_xyz = bin_points(pts, use, lattice, shape)
+    zlow, zmax, occ, slot, nband, nabove, mom = cell_statistics(
+        sorted_xyz, start, lattice, shape, p.gap, p.band_height(), p.min_consistent, p.clearance
+    )
+    grad = math.tan(math.radians(p.max_slope))
+    sens: tuple[float, float, float] | None = None
+    if sensor is not None:
+        sx, sy, sz = (float(v) for v in np.asarray(sensor, dtype=np.float64)[:3])
+        sens = (sx, sy, sz)
+    zc, gx, gy = patch_planes(
+        zlow,
+        occ,
+        slot,
+        nband,
+        nabove,
+        mom,
+        shape,
+        s,
+        p.ridge,
+        p.max_rms,
+        grad,
+        p.max_impurity,
+        p.own_count,
+        max(p.max_step / 2, 2 * p.max_rms),
+        lattice[:2],
+        sens,
+        p.range_noise,
+    )
+    face = max(p.max_step / 2, 1.5 * p.max_rms)  # off-plane distance that makes a face, m
+    if p.max_step > 0:
+        plane_outliers(
+            sorted_xyz,
+            start,
+            zc,
+            gx,
+            gy,
+            zlow,
+            lattice,
+            shape,
+            p.band_height(),
+            face,
+            p.ridge,
+            p.max_rms,
+            sens,
+            p.range_noise,
+        )
+    env = slope_envelope(remove_dips(zlow, occ, shape, p.outlier_depth), shape, grad * s)
+    with np.errstate(invalid="ignore"):
+        zc[~(zlow - env <= p.tolerance)] = np.nan  # other cells' lows say it stands on something
+    n_cells = shape[0] * shape[1]
+    nband_cell = np.zeros(n_cells, dtype=np.float32)
+    nband_cell[occ] = nband
+    outlier_cell = np.zeros(n_cells, dtype=np.bool_)
+    near = near_cells(occ, shape, p.reach)
+    if sens is not None:
+        seed = math.nan if sensor_ground is None else float(sensor_ground)
+        with np.errstate(invalid="ignore"):
+            grade = np.hypot(gx, gy).astype(np.float32)
+        t, conf, evidence, outlier_cell = grow_from_sensor(
+            zc, grade, zlow, nband_cell, near, lattice, shape,
+            sens, seed, max(0, math.ceil(ego_radius / s)), grad * s,
+            math.tan(math.radians(p.gap_slope)), p.max_step, p.tolerance, p.full_count, p.fill_decay,
+            p.outlier_depth, ego_radius, math.ceil(p.bridge / s),
+        )  # fmt: skip
+    else:
+        t = zc.copy()
+        evidence = np.isfinite(t)
+        conf = np.where(evidence, np.minimum(1.0, nband_cell / p.full_count), 0.0).astype(np.float32)
+    fill_outward(t, conf, zlow, near, shape, p.fill_decay, p.tolerance, n_cells)
+    outliers = np.zeros(len(pts), dtype=np.bool_)
+    if outlier_cell.any():
+        sel = (cell >= 0) & outlier_cell[np.maximum(cell, 0)]
+        cand = np.flatnonzero(sel)
+        tz = t[cell[cand]]
+        outliers[cand[pts[cand, 2] < tz - np.float32(p.outlier_depth)]] = True
+    rows, cols = shape
+    count = np.diff(start).astype(np.int32)
+    return Terrain(
+        lattice,
+        t.reshape(rows, cols),
+        conf.reshape(rows, cols),
+        evidence.reshape(rows, cols),
+        count.reshape(rows, cols),
+        zlow.reshape(rows, cols),
+        zmax.reshape(rows, cols),
+        np.where(evidence, np.stack([gx, gy]), np.float32(np.nan)).astype(np.float32).reshape(2, rows, cols),
+        outliers,
+    )

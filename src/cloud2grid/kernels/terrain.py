@@ -1,0 +1,1362 @@
+"""Terrain kernels: a per-cell ground elevation model on a square lattice (arrays in, arrays out).
+
+The lattice is axis-aligned in the cloud's frame: cell (i, j) covers ``[ox + i s, ox + (i + 1) s)
+× [oy + j s, oy + (j + 1) s)``, stored flat at ``j * width + i``; ``lattice`` = (ox, oy, s).
+Heights are metres along +z. ``cloud2grid.frames.terrain`` ties the steps together:
+
+1. ``bin_points`` + ``cell_statistics`` — points sorted by cell; per occupied cell the *robust
+   low* (the lowest height with ``min_consistent - 1`` more points within ``gap`` above it, so
+   an isolated return below the rest does not count), the moments of the *ground band* (the
+   points up to ``band`` above the robust low) and the count of points standing above the
+   band (up to ``clear``).
+2. ``patch_planes`` — a plane fitted to the band points of each cell's 3 × 3 patch (or of the
+   cell alone when it holds enough points): a cell is a *ground candidate* when the plane
+   fits (rms residual), is not too steep and little stands on the patch; its candidate height
+   is the plane's height at the cell centre.
+3. ``remove_dips`` + ``slope_envelope`` — the highest surface at or below every cell's robust
+   low that rises no faster than ``rise`` per cell (two chamfer passes): a candidate standing
+   more than a tolerance above it sits on something (a box, a desk, a car roof, a hedge top
+   reached over its face) and is rejected. Isolated single-cell dips do not shape it.
+4. ``grow_from_sensor`` — square rings outward from the sensor (GroundGrid's order): each cell
+   predicts its height from the cells already grown around it (confidence-weighted) and
+   accepts its candidate if it does not rise more than the slope allows over the distance
+   since the last ground evidence; otherwise it keeps the prediction (the ground in front of
+   a shadow continues into it). A candidate far *below* the prediction is tested along the
+   line of sight: a return whose ray passed below known ground is impossible (reflection,
+   multipath) and its cell is flagged. Only cells near points are visited; predictions cross
+   the empty stretches between them along the ray back to the sensor.
+   ``fill_outward`` fills the rest (and, without a sensor, everything) breadth-first.
+5. ``bilinear`` / ``classify_points`` — terrain height under any point from the four nearest
+   cell centres, and the point labels that follow from it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+import numpy.typing as npt
+
+__all__ = [
+    "K_LOW",
+    "bilinear",
+    "bin_points",
+    "cell_statistics",
+    "classify_points",
+    "fill_outward",
+    "grow_from_sensor",
+    "lattice_to_grid",
+    "near_cells",
+    "patch_planes",
+    "plane_outliers",
+    "remove_dips",
+    "slope_envelope",
+    "step_cells",
+    "step_edges",
+    "terrain_drops",
+]
+
+#: lowest heights looked at per cell for the robust low
+K_LOW = 6
+
+F32 = npt.NDArray[np.float32]
+F64 = npt.NDArray[np.float64]
+I32 = npt.NDArray[np.int32]
+B = npt.NDArray[np.bool_]
+
+# point labels, as plain ints for the compiled loops (cloud2grid.core.labels.PointLabel values)
+_INVALID, _GROUND, _OBSTACLE, _IGNORED, _OVERHANG, _NEGATIVE = 0, 1, 2, 3, 5, 6
+
+
+# ---------------------------------------------------------------------------------- statistics
+
+
+@nb.njit(cache=True, nogil=True)
+def _bin_points(
+    xyz: F32, keep: B, ox: float, oy: float, inv_s: float, width: int, height: int
+) -> tuple[I32, I32, I32, F32]:
+    n = xyz.shape[0]
+    nc = width * height
+    cell = np.empty(n, dtype=np.int32)
+    start = np.zeros(nc + 1, dtype=np.int32)
+    for k in range(n):
+        c = -1
+        if keep[k]:
+            gx = (xyz[k, 0] - ox) * inv_s
+            gy = (xyz[k, 1] - oy) * inv_s
+            if gx >= 0.0 and gy >= 0.0 and gx < width and gy < height and math.isfinite(xyz[k, 2]):
+                c = int(gy) * width + int(gx)
+                start[c + 1] += 1
+        cell[k] = c
+    for c in range(nc):
+        start[c + 1] += start[c]
+    order = np.empty(start[nc], dtype=np.int32)
+    sorted_xyz = np.empty((start[nc], 3), dtype=np.float32)
+    pos = start[:nc].copy()
+    for k in range(n):
+        c = cell[k]
+        if c >= 0:
+            p = pos[c]
+            order[p] = k
+            sorted_xyz[p, 0] = xyz[k, 0]
+            sorted_xyz[p, 1] = xyz[k, 1]
+            sorted_xyz[p, 2] = xyz[k, 2]
+            pos[c] = p + 1
+    return cell, start, order, sorted_xyz
+
+
+def bin_points(
+    xyz: F32, keep: B, lattice: tuple[float, float, float], shape: tuple[int, int]
+) -> tuple[I32, I32, I32, F32]:
+    """Sort the kept finite points by lattice cell.
+
+    Returns ``cell`` (N,) int32 flat cell per point (−1 unused), ``start`` (cells + 1,) int32,
+    ``order`` (used points,) int32 — the points of cell c are ``order[start[c]:start[c+1]]`` —
+    and those points' coordinates in that order, ``sorted_xyz`` (used points, 3) float32.
+    """
+    ox, oy, s = lattice
+    h, w = shape
+    return _bin_points(
+        np.ascontiguousarray(xyz, dtype=np.float32), np.ascontiguousarray(keep, dtype=np.bool_),
+        float(ox), float(oy), 1.0 / float(s), int(w), int(h),
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, nogil=True)
+def _cell_statistics(
+    pts: F32, start: I32, ox: float, oy: float, s: float, width: int, height: int,
+    gap: float, band: float, min_consistent: int, clear: float,
+) -> tuple[F32, F32, I32, I32, I32, I32, F64]:  # fmt: skip
+    nc = width * height
+    zlow = np.full(nc, np.nan, dtype=np.float32)
+    zmax = np.full(nc, np.nan, dtype=np.float32)
+    slot = np.full(nc, -1, dtype=np.int32)
+    m = 0
+    for c in range(nc):
+        if start[c + 1] > start[c]:
+            m += 1
+    occ = np.empty(m, dtype=np.int32)
+    nband = np.zeros(m, dtype=np.int32)
+    nabove = np.zeros(m, dtype=np.int32)
+    mom = np.zeros((m, 9), dtype=np.float64)  # Σu Σv Σd Σuu Σuv Σvv Σud Σvd Σdd
+    low = np.empty(K_LOW, dtype=np.float32)
+    q = 0
+    for c in range(nc):
+        a = start[c]
+        b = start[c + 1]
+        if b == a:
+            continue
+        occ[q] = c
+        slot[c] = q
+        nlow = 0
+        top = -np.inf
+        for p in range(a, b):  # the K_LOW lowest heights, sorted
+            z = pts[p, 2]
+            top = max(top, z)
+            if nlow < K_LOW:
+                r = nlow
+                nlow += 1
+            elif z < low[K_LOW - 1]:
+                r = K_LOW - 1
+            else:
+                continue
+            while r > 0 and low[r - 1] > z:
+                low[r] = low[r - 1]
+                r -= 1
+            low[r] = z
+        need = min(min_consistent, nlow)
+        z0 = low[0]
+        for r in range(nlow - need + 1):
+            if low[r + need - 1] - low[r] <= gap:
+                z0 = low[r]
+                break
+        zlow[c] = z0
+        zmax[c] = top
+        cx = ox + ((c % width) + 0.5) * s
+        cy = oy + ((c // width) + 0.5) * s
+        for p in range(a, b):
+            d = pts[p, 2] - z0
+            if d < 0.0:
+                continue
+            if d <= band:
+                u = pts[p, 0] - cx
+                v = pts[p, 1] - cy
+                mom[q, 0] += u
+                mom[q, 1] += v
+                mom[q, 2] += d
+                mom[q, 3] += u * u
+                mom[q, 4] += u * v
+                mom[q, 5] += v * v
+                mom[q, 6] += u * d
+                mom[q, 7] += v * d
+                mom[q, 8] += d * d
+                nband[q] += 1
+            elif d <= clear:
+                nabove[q] += 1
+        q += 1
+    return zlow, zmax, occ, slot, nband, nabove, mom
+
+
+def cell_statistics(
+    sorted_xyz: F32, start: I32, lattice: tuple[float, float, float], shape: tuple[int, int],
+    gap: float, band: float, min_consistent: int, clear: float,
+) -> tuple[F32, F32, I32, I32, I32, I32, F64]:  # fmt: skip
+    """Summarize every occupied cell from the points sorted by cell (``bin_points`` output).
+
+    Returns ``zlow`` (cells,) robust low per cell and ``zmax`` (cells,) highest point (NaN where
+    empty); ``occ`` (M,) the occupied
+    cells; ``slot`` (cells,) int32 row of each cell in the per-occupied-cell arrays (−1 empty);
+    ``nband`` (M,) points in the ground band; ``nabove`` (M,) points above it up to ``clear``;
+    ``mom`` (M, 9) float64 band moments Σu Σv Σd Σuu Σuv Σvv Σud Σvd Σdd, with u, v from the
+    cell centre and d from the robust low (m).
+    """
+    ox, oy, s = lattice
+    h, w = shape
+    return _cell_statistics(
+        sorted_xyz, start, float(ox), float(oy), float(s), int(w), int(h), float(gap), float(band),
+        int(min_consistent), float(clear),
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, inline="always")
+def _fit(acc: F64, use: B, k: int, ridge: float) -> tuple[float, float, float, float, float]:
+    """(p0, p1, p2, squared residual sum, points) of the ridge-regularized plane d = p0 + p1 u + p2 v
+    through the moment sets ``acc[:k]`` (n Σu Σv Σd Σuu Σuv Σvv Σud Σvd Σdd) flagged ``use``."""
+    n = sx = sy = sz = sxx = sxy = syy = sxz = syz = szz = 0.0
+    for q in range(k):
+        if use[q]:
+            n += acc[q, 0]
+            sx += acc[q, 1]
+            sy += acc[q, 2]
+            sz += acc[q, 3]
+            sxx += acc[q, 4]
+            sxy += acc[q, 5]
+            syy += acc[q, 6]
+            sxz += acc[q, 7]
+            syz += acc[q, 8]
+            szz += acc[q, 9]
+    r = ridge * n
+    a11 = sxx + r
+    a22 = syy + r
+    c00 = a11 * a22 - sxy * sxy
+    c01 = -(sx * a22 - sy * sxy)
+    c02 = sx * sxy - sy * a11
+    c11 = n * a22 - sy * sy
+    c12 = -(n * sxy - sx * sy)
+    c22 = n * a11 - sx * sx
+    det = n * c00 + sx * c01 + sy * c02
+    if abs(det) < 1e-18:
+        p0 = sz / n
+        p1 = 0.0
+        p2 = 0.0
+    else:
+        p0 = (c00 * sz + c01 * sxz + c02 * syz) / det
+        p1 = (c01 * sz + c11 * sxz + c12 * syz) / det
+        p2 = (c02 * sz + c12 * sxz + c22 * syz) / det
+    ssr = (
+        szz - 2.0 * (p0 * sz + p1 * sxz + p2 * syz)
+        + p0 * p0 * n + p1 * p1 * sxx + p2 * p2 * syy
+        + 2.0 * (p0 * p1 * sx + p0 * p2 * sy + p1 * p2 * sxy)
+    )  # fmt: skip
+    return p0, p1, p2, max(ssr, 0.0), n
+
+
+@nb.njit(cache=True, nogil=True)
+def _patch_planes(
+    zlow: F32, occ: I32, slot: I32, nband: I32, nabove: I32, mom: F64, width: int, height: int,
+    s: float, ridge: float, max_rms0: float, max_grad: float, max_impurity: float, own_count: int,
+    max_dev0: float, ox: float, oy: float, sensor: F64, range_noise: float,
+) -> tuple[F32, F32, F32]:  # fmt: skip
+    nc = width * height
+    zc = np.full(nc, np.nan, dtype=np.float32)
+    gxo = np.full(nc, np.nan, dtype=np.float32)
+    gyo = np.full(nc, np.nan, dtype=np.float32)
+    acc = np.zeros((9, 10), dtype=np.float64)
+    use = np.zeros(9, dtype=np.bool_)
+    for q0 in range(occ.shape[0]):
+        if nband[q0] == 0 or nabove[q0] > max_impurity * nband[q0]:
+            continue  # nothing to fit, or something stands on the cell itself
+        c = occ[q0]
+        i = c % width
+        j = c // width
+        z0 = zlow[c]
+        noise = 0.0
+        if sensor.shape[0] == 3:  # range noise grows with the square of the range (depth cameras)
+            noise = range_noise * (
+                (ox + (i + 0.5) * s - sensor[0]) ** 2
+                + (oy + (j + 0.5) * s - sensor[1]) ** 2
+                + (z0 - sensor[2]) ** 2
+            )
+        max_rms = max_rms0 + noise
+        max_dev = max_dev0 + 3.0 * noise
+        k = 0
+        reach = 0 if nband[q0] >= own_count else 1  # a well-sampled cell is judged on its own
+        for dj in range(-reach, reach + 1):
+            jj = j + dj
+            if jj < 0 or jj >= height:
+                continue
+            for di in range(-reach, reach + 1):
+                ii = i + di
+                if ii < 0 or ii >= width:
+                    continue
+                q = slot[jj * width + ii]
+                if q < 0 or nband[q] == 0:
+                    continue
+                m = float(nband[q])
+                a = di * s  # neighbour centre from this centre, m
+                b = dj * s
+                e = float(zlow[jj * width + ii]) - z0  # neighbour's low from this low, m
+                m0 = mom[q, 0]
+                m1 = mom[q, 1]
+                m2 = mom[q, 2]
+                acc[k, 0] = m
+                acc[k, 1] = m0 + m * a
+                acc[k, 2] = m1 + m * b
+                acc[k, 3] = m2 + m * e
+                acc[k, 4] = mom[q, 3] + 2.0 * a * m0 + m * a * a
+                acc[k, 5] = mom[q, 4] + a * m1 + b * m0 + m * a * b
+                acc[k, 6] = mom[q, 5] + 2.0 * b * m1 + m * b * b
+                acc[k, 7] = mom[q, 6] + e * m0 + a * m2 + m * a * e
+                acc[k, 8] = mom[q, 7] + e * m1 + b * m2 + m * b * e
+                acc[k, 9] = mom[q, 8] + 2.0 * e * m2 + m * e * e
+                use[k] = True
+                k += 1
+        p0, p1, p2, ssr, n = _fit(acc, use, k, ridge)
+        if k > 1 and ssr > max_rms * max_rms * n:
+            # refit without the neighbours whose points lie off the plane on average (a rock, a
+            # wall foot beside the ground), unless that leaves the cell itself alone and sparse
+            dropped = 0
+            for q in range(k):
+                mean_off = (acc[q, 3] - p0 * acc[q, 0] - p1 * acc[q, 1] - p2 * acc[q, 2]) / acc[q, 0]
+                if abs(mean_off) > max_dev:
+                    use[q] = False
+                    dropped += 1
+            if 0 < dropped < k:
+                p0, p1, p2, ssr, n = _fit(acc, use, k, ridge)
+        for q in range(k):
+            use[q] = False
+        if ssr <= max_rms * max_rms * n and p1 * p1 + p2 * p2 <= max_grad * max_grad:
+            zc[c] = z0 + p0
+            gxo[c] = p1
+            gyo[c] = p2
+    return zc, gxo, gyo
+
+
+def patch_planes(
+    zlow: F32, occ: I32, slot: I32, nband: I32, nabove: I32, mom: F64, shape: tuple[int, int],
+    cell_size: float, ridge: float, max_rms: float, max_grad: float, max_impurity: float,
+    own_count: int, max_dev: float = np.inf, origin: tuple[float, float] = (0.0, 0.0),
+    sensor: tuple[float, float, float] | None = None, range_noise: float = 0.0,
+) -> tuple[F32, F32, F32]:  # fmt: skip
+    """(cells,) ground candidate height per cell, NaN where the cell is not bare ground, and the
+    candidate plane's gradient (∂z/∂x, ∂z/∂y; NaN likewise).
+
+    A plane is fitted to the ground-band points of the cell's 3 × 3 patch (of the cell alone when
+    it holds ``own_count`` band points or more); the cell is a candidate when the plane's rms
+    residual is at most ``max_rms`` m, its gradient at most ``max_grad`` m/m, and at most
+    ``max_impurity`` points per band point stand above the band in the cell. When the patch does
+    not fit, it is fitted once more without the neighbours whose band points lie more than
+    ``max_dev`` m off the plane on average (a rock or a wall foot beside bare ground). ``ridge`` (m², per point)
+    regularizes the gradient so that points on one line (one scan ring) still give a height.
+    """
+    h, w = shape
+    return _patch_planes(
+        zlow, occ, slot, nband, nabove, mom, int(w), int(h), float(cell_size), float(ridge),
+        float(max_rms), float(max_grad), float(max_impurity), int(own_count), float(max_dev),
+        float(origin[0]), float(origin[1]),
+        np.empty(0) if sensor is None else np.asarray(sensor, dtype=np.float64), float(range_noise),
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, nogil=True)
+def _plane_outliers(
+    pts: F32, start: I32, zc: F32, gx: F32, gy: F32, zlow: F32, ox: float, oy: float, s: float,
+    width: int, height: int, band: float, max_dev0: float, ridge: float, max_rms0: float, sensor: F64,
+    range_noise: float,
+) -> int:  # fmt: skip
+    rejected = 0
+    acc = np.zeros((1, 10), dtype=np.float64)
+    use = np.ones(1, dtype=np.bool_)
+    for c in range(width * height):
+        z = zc[c]
+        if not math.isfinite(z):
+            continue
+        cx = ox + ((c % width) + 0.5) * s
+        cy = oy + ((c // width) + 0.5) * s
+        z0 = zlow[c]
+        noise = 0.0
+        if sensor.shape[0] == 3:
+            noise = range_noise * ((cx - sensor[0]) ** 2 + (cy - sensor[1]) ** 2 + (z0 - sensor[2]) ** 2)
+        max_dev = max_dev0 + 3.0 * noise
+        max_rms = max_rms0 + noise
+        above = 0
+        below = 0
+        total = 0
+        for p in range(start[c], start[c + 1]):
+            d = pts[p, 2] - z0
+            if d < 0.0 or d > band:
+                continue
+            total += 1
+            r = pts[p, 2] - (z + gx[c] * (pts[p, 0] - cx) + gy[c] * (pts[p, 1] - cy))
+            if r > max_dev:
+                above += 1
+            elif r < -max_dev:
+                below += 1
+        if above == 0 and below == 0:
+            continue
+        if below >= max(2.0, 0.1 * total) or total - above < max(3.0, 0.5 * total):
+            zc[c] = np.nan  # the cell's surface goes down a face (a curb, a pit's rim): no one plane
+            rejected += 1
+            continue
+        # refit the cell's own plane without what stands on it (a rock's edge, a wall's foot, a
+        # curb face above the road), a few times: each fit lets the next leave out more of it
+        p0 = z - z0
+        p1 = gx[c]
+        p2 = gy[c]
+        ok = True
+        for _ in range(3):
+            acc[0, :] = 0.0
+            for p in range(start[c], start[c + 1]):
+                d = pts[p, 2] - z0
+                if d < 0.0 or d > band:
+                    continue
+                u = pts[p, 0] - cx
+                v = pts[p, 1] - cy
+                if d - (p0 + p1 * u + p2 * v) > max_dev:
+                    continue
+                acc[0, 0] += 1.0
+                acc[0, 1] += u
+                acc[0, 2] += v
+                acc[0, 3] += d
+                acc[0, 4] += u * u
+                acc[0, 5] += u * v
+                acc[0, 6] += v * v
+                acc[0, 7] += u * d
+                acc[0, 8] += v * d
+                acc[0, 9] += d * d
+            if acc[0, 0] < max(3.0, 0.5 * total):
+                ok = False
+                break
+            p0, p1, p2, ssr, n = _fit(acc, use, 1, ridge)
+        if ok and ssr <= max_rms * max_rms * n:
+            zc[c] = z0 + p0
+            gx[c] = p1
+            gy[c] = p2
+        else:
+            zc[c] = np.nan
+            rejected += 1
+    return rejected
+
+
+def plane_outliers(
+    sorted_xyz: F32, start: I32, zc: F32, gx: F32, gy: F32, zlow: F32, lattice: tuple[float, float, float],
+    shape: tuple[int, int], band: float, max_dev: float, ridge: float, max_rms: float,
+    sensor: tuple[float, float, float] | None = None, range_noise: float = 0.0,
+) -> int:  # fmt: skip
+    """In place: check each candidate cell's own ground-band points against its plane (``zc`` at
+    the centre, gradient ``gx``, ``gy``). Points more than ``max_dev`` m below it (at least
+    max(2, 10 %)) mean the surface goes down a face inside the cell — a curb, a pit's rim — and the
+    candidate is dropped; points only above it stand on the ground (a rock's edge): the plane is
+    refitted without them when the rest are at least half (and three) and fit within ``max_rms``.
+    Returns the number of cells dropped."""
+    ox, oy, s = lattice
+    h, w = shape
+    where = np.empty(0) if sensor is None else np.asarray(sensor, dtype=np.float64)
+    n: int = _plane_outliers(
+        sorted_xyz, start, zc, gx, gy, zlow, float(ox), float(oy), float(s), int(w), int(h), float(band),
+        float(max_dev), float(ridge), float(max_rms), where, float(range_noise),
+    )  # fmt: skip
+    return n
+
+
+@nb.njit(cache=True, nogil=True)
+def _remove_dips(zlow: F32, occ: I32, width: int, height: int, depth: float) -> F32:
+    out = np.empty_like(zlow)
+    out[:] = zlow
+    for q in range(occ.shape[0]):
+        c = occ[q]
+        i = c % width
+        j = c // width
+        lowest = np.inf
+        count = 0
+        for dj in range(-1, 2):
+            jj = j + dj
+            if jj < 0 or jj >= height:
+                continue
+            for di in range(-1, 2):
+                ii = i + di
+                if ii < 0 or ii >= width or (di == 0 and dj == 0):
+                    continue
+                v = zlow[jj * width + ii]
+                if math.isfinite(v):
+                    count += 1
+                    lowest = min(lowest, v)
+        if count >= 3 and zlow[c] < lowest - depth:
+            out[c] = np.nan
+    return out
+
+
+def remove_dips(zlow: F32, occ: I32, shape: tuple[int, int], depth: float) -> F32:
+    """``zlow`` without isolated dips: cells more than ``depth`` m below every one of at least three
+    occupied neighbours become NaN (a lone reflection must not shape the envelope)."""
+    h, w = shape
+    return _remove_dips(zlow, occ, int(w), int(h), float(depth))
+
+
+@nb.njit(cache=True, nogil=True)
+def _slope_envelope(z: F32, width: int, height: int, rise: float) -> F32:
+    diag = np.float32(rise * math.sqrt(2.0))
+    r = np.float32(rise)
+    inf = np.float32(np.inf)
+    t = np.empty(z.shape[0], dtype=np.float32)
+    for c in range(z.shape[0]):
+        v = z[c]
+        t[c] = v if math.isfinite(v) else inf
+    for j in range(height):  # forward: the row below, then the left neighbour
+        row = j * width
+        if j > 0:
+            b = row - width
+            for i in range(width):
+                v = t[row + i]
+                v = min(v, t[b + i] + r)
+                if i > 0:
+                    v = min(v, t[b + i - 1] + diag)
+                if i + 1 < width:
+                    v = min(v, t[b + i + 1] + diag)
+                t[row + i] = v
+        for i in range(1, width):
+            t[row + i] = min(t[row + i], t[row + i - 1] + r)
+    for j in range(height - 1, -1, -1):  # backward: the row above, then the right neighbour
+        row = j * width
+        if j + 1 < height:
+            a = row + width
+            for i in range(width):
+                v = t[row + i]
+                v = min(v, t[a + i] + r)
+                if i > 0:
+                    v = min(v, t[a + i - 1] + diag)
+                if i + 1 < width:
+                    v = min(v, t[a + i + 1] + diag)
+                t[row + i] = v
+        for i in range(width - 2, -1, -1):
+            t[row + i] = min(t[row + i], t[row + i + 1] + r)
+    return t
+
+
+def slope_envelope(z: F32, shape: tuple[int, int], rise: float) -> F32:
+    """(cells,) the highest surface at or below every finite ``z`` that rises at most ``rise`` m per
+    cell step (√2 · rise diagonally); +inf everywhere when no cell is finite."""
+    h, w = shape
+    return _slope_envelope(np.ascontiguousarray(z, dtype=np.float32), int(w), int(h), float(rise))
+
+
+@nb.njit(cache=True, nogil=True)
+def _near_cells(occ: I32, width: int, height: int, reach: int) -> B:
+    near = np.zeros(width * height, dtype=np.bool_)
+    for q in range(occ.shape[0]):
+        c = occ[q]
+        i = c % width
+        j = c // width
+        for jj in range(max(0, j - reach), min(height, j + reach + 1)):
+            row = jj * width
+            for ii in range(max(0, i - reach), min(width, i + reach + 1)):
+                near[row + ii] = True
+    return near
+
+
+def near_cells(occ: I32, shape: tuple[int, int], reach: int) -> B:
+    """(cells,) True within ``reach`` cells (Chebyshev) of an occupied cell."""
+    h, w = shape
+    return _near_cells(occ, int(w), int(h), int(reach))
+
+
+# ---------------------------------------------------------------------------------- growth
+
+
+@nb.njit(cache=True, inline="always")
+def _ray_blocked(
+    t: F32, evidence: B, width: int, height: int, ox: float, oy: float, s: float,
+    sx: float, sy: float, sz: float, px: float, py: float, pz: float, ground: float,
+    tolerance: float, skip: float,
+) -> bool:  # fmt: skip
+    """The line of sight sensor → point passes more than ``tolerance`` below observed ground
+    (an evidence cell) before reaching the point. Walked back from the point, one cell at a
+    time, only as far as the ray can lie below ``ground`` (the height expected there)."""
+    dx = px - sx
+    dy = py - sy
+    dist = math.sqrt(dx * dx + dy * dy)
+    if dist <= skip + s or pz >= sz:
+        return False
+    ux = dx / dist
+    uy = dy / dist
+    rise = (sz - pz) / dist  # ray height gained per metre back towards the sensor
+    back = min((ground - pz) / rise + s, dist - skip)
+    d = s
+    while d < back:
+        fi = math.floor((px - ux * d - ox) / s)
+        fj = math.floor((py - uy * d - oy) / s)
+        if 0 <= fi < width and 0 <= fj < height:
+            q = int(fj) * width + int(fi)
+            if evidence[q] and t[q] > pz + rise * d + tolerance:
+                return True
+        d += s
+    return False
+
+
+@nb.njit(cache=True, nogil=True)
+def _grow_from_sensor(
+    zc: F32, grade: F32, zlow: F32, nband_cell: F32, near: B, width: int, height: int, ox: float, oy: float,
+    s: float, sx: float, sy: float, sz: float, seed: float, seed_radius: int, rise: float,
+    gap_rise: float, step: float, tolerance: float, full_count: float, decay: float,
+    outlier_depth: float, skip: float, bridge: int,
+) -> tuple[F32, F32, B, B]:  # fmt: skip
+    nc = width * height
+    t = np.full(nc, np.nan, dtype=np.float32)
+    conf = np.zeros(nc, dtype=np.float32)
+    gap = np.full(nc, np.inf, dtype=np.float32)  # metres since the last ground evidence
+    crossed = np.zeros(nc, dtype=np.bool_)  # that stretch holds points of something standing there
+    done = np.zeros(nc, dtype=np.bool_)
+    evidence = np.zeros(nc, dtype=np.bool_)
+    outlier = np.zeros(nc, dtype=np.bool_)
+    si = math.floor((sx - ox) / s)
+    sj = math.floor((sy - oy) / s)
+    if math.isfinite(seed):  # the ground under the sensor, where the vehicle hides it
+        for jj in range(max(0, sj - seed_radius), min(height, sj + seed_radius + 1)):
+            for ii in range(max(0, si - seed_radius), min(width, si + seed_radius + 1)):
+                c = jj * width + ii
+                t[c] = seed
+                conf[c] = 0.5
+                gap[c] = 0.0
+                done[c] = True
+    diag = s * 1.4142135
+    rmax = max(si, width - 1 - si, sj, height - 1 - sj)
+    for r in range(0, rmax + 1):
+        j0 = sj - r
+        j1 = sj + r
+        for j in range(max(j0, 0), min(j1, height - 1) + 1):
+            full_row = (j == j0) | (j == j1)
+            i = max(si - r, 0) if full_row else si - r
+            ib = min(si + r, width - 1) if full_row else si + r
+            inc = 1 if full_row else max(2 * r, 1)
+            while i <= ib:
+                if i < 0 or i >= width:
+                    i += inc
+                    continue
+                c = j * width + i
+                if done[c] or not near[c]:
+                    i += inc
+                    continue
+                wsum = 0.0
+                zsum = 0.0
+                csum = 0.0
+                g = np.inf
+                x = False
+                for dj in range(-1, 2):
+                    jj = j + dj
+                    if jj < 0 or jj >= height:
+                        continue
+                    row = jj * width
+                    for di in range(-1, 2):
+                        ii = i + di
+                        if ii < 0 or ii >= width:
+                            continue
+                        q = row + ii
+                        if not done[q]:
+                            continue
+                        if di != 0 and dj != 0:
+                            d = diag
+                            w = 0.7071 * (conf[q] + 1e-3)
+                        else:
+                            d = s
+                            w = conf[q] + 1e-3
+                        wsum += w
+                        zsum += w * t[q]
+                        csum += w * conf[q]
+                        if gap[q] + d < g:
+                            g = gap[q] + d
+                            x = crossed[q]
+                if wsum <= 0.0 and bridge > 0:  # across the empty stretch back towards the sensor
+                    cx = ox + (i + 0.5) * s
+                    cy = oy + (j + 0.5) * s
+                    dx = sx - cx
+                    dy = sy - cy
+                    dist = math.sqrt(dx * dx + dy * dy)
+                    if dist > 0.0:
+                        ux = dx / dist * s
+                        uy = dy / dist * s
+                        for k in range(2, bridge + 1):
+                            fi = math.floor((cx + ux * k - ox) / s)
+                            fj = math.floor((cy + uy * k - oy) / s)
+                            if fi < 0 or fj < 0 or fi >= width or fj >= height:
+                                break
+                            q = int(fj) * width + int(fi)
+                            if done[q]:
+                                wsum = conf[q] + 1e-3
+                                zsum = wsum * t[q]
+                                csum = wsum * conf[q]
+                                g = gap[q] + k * s
+                                x = crossed[q]
+                                break
+                z = zc[c]
+                if wsum <= 0.0:  # nothing known before this cell: its evidence starts a front
+                    if math.isfinite(z):
+                        t[c] = z
+                        conf[c] = min(1.0, nband_cell[c] / full_count)
+                        gap[c] = 0.0
+                        evidence[c] = True
+                        done[c] = True
+                    i += inc
+                    continue
+                pred = zsum / wsum
+                # the ground may rise by the slope over one cell and at gap_rise over unseen
+                # stretches — across something standing on it by no more than a step, unless the
+                # candidate's own slope carries it up there (a ramp past a rough cell; a box lid
+                # or a hedge top is level)
+                far = gap_rise * max(g - s, 0.0)
+                if x:
+                    gr = grade[c] if math.isfinite(grade[c]) else 0.0
+                    up = tolerance + step + max(far, gr * g)
+                else:
+                    up = tolerance + rise + far
+                ok = math.isfinite(z) and z <= pred + up
+                zl = zlow[c]
+                if zl < pred - outlier_depth:
+                    # far below the ground grown so far: possible only if the line of sight allows
+                    cx = ox + (i + 0.5) * s
+                    cy = oy + (j + 0.5) * s
+                    if _ray_blocked(
+                        t, evidence, width, height, ox, oy, s, sx, sy, sz, cx, cy, zl, pred,
+                        tolerance, skip,
+                    ):  # fmt: skip
+                        outlier[c] = True
+                        ok = False
+                if ok:
+                    t[c] = z
+                    conf[c] = min(1.0, nband_cell[c] / full_count)
+                    gap[c] = 0.0
+                    crossed[c] = False
+                    evidence[c] = True
+                else:
+                    t[c] = pred
+                    conf[c] = decay * csum / wsum
+                    gap[c] = g
+                    crossed[c] = x or (math.isfinite(zl) and not outlier[c])
+                done[c] = True
+                i += inc
+    return t, conf, evidence, outlier
+
+
+def grow_from_sensor(
+    zc: F32, grade: F32, zlow: F32, nband_cell: F32, near: B, lattice: tuple[float, float, float],
+    shape: tuple[int, int], sensor: tuple[float, float, float], seed: float, seed_radius: int,
+    rise: float, gap_rise: float, step: float, tolerance: float, full_count: float, decay: float,
+    outlier_depth: float, skip: float, bridge: int,
+) -> tuple[F32, F32, B, B]:  # fmt: skip
+    """Grow the terrain in square rings outward from the sensor's cell (it may lie off the lattice).
+
+    Only cells flagged ``near`` are visited. Each predicts its height from the confidence-weighted
+    mean of the grown cells around it — or, with none, from the first grown cell on the line back
+    to the sensor within ``bridge`` cells. Its candidate ``zc`` (NaN = none) is ground evidence
+    when it lies at most ``tolerance`` + ``rise`` (m, the slope over one cell) + ``gap_rise``
+    (m/m) × the length of the stretch without evidence before it above the prediction — with
+    ``step`` (m) instead of ``rise`` when that stretch held points of something standing on the
+    ground (a box side, a curb face, a hedge): the terrain climbs no higher than a step across an
+    obstacle unless the candidate's own ``grade`` (tan of its plane's slope) times the stretch
+    explains the rise (a ramp past a rough cell). Lower candidates are accepted (the ground may drop) unless the robust low lies more
+    than ``outlier_depth`` below the prediction on a line of sight that passes below observed
+    ground (from ``skip`` m out): then the cell is an *outlier* cell (reflections, multipath) and
+    keeps the prediction. Evidence confidence is ``min(1, nband_cell / full_count)``; a
+    predicted cell gets ``decay`` × its neighbours'. A finite ``seed`` starts the cells within
+    ``seed_radius`` of the sensor at that height.
+
+    Returns per cell: height (NaN where not reached), confidence, evidence, outlier flags.
+    """
+    ox, oy, s = lattice
+    h, w = shape
+    return _grow_from_sensor(
+        zc, grade, zlow, nband_cell, near, int(w), int(h), float(ox), float(oy), float(s),
+        float(sensor[0]), float(sensor[1]), float(sensor[2]), float(seed), int(seed_radius),
+        float(rise), float(gap_rise), float(step), float(tolerance), float(full_count), float(decay),
+        float(outlier_depth), float(skip), int(bridge),
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, nogil=True)
+def _fill_outward(
+    t: F32, conf: F32, zlow: F32, allowed: B, width: int, height: int, decay: float, clamp: float,
+    max_steps: int,
+) -> int:  # fmt: skip
+    nc = width * height
+    done = np.zeros(nc, dtype=np.bool_)
+    queued = ~allowed
+    frontier = np.empty(nc, dtype=np.int32)
+    nxt = np.empty(nc, dtype=np.int32)
+    for c in range(nc):
+        if math.isfinite(t[c]):
+            done[c] = True
+    nf = 0
+    for c in range(nc):
+        if done[c] or queued[c]:
+            continue
+        i = c % width
+        j = c // width
+        hit = False
+        for jj in range(max(0, j - 1), min(height, j + 2)):
+            for ii in range(max(0, i - 1), min(width, i + 2)):
+                if done[jj * width + ii]:
+                    hit = True
+        if hit:
+            frontier[nf] = c
+            queued[c] = True
+            nf += 1
+    filled = 0
+    steps = 0
+    while nf > 0 and steps < max_steps:
+        steps += 1
+        for q in range(nf):  # a layer sees only the layers before it
+            c = frontier[q]
+            i = c % width
+            j = c // width
+            wsum = 0.0
+            zsum = 0.0
+            csum = 0.0
+            for jj in range(max(0, j - 1), min(height, j + 2)):
+                for ii in range(max(0, i - 1), min(width, i + 2)):
+                    p = jj * width + ii
+                    if done[p] and math.isfinite(t[p]):
+                        w = conf[p] + 1e-3
+                        if ii != i and jj != j:
+                            w *= 0.7071
+                        wsum += w
+                        zsum += w * t[p]
+                        csum += w * conf[p]
+            if wsum > 0.0:
+                v = zsum / wsum
+                z0 = zlow[c]
+                if math.isfinite(z0) and v > z0 + clamp:  # never above the points seen in the cell
+                    v = z0 + clamp
+                t[c] = v
+                conf[c] = decay * csum / wsum
+        for q in range(nf):
+            done[frontier[q]] = True
+        filled += nf
+        nn = 0
+        for q in range(nf):
+            c = frontier[q]
+            i = c % width
+            j = c // width
+            for jj in range(max(0, j - 1), min(height, j + 2)):
+                for ii in range(max(0, i - 1), min(width, i + 2)):
+                    p = jj * width + ii
+                    if not done[p] and not queued[p]:
+                        queued[p] = True
+                        nxt[nn] = p
+                        nn += 1
+        frontier, nxt = nxt, frontier
+        nf = nn
+    return filled
+
+
+def fill_outward(
+    t: F32, conf: F32, zlow: F32, allowed: B, shape: tuple[int, int], decay: float, clamp: float,
+    max_steps: int,
+) -> int:  # fmt: skip
+    """In place: give every unknown (NaN) ``allowed`` cell of ``t`` a height, breadth-first outward
+    from the known cells (at most ``max_steps`` layers), each the confidence-weighted mean of its
+    known neighbours, never more than ``clamp`` m above the cell's robust low; confidence ×
+    ``decay`` per layer. Returns the number of cells filled."""
+    h, w = shape
+    return int(
+        _fill_outward(t, conf, zlow, allowed, int(w), int(h), float(decay), float(clamp), int(max_steps))
+    )
+
+
+@nb.njit(cache=True, nogil=True)
+def _step_edges(t: F32, evidence: B, gx: F32, gy: F32, width: int, height: int, s: float, step: float) -> B:
+    out = np.zeros(width * height, dtype=np.bool_)
+    h = 0.5 * s
+    for c in range(width * height):
+        if not evidence[c]:
+            continue
+        i = c % width
+        j = c // width
+        for k in range(2):  # the right and the upper neighbour: every pair once
+            ii = i + 1 - k
+            jj = j + k
+            if ii >= width or jj >= height:
+                continue
+            q = jj * width + ii
+            if not evidence[q]:
+                continue
+            if not (
+                math.isfinite(gx[c])
+                and math.isfinite(gy[c])
+                and math.isfinite(gx[q])
+                and math.isfinite(gy[q])
+            ):
+                continue
+            # both planes at the midpoint of the shared edge: a kink meets there, a step does not
+            if k == 0:
+                a = t[c] + gx[c] * h
+                b = t[q] - gx[q] * h
+            else:
+                a = t[c] + gy[c] * h
+                b = t[q] - gy[q] * h
+            if b - a >= step:
+                out[q] = True  # the upper side of the step
+            elif a - b >= step:
+                out[c] = True
+    return out
+
+
+def step_edges(
+    t: F32, evidence: B, gx: F32, gy: F32, shape: tuple[int, int], cell_size: float, step: float
+) -> B:
+    """(cells,) evidence cells on the upper side of a step: of two neighbouring ground cells whose
+    planes (height ``t`` at the centre, gradient ``gx``, ``gy``: m/m) lie ``step`` m or more apart
+    where they meet — a curb, a ledge; a ramp's or a hill's planes meet at their shared edge."""
+    h, w = shape
+    return _step_edges(t, evidence, gx, gy, int(w), int(h), float(cell_size), float(step))
+
+
+@nb.njit(cache=True, nogil=True)
+def _step_cells(
+    zmin: F32, zmax: F32, base: B, grade: F32, width: int, height: int, res: float, step: float
+) -> B:  # fmt: skip
+    out = np.zeros(width * height, dtype=np.bool_)
+    diag = res * 1.4142135
+    for c in range(width * height):
+        z = zmin[c]
+        if not math.isfinite(z):
+            continue
+        i = c % width
+        j = c // width
+        g = grade[c] if math.isfinite(grade[c]) else 0.0
+        if zmax[c] - z - g * diag >= step:  # a step inside the cell (a curb's face with its top)
+            out[c] = True
+            continue
+        for jj in range(max(0, j - 2), min(height, j + 3)):
+            for ii in range(max(0, i - 2), min(width, i + 3)):
+                q = jj * width + ii
+                if q == c or not base[q]:
+                    continue
+                d = res * math.sqrt((ii - i) ** 2 + (jj - j) ** 2)
+                gq = grade[q] if math.isfinite(grade[q]) else 0.0
+                if z - zmin[q] - max(g, gq) * d >= step:
+                    out[c] = True
+                    break
+    return out
+
+
+def step_cells(
+    zmin: F32, zmax: F32, base: B, grade: F32, width: int, height: int, resolution: float, step: float
+) -> B:  # fmt: skip
+    """(cells,) map cells holding a step: their points span ``step`` m or more (``zmin`` to ``zmax``)
+    beyond what the terrain's grade (``grade``: tan of the slope, per cell) explains across the
+    cell, or their lowest point stands ``step`` m above the lowest point of a cell up to two cells
+    away whose lowest point is ground (``base``), beyond the grade over the distance (a scan may
+    leave the cell between empty) —
+    a curb, a box lid, a desk edge; not a ramp."""
+    return _step_cells(
+        np.ascontiguousarray(zmin, dtype=np.float32), np.ascontiguousarray(zmax, dtype=np.float32),
+        np.ascontiguousarray(base, dtype=np.bool_),
+        np.ascontiguousarray(grade, dtype=np.float32), int(width), int(height), float(resolution),
+        float(step),
+    )  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------- drops
+
+
+@nb.njit(cache=True, nogil=True)
+def _terrain_drops(
+    t: F32, evidence: B, count: I32, top: F32, low: F32, width: int, height: int, ox: float, oy: float,
+    s: float, has_sensor: bool, sx: float, sy: float, sz: float, max_drop: float, slope_step: float,
+    scan_res: float, skip: float, max_hole: float,
+) -> F32:  # fmt: skip
+    nc = width * height
+    depth = np.zeros(nc, dtype=np.float32)
+    ref = np.full(nc, np.nan, dtype=np.float32)  # height of the edge a negative cell drops from
+    # (a) observed ground more than max_drop (and more than the slope allows) below an observed
+    # neighbour — seen from the higher side when the sensor is known
+    for c in range(nc):
+        if not evidence[c]:
+            continue
+        i = c % width
+        j = c // width
+        dc = (ox + (i + 0.5) * s - sx) ** 2 + (oy + (j + 0.5) * s - sy) ** 2
+        for jj in range(max(0, j - 2), min(height, j + 3)):
+            for ii in range(max(0, i - 2), min(width, i + 3)):
+                q = jj * width + ii
+                if q == c or not evidence[q]:
+                    continue
+                d = t[q] - t[c]
+                allow = slope_step * math.sqrt((ii - i) ** 2 + (jj - j) ** 2)
+                if d <= max_drop or d <= allow:
+                    continue
+                if has_sensor:
+                    dq = (ox + (ii + 0.5) * s - sx) ** 2 + (oy + (jj + 0.5) * s - sy) ** 2
+                    if dq > dc:
+                        continue  # a step up seen from below: the step test's business
+                if d > depth[c]:
+                    depth[c] = d
+                    ref[c] = t[q]
+    # (b) missing ground behind a drop edge: from each observed ground cell, outward along the
+    # line of sight over cells without points; the ground hidden there must lie below the ray
+    # grazing the edge's highest point — a drop deeper than max_drop once that stretch is long
+    # enough, provided scan lines lie closer together there than the stretch is long
+    if has_sensor and scan_res > 0.0:
+        for e in range(nc):
+            if not evidence[e]:
+                continue
+            i = e % width
+            j = e // width
+            cx = ox + (i + 0.5) * s
+            cy = oy + (j + 0.5) * s
+            dx = cx - sx
+            dy = cy - sy
+            de = math.sqrt(dx * dx + dy * dy)
+            above = sz - top[e]
+            if de <= skip or above <= 0.0:
+                continue
+            graze = above / de  # the grazing ray's descent per metre beyond the edge
+            need = max_drop / graze  # stretch after which hidden ground lies max_drop down
+            spacing = de * de * scan_res / max(sz - t[e], 1e-3)
+            if spacing >= need or need > max_hole:
+                continue
+            ux = dx / de
+            uy = dy / de
+            # the next cells outward hold no point — for a stretch long enough that the ground
+            # hidden there lies max_drop down, or up to points that lie that deep (a pit's floor
+            # or far wall), within max_hole
+            steps = math.ceil(need / (0.5 * s))
+            longest = math.ceil(max_hole / (0.5 * s))
+            ok = False
+            first = True
+            last = 0
+            floor = -1  # the cell where the stretch meets points deep down
+            for k in range(1, longest + 1):
+                fi = math.floor((cx + ux * k * 0.5 * s - ox) / s)
+                fj = math.floor((cy + uy * k * 0.5 * s - oy) / s)
+                if fi < 0 or fj < 0 or fi >= width or fj >= height:
+                    ok = k > steps
+                    break
+                q = int(fj) * width + int(fi)
+                if q == e:
+                    continue
+                if count[q] > 0:
+                    if not first and low[q] < t[e] - max_drop:
+                        ok = True
+                        floor = q
+                    else:
+                        ok = k > steps + 1
+                    break
+                first = False
+                last = k
+                if k > steps + 1 and floor < 0 and k == longest:
+                    ok = True
+            if not ok or first:
+                continue
+            last = min(last, steps + 1) if floor < 0 else last
+            if floor >= 0 and t[e] - low[floor] > depth[floor]:
+                depth[floor] = t[e] - low[floor]
+                ref[floor] = t[e]
+            for k in range(1, last + 1):
+                fi = math.floor((cx + ux * k * 0.5 * s - ox) / s)
+                fj = math.floor((cy + uy * k * 0.5 * s - oy) / s)
+                q = int(fj) * width + int(fi)
+                if q == e:
+                    continue
+                if depth[q] < max_drop:
+                    depth[q] = max_drop
+                    ref[q] = t[e]
+    # (c) observed ground next to a negative cell and more than max_drop below its edge is part of
+    # the same hole (the visible floor of a crater), up to max_hole from where it started
+    frontier = np.empty(nc, dtype=np.int32)
+    dist = np.full(nc, np.inf, dtype=np.float32)
+    nf = 0
+    for c in range(nc):
+        if depth[c] > 0.0:
+            frontier[nf] = c
+            dist[c] = 0.0
+            nf += 1
+    head = 0
+    while head < nf:
+        c = frontier[head]
+        head += 1
+        i = c % width
+        j = c // width
+        for jj in range(max(0, j - 1), min(height, j + 2)):
+            for ii in range(max(0, i - 1), min(width, i + 2)):
+                q = jj * width + ii
+                if q == c or not evidence[q] or depth[q] > 0.0:
+                    continue
+                nd = dist[c] + s
+                if nd > max_hole:
+                    continue
+                d = ref[c] - t[q]
+                if d > max_drop:
+                    depth[q] = d
+                    ref[q] = ref[c]
+                    dist[q] = nd
+                    frontier[nf] = q
+                    nf += 1
+    return depth
+
+
+def terrain_drops(
+    t: F32, evidence: B, count: I32, top: F32, low: F32, lattice: tuple[float, float, float],
+    shape: tuple[int, int], sensor: tuple[float, float, float] | None, max_drop: float,
+    slope_step: float, scan_res: float, skip: float, max_hole: float = 3.0,
+) -> F32:  # fmt: skip
+    """(cells,) depth of the drop into each lattice cell, m (0 where none): observed ground more
+    than ``max_drop`` and ``slope_step`` (m per cell) below observed ground up to two cells away
+    (a pit's wall may lie between; seen from the
+    higher side when the sensor is known); cells without points behind an observed edge whose
+    hidden ground must lie more than ``max_drop`` below the ray grazing the edge — or that end at
+    points lying that far below it (``low``: lowest point per cell) — where scan lines
+    (``scan_res`` rad apart, seen from the sensor) lie closer than that stretch is long; and the
+    observed ground joined to those, more than ``max_drop`` below their edge, within
+    ``max_hole`` m. ``skip``: radius around the sensor to leave out, m."""
+    ox, oy, s = lattice
+    h, w = shape
+    has = sensor is not None
+    sx, sy, sz = sensor if sensor is not None else (0.0, 0.0, 0.0)
+    return _terrain_drops(
+        np.ascontiguousarray(t, dtype=np.float32).ravel(),
+        np.ascontiguousarray(evidence, dtype=np.bool_).ravel(),
+        np.ascontiguousarray(count, dtype=np.int32).ravel(),
+        np.ascontiguousarray(top, dtype=np.float32).ravel(),
+        np.ascontiguousarray(low, dtype=np.float32).ravel(), int(w), int(h), float(ox), float(oy),
+        float(s), has, float(sx), float(sy), float(sz), float(max_drop), float(slope_step),
+        float(scan_res), float(skip), float(max_hole),
+    )  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------- sampling
+
+
+@nb.njit(cache=True, inline="always")
+def _bilinear1(t: F32, width: int, height: int, gx: float, gy: float) -> float:
+    """Bilinear height at lattice coordinates (cell centres at i + 0.5); unknown corners are left
+    out (weights renormalized); NaN when all four are unknown."""
+    fx = gx - 0.5
+    fy = gy - 0.5
+    i0 = math.floor(fx)
+    j0 = math.floor(fy)
+    ax = fx - i0
+    ay = fy - j0
+    ia = min(max(i0, 0), width - 1)
+    ib = min(max(i0 + 1, 0), width - 1)
+    ja = min(max(j0, 0), height - 1) * width
+    jb = min(max(j0 + 1, 0), height - 1) * width
+    v00 = t[ja + ia]
+    v10 = t[ja + ib]
+    v01 = t[jb + ia]
+    v11 = t[jb + ib]
+    w00 = (1.0 - ax) * (1.0 - ay)
+    w10 = ax * (1.0 - ay)
+    w01 = (1.0 - ax) * ay
+    w11 = ax * ay
+    if math.isfinite(v00) and math.isfinite(v10) and math.isfinite(v01) and math.isfinite(v11):
+        return float(w00 * v00 + w10 * v10 + w01 * v01 + w11 * v11)
+    wsum = 0.0
+    vsum = 0.0
+    if math.isfinite(v00):
+        wsum += w00
+        vsum += w00 * v00
+    if math.isfinite(v10):
+        wsum += w10
+        vsum += w10 * v10
+    if math.isfinite(v01):
+        wsum += w01
+        vsum += w01 * v01
+    if math.isfinite(v11):
+        wsum += w11
+        vsum += w11 * v11
+    if wsum <= 1e-6:
+        return np.nan
+    return vsum / wsum
+
+
+@nb.njit(cache=True, inline="always")
+def _ground1(t: F32, grad: F32, width: int, height: int, gx: float, gy: float, s: float) -> float:
+    """Terrain height at lattice coordinates: the cell's own plane where it has one (observed
+    ground: a step between two cells stays a step), else bilinear between cell centres."""
+    i = min(int(gx), width - 1)
+    j = min(int(gy), height - 1)
+    c = j * width + i
+    if grad.shape[1] == t.shape[0]:
+        a = grad[0, c]
+        b = grad[1, c]
+        if math.isfinite(a) and math.isfinite(b) and math.isfinite(t[c]):
+            return float(t[c] + a * (gx - i - 0.5) * s + b * (gy - j - 0.5) * s)
+    return _bilinear1(t, width, height, gx, gy)
+
+
+@nb.njit(cache=True, nogil=True)
+def _bilinear(t: F32, grad: F32, width: int, height: int, ox: float, oy: float, inv_s: float, xy: F32) -> F32:
+    n = xy.shape[0]
+    out = np.full(n, np.nan, dtype=np.float32)
+    s = 1.0 / inv_s
+    for k in range(n):
+        gx = (xy[k, 0] - ox) * inv_s
+        gy = (xy[k, 1] - oy) * inv_s
+        if gx >= 0.0 and gy >= 0.0 and gx < width and gy < height:
+            out[k] = _ground1(t, grad, width, height, gx, gy, s)
+    return out
+
+
+def bilinear(
+    t: F32, lattice: tuple[float, float, float], shape: tuple[int, int], xy: F32, grad: F32 | None = None
+) -> F32:
+    """(N,) terrain height at the points' (x, y) (columns 0 and 1 of ``xy``): on the cell's own
+    plane where ``grad`` ((2, cells) ∂z/∂x, ∂z/∂y, NaN = none) gives one, else bilinear between
+    cell centres; NaN off the lattice or where the four nearest cells are unknown."""
+    ox, oy, s = lattice
+    h, w = shape
+    g = (
+        np.empty((2, 0), np.float32)
+        if grad is None
+        else np.ascontiguousarray(grad, np.float32).reshape(2, -1)
+    )
+    return _bilinear(
+        np.ascontiguousarray(t, dtype=np.float32).ravel(), g, int(w), int(h), float(ox), float(oy),
+        1.0 / float(s), np.ascontiguousarray(xy, dtype=np.float32),
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, nogil=True)
+def _classify_points(
+    xyz: F32, keep: B, t: F32, grad: F32, evidence: B, width: int, height: int, ox: float, oy: float,
+    inv_s: float, obstacle0: float, drop: float, top: float, require_support: bool, sensor: F64,
+    range_noise: float,
+) -> tuple[npt.NDArray[np.uint8], F32]:  # fmt: skip
+    n = xyz.shape[0]
+    s = 1.0 / inv_s
+    labels = np.empty(n, dtype=np.uint8)
+    hat = np.full(n, np.nan, dtype=np.float32)
+    for k in range(n):
+        x = xyz[k, 0]
+        y = xyz[k, 1]
+        z = xyz[k, 2]
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            labels[k] = _INVALID
+            continue
+        gx = (x - ox) * inv_s
+        gy = (y - oy) * inv_s
+        if not keep[k] or not (gx >= 0.0 and gy >= 0.0 and gx < width and gy < height):
+            labels[k] = _IGNORED
+            continue
+        g = _ground1(t, grad, width, height, gx, gy, s)
+        if not math.isfinite(g):
+            labels[k] = _IGNORED
+            continue
+        h = z - g
+        hat[k] = h
+        obstacle = obstacle0
+        if sensor.shape[0] == 3:  # three standard deviations of a range-squared noise
+            obstacle = max(
+                obstacle0,
+                3.0 * range_noise * ((x - sensor[0]) ** 2 + (y - sensor[1]) ** 2 + (z - sensor[2]) ** 2),
+            )
+        if h > top:
+            labels[k] = _OVERHANG
+        elif h > obstacle:
+            labels[k] = _OBSTACLE
+        elif h < -drop:
+            labels[k] = _NEGATIVE
+        elif require_support and not evidence[int(gy) * width + int(gx)]:
+            labels[k] = _OBSTACLE
+        else:
+            labels[k] = _GROUND
+    return labels, hat
+
+
+def classify_points(
+    xyz: F32, keep: B, t: F32, evidence: B, lattice: tuple[float, float, float],
+    shape: tuple[int, int], obstacle: float, drop: float, top: float, require_support: bool,
+    grad: F32 | None = None, sensor: tuple[float, float, float] | None = None, range_noise: float = 0.0,
+) -> tuple[npt.NDArray[np.uint8], F32]:  # fmt: skip
+    """Label points by their height h above the terrain (``bilinear``: the cell's own plane where
+    ``grad`` gives one, else bilinear between cell centres).
+
+    ``h > top`` → overhang (above the clearance band); ``h > obstacle`` → obstacle; ``h < −drop``
+    → negative (below the ground: a hole); otherwise ground — or, with ``require_support``,
+    obstacle when the point's cell holds no ground evidence (the ground there was not seen, so
+    the point cannot be shown to be ground). Points not kept, off the lattice or over unknown
+    terrain are ignored; non-finite ones invalid.
+
+    With a ``sensor`` position the obstacle height is at least 3 × ``range_noise`` × range² (m):
+    a depth camera's noise grows with the square of the range.
+
+    Returns labels (N,) uint8 (PointLabel values) and h (N,) float32 (NaN where not computed).
+    """
+    ox, oy, s = lattice
+    h, w = shape
+    g = (
+        np.empty((2, 0), np.float32)
+        if grad is None
+        else np.ascontiguousarray(grad, np.float32).reshape(2, -1)
+    )
+    return _classify_points(
+        np.ascontiguousarray(xyz, dtype=np.float32), np.ascontiguousarray(keep, dtype=np.bool_),
+        np.ascontiguousarray(t, dtype=np.float32).ravel(), g,
+        np.ascontiguousarray(evidence, dtype=np.bool_).ravel(), int(w), int(h), float(ox), float(oy),
+        1.0 / float(s), float(obstacle), float(drop), float(top), bool(require_support),
+        np.empty(0) if sensor is None else np.asarray(sensor, dtype=np.float64), float(range_noise),
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, nogil=True)
+def _to_grid(
+    t: F32, lw: int, lh: int, ox: float, oy: float, inv_s: float, geom: F64, width: int, height: int,
+    mode: int,
+) -> F32:  # fmt: skip
+    out = np.full(width * height, np.nan, dtype=np.float32)
+    c = geom[2]
+    sn = geom[3]
+    res = 1.0 / geom[4]
+    for j in range(height):
+        for i in range(width):
+            u = (i + 0.5) * res
+            v = (j + 0.5) * res
+            x = geom[0] + c * u - sn * v
+            y = geom[1] + sn * u + c * v
+            gx = (x - ox) * inv_s
+            gy = (y - oy) * inv_s
+            if not (gx >= 0.0 and gy >= 0.0 and gx < lw and gy < lh):
+                continue
+            if mode == 1:
+                out[j * width + i] = _bilinear1(t, lw, lh, gx, gy)
+            elif mode == 0:
+                out[j * width + i] = t[int(gy) * lw + int(gx)]
+            else:  # the largest of the four cells whose centres surround the point
+                i0 = math.floor(gx - 0.5)
+                j0 = math.floor(gy - 0.5)
+                v = -np.inf
+                for jj in range(max(j0, 0), min(j0 + 2, lh)):
+                    for ii in range(max(i0, 0), min(i0 + 2, lw)):
+                        w = t[jj * lw + ii]
+                        if w > v:
+                            v = w
+                if v > -np.inf:
+                    out[j * width + i] = v
+    return out
+
+
+def lattice_to_grid(
+    values: F32, lattice: tuple[float, float, float], shape: tuple[int, int], geom: F64, width: int,
+    height: int, mode: int,
+) -> F32:  # fmt: skip
+    """(height * width,) a lattice layer at the centres of a grid's cells (``geom, width, height``,
+    ``kernels.binning``): mode 0 = the lattice cell the centre falls in, 1 = bilinear between
+    lattice cell centres, 2 = the largest of the four lattice cells around the centre; NaN off the
+    lattice."""
+    ox, oy, s = lattice
+    lh, lw = shape
+    return _to_grid(
+        np.ascontiguousarray(values, dtype=np.float32).ravel(), int(lw), int(lh), float(ox), float(oy),
+        1.0 / float(s), geom, int(width), int(height), int(mode),
+    )  # fmt: skip
