@@ -15,3 +15,5 @@ class PointLabel(IntEnum):
     OBSTACLE = 2  #: obstacle point: marks its cell occupied (or votes for it)
     IGNORED = 3  #: outside the grid or the clearance band (overhangs, ceilings)
     NO_NORMAL = 4  #: too few neighbours to estimate a normal (slope method)
+    OVERHANG = 5  #: above the clearance band over the local ground (tree crowns, ceilings, roofs over)
+    NEGATIVE = 6  #: below the local ground: part of a hole or drop (negative obstacle)

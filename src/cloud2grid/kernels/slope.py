@@ -115,6 +115,9 @@ def _vote(
     rep_slope: npt.NDArray[np.float32],
     deviation: float,
     tolerance: float,
+    above: npt.NDArray[np.float32],
+    max_step: float,
+    fallback: npt.NDArray[np.float32],
 ) -> tuple[
     npt.NDArray[np.uint8],
     npt.NDArray[np.float32],
@@ -134,6 +137,8 @@ def _vote(
     n_pts = np.zeros(n_cells, dtype=np.int32)
     slope_sum = np.zeros(n_cells, dtype=np.float64)
     step = tolerance > 0.0
+    use_above = above.shape[0] == n
+    use_fallback = fallback.shape[0] == n
     low = np.full(n_cells if step else 0, np.inf, dtype=np.float32)
     if step:  # local ground: the lowest eligible point of each cell
         for k in range(n):
@@ -167,9 +172,18 @@ def _vote(
                 c = cell_of(x, y, geom, width, height)
                 if rep >= 0:
                     s = rep_slope[rep]
+                if use_fallback and math.isnan(s):
+                    s = fallback[k]
                 if c < 0:
                     label = _IGNORED
                     s = np.float32(np.nan)
+                elif use_above and above[k] >= max_step:  # standing on the ground: a step
+                    label = _OBSTACLE
+                    votes[c] += 1
+                    n_obst[c] += 1
+                    n_pts[c] += 1
+                    if not math.isnan(s):
+                        slope_sum[c] += s
                 elif math.isnan(s):
                     label = _NO_NORMAL
                 else:
@@ -218,6 +232,9 @@ def vote_slopes(
     deviation: float,
     tolerance: float = 0.0,
     rot: npt.NDArray[np.float64] | None = None,
+    above: npt.NDArray[np.float32] | None = None,
+    max_step: float = math.inf,
+    fallback: npt.NDArray[np.float32] | None = None,
 ) -> Votes:
     """Label every point and sum the votes per cell of the grid ``geom, width, height``.
 
@@ -233,6 +250,10 @@ def vote_slopes(
         tolerance: step height, m: points lower than this above their cell's lowest
             eligible point are traversable whatever their slope (0 = off).
         rot: (3, 3) levelling rotation.
+        above: (N,) height of each point above the ground (NaN = unknown): a point at least
+            ``max_step`` above it votes obstacle whatever its slope (the step test).
+        fallback: (N,) slope, degrees, for points whose representative has no normal (e.g.
+            the terrain's own slope under them); NaN = none.
     """
     if layout is not None:
         rows, cols, block = layout
@@ -256,6 +277,9 @@ def vote_slopes(
             np.ascontiguousarray(rep_slope, dtype=np.float32),
             float(deviation),
             float(tolerance),
+            np.empty(0, np.float32) if above is None else np.ascontiguousarray(above, dtype=np.float32),
+            float(max_step),
+            np.empty(0, np.float32) if fallback is None else np.ascontiguousarray(fallback, dtype=np.float32),
         )
     )
 

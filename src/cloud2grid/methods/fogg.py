@@ -68,16 +68,25 @@ from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import EmptyCloudError
 from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid
 from cloud2grid.core.labels import PointLabel
+from cloud2grid.kernels.binning import cell_indices
 from cloud2grid.kernels.clusters import cluster_footprints, convex_hull, euclidean_clusters, group_by_label
 from cloud2grid.kernels.raster import bin_labelled_points, fill_convex_polygons
 from cloud2grid.kernels.raycast import cast_free
 from cloud2grid.kernels.voxel import CLOUD_FRAME, BandFilter, BandVoxels, VoxelFrame, classify_voxelize
-from cloud2grid.methods.base import Method, MethodParams, fit_grid
+from cloud2grid.methods.base import Method, fit_grid, range_mask
+from cloud2grid.methods.ground import (
+    GroundedParams,
+    GroundModel,
+    fit_ground,
+    ground_layers,
+    negative_cells,
+    steps_on_grid,
+)
 
 __all__ = ["FoggParams", "run_fogg"]
 
 
-class FoggParams(MethodParams):
+class FoggParams(GroundedParams):
     """Parameters of the ``fogg`` method (metres unless stated). Reference = mit-drl/fogg's node parameters."""
 
     resolution_alias: ClassVar[str | None] = "occ_resolution"
@@ -243,6 +252,35 @@ def _traversable(cloud: PointCloud, params: FoggParams) -> npt.NDArray[np.uint8]
     out: npt.NDArray[np.uint8] = flat.astype(np.uint8)
     out[np.isnan(nz)] = 2
     return out
+
+
+def _above_terrain(
+    cloud: PointCloud,
+    model: GroundModel,
+    trav: npt.NDArray[np.uint8] | None,
+    origin: npt.NDArray[np.float64],
+    params: FoggParams,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8], npt.NDArray[np.float64]]:
+    """The cloud with z replaced by the height above the terrain (NaN over unknown terrain and for
+    impossible returns), the traversable flags with points over unseen ground made obstacles,
+    and the sensor at its height above the terrain."""
+    ter = model.terrain
+    assert ter is not None
+    work = cloud.xyz.copy()
+    h = ter.height_above(cloud.xyz)
+    h[ter.outliers] = np.nan
+    work[:, 2] = h
+    out = np.full(len(cloud), 2, dtype=np.uint8) if trav is None else trav.copy()
+    if params.require_ground_evidence:
+        flat, ok = ter.cells_of(cloud.xyz)
+        seen = np.zeros(len(cloud), dtype=np.bool_)
+        seen[ok] = ter.evidence.ravel()[flat[ok]]
+        out[~seen & np.isfinite(h)] = 0
+    o = origin.copy()
+    below = ter.at(origin[None, :2])[0]
+    if np.isfinite(below):
+        o[2] -= below
+    return work, out, o
 
 
 def _band(
@@ -443,6 +481,7 @@ class FoggClusters:
     records: list[dict[str, Any]]
     polygons: list[npt.NDArray[np.float64]]
     seconds: tuple[float, float, float]
+    ground: GroundModel | None = None  #: the terrain the heights were measured from (ground_model terrain)
 
 
 def fogg_clusters(cloud: PointCloud, params: FoggParams) -> FoggClusters:
@@ -450,14 +489,27 @@ def fogg_clusters(cloud: PointCloud, params: FoggParams) -> FoggClusters:
     t0 = time.perf_counter()
     origin, rot, known = _sensor(cloud, params)
     forward = rot[:, 0] if params.depth_axis == "x" else rot[:, 2]
+    work, trav, model = cloud.xyz, _traversable(cloud, params), None
+    band_origin = origin
+    band = _band(params, band_origin, forward)
+    if params.ground_model != "plane":  # heights above the local terrain: the ground cut follows it
+        model = fit_ground(cloud, params, range_mask(cloud, params))
+        if model.kind == "terrain":
+            work, trav, band_origin = _above_terrain(cloud, model, trav, origin, params)
+            band = _band(params, band_origin, forward)._replace(ground_z=0.0)
+        else:  # ground_model auto chose the floor plane
+            band = band._replace(ground_z=model.ground_z)
+            model = None
     bv = classify_voxelize(
-        cloud.xyz,
+        work,
         (params.leaf_x, params.leaf_y, params.leaf_z),
-        _band(params, origin, forward),
-        frame=_lattice(params, origin, rot),
+        band,
+        frame=_lattice(params, band_origin, rot),
         min_points=params.min_points_per_voxel,
-        traversable=_traversable(cloud, params),
+        traversable=trav,
     )
+    if model is not None:  # points over unknown terrain are valid, only not mapped
+        bv.labels[(bv.labels == PointLabel.INVALID) & cloud.finite_mask()] = PointLabel.IGNORED
     if bv.n_finite == 0:
         raise EmptyCloudError(f"cloud has no finite points ({len(cloud)} points, all NaN or infinite)")
     t1 = time.perf_counter()
@@ -475,7 +527,7 @@ def fogg_clusters(cloud: PointCloud, params: FoggParams) -> FoggClusters:
     records, polygons = _footprints(bv, kept_cluster, n_clusters, params)
     return FoggClusters(
         origin, rot, known, forward, bv, comps, kept_cluster, voxel_cluster, n_clusters, records, polygons,
-        (t0, t1, t2),
+        (t0, t1, t2), model,
     )  # fmt: skip
 
 
@@ -488,10 +540,12 @@ def fogg_cells(
     polygons: list[npt.NDArray[np.float64]],
     origin: npt.NDArray[np.float64],
     known: bool,
+    extra_occupied: npt.NDArray[np.bool_] | None = None,
 ) -> tuple[npt.NDArray[np.int8], dict[str, npt.NDArray[np.float32]], int, float]:
     """Steps 6 on a grid from the per-cell point counts and the footprints: (data, layers, ray
     steps, seconds rastering). Everything here is per grid cell or per polygon: a tiled run
-    assembles the counts of its tiles and calls this once for the whole grid."""
+    assembles the counts of its tiles and calls this once for the whole grid. ``extra_occupied``
+    (height, width): cells occupied besides (the terrain's drops and steps); they block rays."""
     t3 = time.perf_counter()
     shape = spec.shape
     fp = np.zeros(shape, dtype=np.bool_)
@@ -503,6 +557,8 @@ def fogg_cells(
     obstacle = obstacle_n.reshape(shape) > 0
     noise = noise_n.reshape(shape) > 0
     occupied = fp | obstacle
+    if extra_occupied is not None:
+        occupied |= extra_occupied.reshape(shape)
     if params.noise == "occupied":
         occupied |= noise
     blocked = occupied | noise
@@ -537,9 +593,21 @@ def run_fogg(cloud: PointCloud, params: FoggParams, spec: GridSpec | None = None
     labels = bv.labels
     counts = bin_labelled_points(cloud.xyz, labels, bv.point_voxel, fc.voxel_cluster, *grid.raster(), bv.band)
     t3 = time.perf_counter()
+    extra = drop = None
+    model = fc.ground
+    if model is not None:  # the terrain's drops and steps
+        idx = cell_indices(cloud.xyz, *grid.raster())
+        seen = (counts.ground + counts.obstacle + counts.noise).ravel() > 0
+        drop = negative_cells(model, grid, params, seen)
+        extra = (drop > 0) | steps_on_grid(model, grid, cloud.xyz, idx, labels, params.max_step)
     data, layers, steps, t_raster = fogg_cells(
-        grid, params, counts.ground, counts.obstacle, counts.noise, fc.polygons, fc.origin, fc.known
+        grid, params, counts.ground, counts.obstacle, counts.noise, fc.polygons, fc.origin, fc.known, extra
     )
+    if model is not None:
+        counted = (labels == PointLabel.GROUND) | (labels == PointLabel.OBSTACLE)
+        layers.update(
+            ground_layers(model, grid, idx, model.height_above(cloud.xyz), counted, params.max_step, drop)
+        )
     t5 = time.perf_counter()
 
     if params.noise == "unknown":

@@ -1,7 +1,8 @@
-"""``height``: the naive projection baseline (height band above a flat ground).
+"""``height``: the height band above the ground — a flat plane, or the local terrain.
 
-With the cloud in a z-up frame and the ground at ``ground_z``, each point's
-height above ground ``h = z - ground_z`` decides its label:
+With the cloud in a z-up frame and the ground at ``ground_z`` (``ground_model: plane``), or at
+the terrain estimated from the cloud under each point (``ground_model: terrain``, see
+``cloud2grid.methods.ground``), each point's height above ground ``h`` decides its label:
 
 * ``h < min_obstacle_height`` → ground return (free evidence);
 * ``min_obstacle_height <= h <= max_obstacle_height`` → obstacle;
@@ -11,11 +12,18 @@ height above ground ``h = z - ground_z`` decides its label:
 A cell is occupied (100) when it holds at least ``min_obstacle_points``
 obstacle points, free (0) when it holds ground returns and is not occupied,
 and unknown (−1) otherwise — including cells no point falls in.
+
+With ``ground_model: terrain`` the rules of ``cloud2grid.methods.ground`` apply on top: points
+over cells where no bare ground was seen are obstacles, points above the band are
+overhangs, points more than ``max_drop`` below the terrain, terrain drops and step cells are
+obstacles; the map gets the terrain layers. The terrain needs the whole cloud: the pointwise
+streaming reduction refuses it.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,16 +31,27 @@ import numpy.typing as npt
 from pydantic import Field, model_validator
 
 from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.errors import ConfigError
 from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid
 from cloud2grid.core.labels import PointLabel
+from cloud2grid.kernels.binning import cell_indices
 from cloud2grid.kernels.height import HEIGHT_LABELS, accumulate_height
-from cloud2grid.methods.base import CellReduction, Extent, Method, MethodParams, fit_grid, range_extent
+from cloud2grid.methods.base import CellReduction, Extent, Method, fit_grid, range_extent, range_mask
+from cloud2grid.methods.ground import (
+    GroundedParams,
+    GroundModel,
+    fit_ground,
+    ground_layers,
+    negative_cells,
+    steps_on_grid,
+    terrain_labels,
+)
 
 __all__ = ["HEIGHT", "HeightParams", "HeightStats", "run_height"]
 
 
-class HeightParams(MethodParams):
-    """Parameters of the ``height`` method (heights in metres above ``ground_z``)."""
+class HeightParams(GroundedParams):
+    """Parameters of the ``height`` method (heights in metres above the ground: ``ground_z`` or the terrain)."""
 
     ground_z: float = Field(0.0, description="height of the ground plane in the cloud's z-up frame, m")
     min_obstacle_height: float = Field(
@@ -90,10 +109,22 @@ def add_height(
     spec: GridSpec,
     labels: npt.NDArray[np.uint8] | None = None,
 ) -> None:
-    """Accumulate ``cloud`` into ``stats`` (and give each point its label in ``labels``)."""
+    """Accumulate ``cloud`` into ``stats`` (and give each point its label in ``labels``); heights
+    above ``ground_z`` (the plane: a chunk alone cannot give the terrain)."""
+    _add(stats, cloud, params, spec, labels, params.ground_z)
+
+
+def _add(
+    stats: HeightStats,
+    cloud: PointCloud,
+    params: HeightParams,
+    spec: GridSpec,
+    labels: npt.NDArray[np.uint8] | None,
+    ground_z: float,
+) -> None:
     stats.in_range += accumulate_height(
         cloud.xyz, *spec.raster(), origin=cloud.sensor_origin, range_min=params.min_range,
-        range_max=math.inf if params.max_range is None else params.max_range, ground_z=params.ground_z,
+        range_max=math.inf if params.max_range is None else params.max_range, ground_z=ground_z,
         min_obstacle_height=params.min_obstacle_height, max_obstacle_height=params.max_obstacle_height,
         hole_depth=_hole(params), n_obstacle=stats.n_obstacle, n_ground=stats.n_ground, hmax=stats.hmax,
         hmin=stats.hmin, per_label=stats.per_label, labels=labels,
@@ -147,22 +178,96 @@ def _extent(cloud: PointCloud, params: HeightParams) -> Extent:
 def run_height(cloud: PointCloud, params: HeightParams, spec: GridSpec | None = None) -> OccupancyGrid:
     """Project ``cloud`` onto a grid by the height band; see the module docstring."""
     spec = fit_grid(cloud, params, spec, in_range=True)
+    ground_z = params.ground_z
+    if params.ground_model != "plane":
+        t0 = time.perf_counter()
+        in_range = range_mask(cloud, params)
+        model = fit_ground(cloud, params, in_range)
+        if model.kind == "terrain":
+            idx = cell_indices(cloud.xyz, *spec.raster())
+            return _run_terrain(cloud, params, spec, in_range, idx, model, time.perf_counter() - t0)
+        ground_z = model.ground_z  # ground_model auto found that the floor plane fits
     stats = start_height(spec, params)
     labels = np.empty(len(cloud), dtype=np.uint8)
-    add_height(stats, cloud, params, spec, labels)
+    _add(stats, cloud, params, spec, labels, ground_z)
     grid = finish_height(stats, params, spec)
     grid.point_labels = labels
     return grid
 
 
+def _stream_start(spec: GridSpec, params: HeightParams) -> HeightStats:
+    if params.ground_model != "plane":
+        raise ConfigError(
+            "ground_model terrain needs the whole cloud (a chunk does not show the ground around it): "
+            "convert in one pass (--no-stream), or use ground_model plane to stream"
+        )
+    return start_height(spec, params)
+
+
+def _run_terrain(
+    cloud: PointCloud,
+    params: HeightParams,
+    spec: GridSpec,
+    in_range: npt.NDArray[np.bool_],
+    idx: npt.NDArray[np.int64],
+    model: GroundModel,
+    terrain_s: float,
+) -> OccupancyGrid:
+    t1 = time.perf_counter()
+    labels, h = terrain_labels(
+        cloud, model, in_range, params.min_obstacle_height, params.max_obstacle_height, params
+    )
+    labels[(idx < 0) & (labels != PointLabel.INVALID)] = PointLabel.IGNORED
+    n = spec.n_cells
+    inside = idx >= 0
+    obstacle = inside & ((labels == PointLabel.OBSTACLE) | (labels == PointLabel.NEGATIVE))
+    ground = inside & (labels == PointLabel.GROUND)
+    n_obstacle = np.bincount(idx[obstacle], minlength=n)
+    n_ground = np.bincount(idx[ground], minlength=n)
+    drop = negative_cells(model, spec, params, np.bincount(idx[inside], minlength=n) > 0)
+    steps = steps_on_grid(model, spec, cloud.xyz, idx, labels, params.max_step).ravel()
+    t2 = time.perf_counter()
+    data = np.full(n, UNKNOWN, dtype=np.int8)
+    data[n_ground > 0] = FREE
+    data[(n_obstacle >= params.min_obstacle_points) | (drop.ravel() > 0) | steps] = OCCUPIED
+    shape = spec.shape
+    counted = obstacle | ground
+    layers = {
+        "points": (n_obstacle + n_ground).astype(np.float32).reshape(shape),
+        "obstacle_points": n_obstacle.astype(np.float32).reshape(shape),
+        "ground_points": n_ground.astype(np.float32).reshape(shape),
+        **ground_layers(model, spec, idx, h, counted, params.max_step, drop),
+    }
+    layers["step"] = np.maximum(layers["step"], steps.reshape(shape).astype(np.float32))
+    per_label = np.bincount(labels, minlength=len(PointLabel))
+    assert model.terrain is not None
+    stats = {
+        "points": float(len(cloud)),
+        "valid_points": float(len(cloud) - per_label[PointLabel.INVALID]),
+        "ground_points": float(per_label[PointLabel.GROUND]),
+        "obstacle_points": float(per_label[PointLabel.OBSTACLE]),
+        "negative_points": float(per_label[PointLabel.NEGATIVE]),
+        "overhang_points": float(per_label[PointLabel.OVERHANG]),
+        "ignored_points": float(per_label[PointLabel.IGNORED]),
+        "outlier_points": float(np.count_nonzero(model.terrain.outliers)),
+        "out_of_range_points": float(np.count_nonzero(cloud.finite_mask() & ~in_range)),
+        "negative_cells": float(np.count_nonzero(drop > 0)),
+        "step_cells": float(np.count_nonzero(steps)),
+        "time_terrain_ms": terrain_s * 1e3,
+        "time_labels_ms": (t2 - t1) * 1e3,
+    }
+    extras = {"ground": "terrain", "terrain_cell_size": model.terrain.cell_size}
+    return OccupancyGrid(spec, data.reshape(shape), layers, labels, "height", stats, extras=extras)
+
+
 HEIGHT_REDUCTION: CellReduction[HeightParams, HeightStats] = CellReduction(
-    _extent, start_height, add_height, merge_height, finish_height, bytes_per_cell=16
+    _extent, _stream_start, add_height, merge_height, finish_height, bytes_per_cell=16
 )
 
 HEIGHT = Method(
     "height",
     HeightParams,
     run_height,
-    "height band above a flat ground (the naive projection baseline)",
+    "height band above the ground: a flat plane or the local terrain",
     reduction=HEIGHT_REDUCTION,
 )

@@ -25,6 +25,7 @@ frame turned by the smallest rotation that takes g to +z (``extras
 from __future__ import annotations
 
 import math
+import time
 from typing import Any, ClassVar, Literal
 
 import numpy as np
@@ -32,11 +33,13 @@ import numpy.typing as npt
 from pydantic import Field, field_validator, model_validator
 
 from cloud2grid.core.cloud import PointCloud
-from cloud2grid.core.errors import EmptyCloudError, MissingFieldsError
+from cloud2grid.core.errors import ConfigError, EmptyCloudError, MissingFieldsError
 from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid
 from cloud2grid.core.labels import PointLabel
+from cloud2grid.kernels.binning import cell_indices
 from cloud2grid.kernels.slope import select_levelled, vote_slopes
-from cloud2grid.methods.base import Extent, Method, MethodParams, Tiling, fit_grid, range_mask
+from cloud2grid.methods.base import Extent, Method, Tiling, fit_grid, range_mask
+from cloud2grid.methods.ground import GroundedParams, fit_ground, ground_layers, negative_cells, steps_on_grid
 from cloud2grid.methods.normals import (
     DEFAULT_IMAGE_BLOCK,
     DEFAULT_IMAGE_STRIDE,
@@ -50,7 +53,7 @@ from cloud2grid.methods.normals import (
 __all__ = ["SLOPE", "SlopeParams", "levelling_rotation", "run_slope"]
 
 
-class SlopeParams(MethodParams):
+class SlopeParams(GroundedParams):
     """Parameters of the ``slope`` method. Reference = jacobhuesman/cloud_to_map's node parameters."""
 
     resolution_alias: ClassVar[str | None] = "cell_resolution"
@@ -85,6 +88,11 @@ class SlopeParams(MethodParams):
     max_obstacle_height: float | None = Field(
         None,
         description="points higher than this above ground_z are ignored (overhangs, ceilings), m; unset = no band",
+    )
+    step_test: bool | None = Field(
+        None,
+        description="points at least max_step above the ground vote obstacle whatever their slope (box "
+        "lids, desks, roofs, curbs); unset = on with ground_model: terrain, off with ground_model: plane",
     )
     ground_tolerance: float = Field(
         0.0,
@@ -199,7 +207,9 @@ def _select(
     bounds as (2, 3) [min, max] and their count."""
     ranged = params.min_range > 0 or params.max_range is not None
     keep = range_mask(cloud, params) if ranged else None
-    zmax = math.inf if params.max_obstacle_height is None else params.ground_z + params.max_obstacle_height
+    zmax = math.inf
+    if params.max_obstacle_height is not None and params.ground_model == "plane":
+        zmax = params.ground_z + params.max_obstacle_height  # against the terrain the band comes later
     return select_levelled(cloud.xyz, _rotation(params), keep, zmax)
 
 
@@ -215,12 +225,54 @@ def _fit(
     return fit_grid(PointCloud(box, frame_id=frame_id), params, spec)
 
 
+def select_height(
+    xyz: npt.NDArray[np.float32], rot: npt.NDArray[np.float64] | None
+) -> npt.NDArray[np.float32]:
+    """(N,) height of each point along the ground normal (its levelled z), m."""
+    if rot is None:
+        return xyz[:, 2]
+    out: npt.NDArray[np.float32] = (xyz.astype(np.float64) @ rot[2]).astype(np.float32)
+    return out
+
+
 def run_slope(cloud: PointCloud, params: SlopeParams, spec: GridSpec | None = None) -> OccupancyGrid:
     """Classify points by slope and vote per cell; see the module docstring."""
+    t0 = time.perf_counter()
     g = np.asarray(params.ground_normal, dtype=np.float64)
     rot = _rotation(params)
+    terrain = params.ground_model != "plane"
+    if terrain and rot is not None:
+        raise ConfigError(
+            "ground_model: terrain needs a z-up cloud (ground_normal 0,0,1): prepare it with a preset, "
+            "--frame or --align-ground first"
+        )
     use, box, count = _select(cloud, params)
+    ground_z = params.ground_z
+    above = None
+    fallback = None
+    model = None
+    if terrain:
+        model = fit_ground(cloud, params, use)
+        if model.kind != "terrain":  # ground_model auto chose the floor plane
+            terrain, ground_z, model = False, model.ground_z, None
+    if model is not None:
+        assert model.terrain is not None
+        above = model.height_above(cloud.xyz)
+        use &= ~model.terrain.outliers
+        if params.max_obstacle_height is not None:
+            with np.errstate(invalid="ignore"):
+                use &= ~(above > np.float32(params.max_obstacle_height))  # overhangs do not vote
+        if params.require_ground_evidence:
+            flat, ok = model.terrain.cells_of(cloud.xyz)
+            seen = np.zeros(len(cloud), dtype=np.bool_)
+            seen[ok] = model.terrain.evidence.ravel()[flat[ok]]
+            above = np.where(seen | ~np.isfinite(above), above, np.float32(np.inf)).astype(np.float32)
+        fallback = model.terrain.slope_at(cloud.xyz)
+    elif params.step_test:
+        above = (select_height(cloud.xyz, rot) - np.float32(ground_z)).astype(np.float32)
+    step_on = params.step_test if params.step_test is not None else terrain
     spec = _fit(box, count, params, spec, cloud.frame_id)
+    t1 = time.perf_counter()
 
     field = _normals(cloud, use, params)
     with np.errstate(invalid="ignore"):
@@ -229,6 +281,7 @@ def run_slope(cloud: PointCloud, params: SlopeParams, spec: GridSpec | None = No
     v = vote_slopes(
         cloud.xyz, use, *spec.raster(), field.index, field.layout, rep_slope,
         params.deviation, params.ground_tolerance, rot,
+        above if step_on else None, params.max_step, fallback,
     )  # fmt: skip
 
     decided = v.points >= params.min_points
@@ -244,6 +297,28 @@ def run_slope(cloud: PointCloud, params: SlopeParams, spec: GridSpec | None = No
         "points": v.points.astype(np.float32).reshape(shape),
         "mean_slope_deg": mean_slope.reshape(shape),
     }
+    labels = v.labels
+    if model is not None:
+        idx = cell_indices(cloud.xyz, *spec.raster())
+        drop = negative_cells(model, spec, params, np.bincount(idx[idx >= 0], minlength=spec.n_cells) > 0)
+        data[drop.ravel() > 0] = OCCUPIED
+        steps = steps_on_grid(model, spec, cloud.xyz, idx, labels, params.max_step) if step_on else None
+        if steps is not None:
+            data[steps.ravel()] = OCCUPIED
+        h = model.height_above(cloud.xyz)
+        counted = (labels == PointLabel.GROUND) | (labels == PointLabel.OBSTACLE)
+        layers.update(ground_layers(model, spec, idx, h, counted, params.max_step, drop))
+        if steps is not None:
+            layers["step"] = np.maximum(layers["step"], steps.astype(np.float32))
+        assert model.terrain is not None
+        over = model.terrain.outliers
+        labels[over & (labels != PointLabel.INVALID)] = PointLabel.IGNORED
+        if params.max_obstacle_height is not None:
+            with np.errstate(invalid="ignore"):
+                labels[(labels == PointLabel.IGNORED) & (h > params.max_obstacle_height)] = (
+                    PointLabel.OVERHANG
+                )
+    t2 = time.perf_counter()
     per_label = v.per_label
     stats = {
         "points": float(len(cloud)),
@@ -253,13 +328,15 @@ def run_slope(cloud: PointCloud, params: SlopeParams, spec: GridSpec | None = No
         "ignored_points": float(per_label[PointLabel.IGNORED]),
         "no_normal_points": float(per_label[PointLabel.NO_NORMAL]),
         "normal_representatives": float(len(field.normals)),
+        "time_ground_ms": (t1 - t0) * 1e3,
+        "time_normals_votes_ms": (t2 - t1) * 1e3,
     }
-    extras: dict[str, Any] = {"normals": field.method}
+    extras: dict[str, Any] = {"normals": field.method, "ground_model": params.ground_model}
     if rot is not None:
         extras["ground_normal"] = [float(c) for c in g]
         extras["levelling_rotation"] = rot.tolist()
     return OccupancyGrid(
-        spec, data.reshape(shape), layers, v.labels, "slope", stats, {"slope_deg": v.slope_deg}, extras
+        spec, data.reshape(shape), layers, labels, "slope", stats, {"slope_deg": v.slope_deg}, extras
     )
 
 
@@ -276,6 +353,11 @@ def _tile_margin(params: SlopeParams) -> float:
 def _tile_select(
     cloud: PointCloud, params: SlopeParams
 ) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.float64], Extent]:
+    if params.ground_model != "plane":
+        raise ConfigError(
+            "ground_model terrain needs the whole cloud at once (drops and steps look across tiles): "
+            "convert in one pass (--no-stream), or use ground_model plane to stream"
+        )
     use, box, count = _select(cloud, params)
     rot = _rotation(params)
     xyz = cloud.xyz.astype(np.float64)

@@ -148,6 +148,11 @@ def _complete(
 
 def tiled_clusters(inp: _Input, yaml_path: Any, group: Any, png: bool, npz: bool) -> StreamResult:
     """fogg on ``inp`` tile by tile (see the module docstring) and its map written."""
+    if getattr(inp.converter.params, "ground_model", "plane") != "plane":
+        raise ConfigError(
+            "ground_model terrain needs the whole cloud at once (drops and steps look across tiles): "
+            "convert in one pass (--no-stream), or use ground_model plane to stream"
+        )
     from cloud2grid.io.pointstore import PointStore
     from cloud2grid.kernels.raster import bin_labelled_points
     from cloud2grid.kernels.voxel import BandVoxels

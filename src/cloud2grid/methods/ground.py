@@ -1,0 +1,290 @@
+"""The ground every method measures heights from: one plane, or the terrain model.
+
+``ground_model: plane`` (the default) is the flat ground at ``ground_z`` of a z-up cloud — what a
+floor alignment produces. ``ground_model: terrain`` estimates a per-cell ground elevation from the
+cloud itself (``cloud2grid.frames.terrain``) and every height becomes a height above the
+local ground; the rules that follow from it are shared by the methods:
+
+* **height above terrain** — a point is ground within ``min_obstacle_height`` (height, fogg)
+  of the terrain, an obstacle above, an *overhang* above the clearance band
+  (``max_obstacle_height``), *negative* more than ``max_drop`` below it.
+* **ground must be seen** (``require_ground_evidence``) — a point over a terrain cell whose
+  own points were not accepted as bare ground (a curb face, a bush, the edge of a box) is an
+  obstacle: a cell is free only where the ground itself was observed.
+* **step test** (``max_step``) — a point standing at least ``max_step`` above the terrain is
+  an obstacle whatever its surface slope: box lids, desks, roofs, curbs (the slope method's
+  votes see only slopes).
+* **negative obstacles** (``negative_obstacles``) — a cell whose terrain lies more than
+  ``max_drop`` below a neighbour's (beyond what the slope limit allows) is a drop, and so is
+  a *missing-ground* cell: no return although the line of sight to the ground continued from
+  the sensor's side was clear and scan lines lie closer than the hole is long (craters,
+  stairs down, loading docks, the far side of a cliff).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+from pydantic import Field
+
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.grid import GridSpec
+from cloud2grid.frames.prepare import GROUND_FRAME
+from cloud2grid.frames.terrain import Terrain, TerrainParams, estimate_terrain
+from cloud2grid.kernels.binning import scatter_max, scatter_min
+from cloud2grid.kernels.terrain import classify_points, lattice_to_grid, step_cells, terrain_drops
+from cloud2grid.methods.base import MethodParams
+
+__all__ = [
+    "GroundModel",
+    "GroundedParams",
+    "fit_ground",
+    "ground_layers",
+    "negative_cells",
+    "plane_fits",
+    "steps_on_grid",
+    "terrain_labels",
+]
+
+F32 = npt.NDArray[np.float32]
+
+
+class GroundedParams(MethodParams):
+    """The ground model shared by every method (see the module docstring)."""
+
+    ground_model: Literal["plane", "terrain", "auto"] = Field(
+        "plane",
+        description="ground model: plane = the flat ground at ground_z; terrain = a per-cell ground "
+        "elevation estimated from the cloud (hills, ramps, embankments, craters); auto = the plane when "
+        "the cloud is floor-aligned and the terrain found lies on it, else the terrain",
+    )
+    terrain: TerrainParams = Field(
+        default_factory=TerrainParams,
+        description="terrain model parameters (ground_model: terrain): cell_size m, max_slope deg, ... "
+        "(see cloud2grid.frames.terrain.TerrainParams)",
+    )
+    max_step: float = Field(
+        0.15,
+        gt=0,
+        description="points at least this high above the terrain are obstacles whatever their slope "
+        "(steps, curbs, box lids, desks); the terrain climbs at most this across obstacles, m",
+    )
+    max_drop: float = Field(
+        0.3,
+        gt=0,
+        description="terrain dropping more than this between neighbouring cells (beyond the slope "
+        "limit), and points this far below the terrain, are negative obstacles, m",
+    )
+    negative_obstacles: bool = Field(
+        True,
+        description="mark drops, holes and missing ground behind drop edges occupied (ground_model: terrain)",
+    )
+    require_ground_evidence: bool = Field(
+        True,
+        description="ground_model: terrain — points over cells where no bare ground was seen are obstacles "
+        "(a cell is free only where the ground itself was observed)",
+    )
+
+
+@dataclass(frozen=True)
+class GroundModel:
+    """The ground a method works against.
+
+    Attributes:
+        kind: ``plane`` or ``terrain``.
+        ground_z: the plane's height (``plane``), m.
+        terrain: the terrain estimate (``terrain``).
+        sensor: sensor position when known, m.
+    """
+
+    kind: str
+    ground_z: float
+    terrain: Terrain | None
+    sensor: npt.NDArray[np.float64] | None
+    range_noise: float = 0.0
+
+    def height_above(self, xyz: F32) -> F32:
+        """(N,) height of each point above the ground, m (NaN where the terrain is unknown)."""
+        if self.terrain is None:
+            out: F32 = (xyz[:, 2] - np.float32(self.ground_z)).astype(np.float32)
+            return out
+        return self.terrain.height_above(xyz)
+
+    def ground_at(self, spec: GridSpec) -> F32:
+        """(height, width) ground height at the map's cell centres, m (NaN where unknown)."""
+        if self.terrain is None:
+            return np.full(spec.shape, self.ground_z, dtype=np.float32)
+        return _on_grid(self.terrain, self.terrain.height, spec, mode=1)
+
+
+def _on_grid(terrain: Terrain, values: npt.NDArray[np.generic], spec: GridSpec, mode: int) -> F32:
+    """A terrain lattice layer at the map's cell centres, (height, width) float32 (mode: see
+    ``kernels.terrain.lattice_to_grid``)."""
+    v = np.ascontiguousarray(values, dtype=np.float32)
+    return lattice_to_grid(v, terrain.lattice, terrain.shape, *spec.raster(), mode).reshape(spec.shape)
+
+
+def fit_ground(cloud: PointCloud, params: GroundedParams, keep: npt.NDArray[np.bool_]) -> GroundModel:
+    """The ground model of ``params`` for ``cloud``; ``keep`` selects the points it may use."""
+    sensor = cloud.sensor_origin
+    ground_z = float(getattr(params, "ground_z", 0.0))
+    if params.ground_model == "plane":
+        return GroundModel("plane", ground_z, None, sensor)
+    tp = params.terrain
+    if tp.max_step != params.max_step:
+        tp = tp.model_copy(update={"max_step": params.max_step})
+    aligned = cloud.frame_id == GROUND_FRAME  # REP-105: z = 0 on the ground under the robot
+    terrain = estimate_terrain(
+        cloud.xyz, tp, keep=keep, sensor=sensor, sensor_ground=0.0 if aligned else None,
+        ego_radius=params.min_range,
+    )  # fmt: skip
+    if params.ground_model == "auto" and aligned and plane_fits(terrain, 0.0, params):
+        return GroundModel("plane", 0.0, None, sensor)
+    return GroundModel("terrain", ground_z, terrain, sensor, tp.range_noise)
+
+
+def plane_fits(terrain: Terrain, z: float, params: GroundedParams) -> bool:
+    """A single plane fits: 95 % of the ground evidence lies within max(2 × tolerance, max_step / 2)
+    of the plane at height ``z`` (and there is evidence at all)."""
+    ev = terrain.evidence & np.isfinite(terrain.height)
+    if not ev.any():
+        return True
+    dev = np.abs(terrain.height[ev] - np.float32(z))
+    limit = max(2.0 * params.terrain.tolerance, params.max_step / 2.0)
+    return bool(np.percentile(dev, 95) <= limit)
+
+
+def terrain_labels(
+    cloud: PointCloud,
+    model: GroundModel,
+    keep: npt.NDArray[np.bool_],
+    obstacle: float,
+    top: float,
+    params: GroundedParams,
+) -> tuple[npt.NDArray[np.uint8], F32]:
+    """Per-point labels and heights above the terrain (``ground_model: terrain``): ground, obstacle
+    (above ``obstacle`` m, or over unseen ground), overhang (above ``top`` m), negative (more
+    than ``max_drop`` below; ignored when negative obstacles are off), ignored (outliers,
+    out of range, over unknown terrain)."""
+    ter = model.terrain
+    assert ter is not None
+    drop = params.max_drop
+    labels, h = classify_points(
+        cloud.xyz, keep & ~ter.outliers, ter.height, ter.evidence, ter.lattice, ter.shape,
+        obstacle, drop, top, params.require_ground_evidence, ter.gradient,
+        None if model.sensor is None else (float(model.sensor[0]), float(model.sensor[1]), float(model.sensor[2])),
+        params.terrain.range_noise,
+    )  # fmt: skip
+    if not params.negative_obstacles:
+        labels[labels == 6] = 3  # PointLabel.NEGATIVE → IGNORED
+    return labels, h
+
+
+def negative_cells(
+    model: GroundModel,
+    spec: GridSpec,
+    params: GroundedParams,
+    with_points: npt.NDArray[np.bool_] | None = None,
+) -> F32:
+    """(height, width) depth of the terrain drop into each map cell, m (0 where none): drops
+    between neighbouring terrain cells and missing ground behind drop edges (see the module
+    docstring); a map cell holding no point (``with_points``: (cells,) bool) next to a drop is part
+    of it. Zeros for the plane model or with negative obstacles off."""
+    ter = model.terrain
+    if ter is None or not params.negative_obstacles:
+        return np.zeros(spec.shape, dtype=np.float32)
+    tp = params.terrain
+    sensor = model.sensor
+    rise = math.tan(math.radians(tp.max_slope)) * ter.cell_size
+    depth = terrain_drops(
+        ter.height, ter.evidence, ter.points, ter.top, ter.low, ter.lattice, ter.shape,
+        None if sensor is None else (float(sensor[0]), float(sensor[1]), float(sensor[2])),
+        params.max_drop, rise + tp.tolerance, math.radians(tp.scan_resolution), params.min_range,
+        tp.max_hole,
+    )  # fmt: skip
+    own = np.nan_to_num(_on_grid(ter, depth.reshape(ter.shape), spec, mode=0), nan=0.0)
+    if with_points is None:
+        return own
+    near = np.nan_to_num(_on_grid(ter, depth.reshape(ter.shape), spec, mode=2), nan=0.0)
+    empty = ~np.asarray(with_points, dtype=np.bool_).reshape(spec.shape)
+    out: F32 = np.where(own > 0, own, np.where(empty, near, 0.0)).astype(np.float32)
+    return out
+
+
+def steps_on_grid(
+    model: GroundModel, spec: GridSpec, xyz: F32, idx: npt.NDArray[np.int64], labels: npt.NDArray[np.uint8],
+    max_step: float,
+) -> npt.NDArray[np.bool_]:  # fmt: skip
+    """(height, width) map cells standing at least ``max_step`` above the ground-labelled cells
+    beside them, beyond the terrain's slope (``kernels.terrain.step_cells``); all False for the
+    plane model."""
+    ter = model.terrain
+    if ter is None:
+        return np.zeros(spec.shape, dtype=np.bool_)
+    n = spec.n_cells
+    counted = (idx >= 0) & ((labels == 1) | (labels == 2))  # ground or obstacle: in the band
+    zmin = scatter_min(np.where(counted, idx, -1), xyz[:, 2], n)
+    zmax = scatter_max(np.where(counted, idx, -1), xyz[:, 2], n)
+    g = counted & (labels == 1)
+    gmin = scatter_min(np.where(g, idx, -1), xyz[:, 2], n)
+    with np.errstate(invalid="ignore"):
+        lowest_is_ground = np.isfinite(gmin) & (gmin <= zmin + np.float32(1e-6))
+    # the grade of observed ground is its own plane's (a step inside the lattice cell does not
+    # steepen it); elsewhere the slope between cell heights
+    plane = np.hypot(ter.gradient[0], ter.gradient[1])
+    grade_cells = np.where(np.isfinite(plane), plane, np.tan(np.radians(_slope_deg(ter))))
+    grade = np.nan_to_num(_on_grid(ter, grade_cells, spec, mode=0).ravel(), nan=0.0).astype(np.float32)
+    out = step_cells(zmin, zmax, lowest_is_ground, grade, spec.width, spec.height, spec.resolution, max_step)
+    noise = model.range_noise
+    if noise > 0 and model.sensor is not None:  # where 3 sigma of range noise reach a step, none can be told
+        d = xyz - model.sensor.astype(np.float32)
+        r2 = scatter_max(np.where(counted, idx, -1), np.einsum("ij,ij->i", d, d), n)
+        out &= ~(3.0 * noise * np.nan_to_num(r2, nan=0.0) >= max_step)
+    return out.reshape(spec.shape)
+
+
+def _slope_deg(ter: Terrain) -> F32:
+    """(rows, cols) terrain slope per lattice cell, degrees (central differences of the heights)."""
+    rows, cols = ter.shape
+    ox, oy, s = ter.lattice
+    j, i = np.mgrid[0:rows, 0:cols]
+    centres = np.stack([ox + (i.ravel() + 0.5) * s, oy + (j.ravel() + 0.5) * s], axis=1)
+    return ter.slope_at(centres).reshape(rows, cols)
+
+
+def ground_layers(
+    model: GroundModel,
+    spec: GridSpec,
+    idx: npt.NDArray[np.int64],
+    h: F32,
+    counted: npt.NDArray[np.bool_],
+    max_step: float,
+    drop: F32 | None = None,
+) -> dict[str, F32]:
+    """Map layers of the ground model: ``terrain_height`` (m), ``terrain_confidence`` (0..1),
+    ``height_above_terrain`` (highest counted point per cell above the ground, m),
+    ``step`` (1 where a counted point stands at least ``max_step`` above the ground) and
+    ``drop`` (depth of a terrain drop into the cell, m)."""
+    shape = spec.shape
+    n = spec.n_cells
+    sel = counted & (idx >= 0) & np.isfinite(h)
+    hmax = scatter_max(np.where(sel, idx, -1), h, n)
+    step = np.zeros(n, dtype=np.float32)
+    with np.errstate(invalid="ignore"):
+        step[hmax >= max_step] = 1.0
+    layers = {
+        "terrain_height": model.ground_at(spec),
+        "height_above_terrain": hmax.reshape(shape),
+        "step": step.reshape(shape),
+    }
+    if model.terrain is not None:
+        conf = _on_grid(model.terrain, model.terrain.confidence, spec, mode=0)
+        layers["terrain_confidence"] = np.nan_to_num(conf, nan=0.0)
+    else:
+        layers["terrain_confidence"] = np.ones(shape, dtype=np.float32)
+    layers["drop"] = drop if drop is not None else np.zeros(shape, dtype=np.float32)
+    return layers
