@@ -89,7 +89,7 @@ def test_evaluate_cli_json_schema_and_perfect_scene(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
     assert set(doc) == {"input", "labels", "label_map", "method", "grid", "clearance_band", "points", "cells",
-                        "ground_segmentation"}  # fmt: skip
+                        "ground_segmentation", "terrain"}  # fmt: skip
     assert set(doc["cells"]) == {"occupied", "free", "false_free_rate", "coverage", "cells"}
     assert set(doc["cells"]["occupied"]) == {"tp", "fp", "fn", "precision", "recall", "f1", "iou"}
     # the height method is exact on this scene except where the floor under the box is ground truth free
@@ -145,3 +145,47 @@ def test_evaluate_an_existing_map(tmp_path: Path) -> None:
     assert doc["method"].startswith("map ") and doc["ground_segmentation"] is None
     assert doc["grid"] == {"width": 20, "height": 10, "resolution": 0.1}
     assert doc["cells"]["false_free_rate"] == 0.0 and doc["cells"]["occupied"]["recall"] == 1.0
+
+
+def _hill_labelled(tmp_path: Path) -> tuple[Path, Path, Path]:
+    """A 20° hillside rising along +x (ground, learning label 9) with a bush 1.5 m high standing on
+    it at x = 6 m (label 15) — 3.7 m above the plane z = 0 — and the true ground as its own file."""
+    c = np.arange(-2.0, 8.0, 0.05) + 0.025
+    x, y = np.meshgrid(c, np.arange(-2.0, 2.0, 0.05) + 0.025)
+    ground = np.stack([x.ravel(), y.ravel(), np.tan(np.radians(20)) * np.maximum(x.ravel(), 0.0)], axis=1)
+    bush = np.array([[6.0 + dx, dy, np.tan(np.radians(20)) * 6.0 + z] for dx in np.arange(0.0, 0.3, 0.05)
+                     for dy in np.arange(0.0, 0.3, 0.05)
+                     for z in np.arange(0.3, 1.5, 0.05)])  # fmt: skip
+    pts = np.vstack([ground, bush]).astype(np.float32)
+    labels = np.array([9] * len(ground) + [15] * len(bush), np.int32)
+    np.save(tmp_path / "hill.npy", pts)
+    np.save(tmp_path / "hill_labels.npy", labels)
+    np.save(tmp_path / "hill_ground.npy", ground.astype(np.float32))
+    return tmp_path / "hill.npy", tmp_path / "hill_labels.npy", tmp_path / "hill_ground.npy"
+
+
+def test_evaluate_terrain_band_and_rmse(tmp_path: Path) -> None:
+    from cloud2grid.pipelines.evaluate import evaluate_file
+
+    pts, labels, truth = _hill_labelled(tmp_path)
+    params = {"resolution": 0.1, "ground_model": "terrain", "max_obstacle_height": 2.0}
+    res = evaluate_file(pts, labels, "semantickitti-learning", method="height", params=params,
+                        ground_truth_ground=truth)  # fmt: skip
+    assert res["clearance_band"]["reference"] == "terrain"
+    # the bush stands 1.5 m above the hill: an obstacle in the ground truth and in the map
+    assert res["cells"]["cells"]["gt_occupied"] == 9 and res["cells"]["occupied"]["recall"] == 1.0
+    assert res["cells"]["false_free_rate"] == 0.0 and res["cells"]["free"]["f1"] > 0.99
+    ter = res["terrain"]
+    assert ter["reference"] == str(truth) and ter["covered"] == 1.0 and ter["rmse"] < 0.02
+    # measured from the floor plane instead, the bush is 3.7 m up: above the band, not an obstacle
+    plane = evaluate_file(pts, labels, "semantickitti-learning", method="height", params=params,
+                          band_reference="plane")  # fmt: skip
+    assert plane["cells"]["cells"]["gt_occupied"] == 0
+    assert plane["terrain"]["reference"] == "ground-labelled points"
+    # the CLI prints the RMSE
+    out = runner.invoke(
+        app, ["evaluate", str(pts), "-l", str(labels), "--label-map", "semantickitti-learning", "-r", "0.1",
+              "--ground-truth-ground", str(truth), "--", "--ground-model", "terrain"],
+    )  # fmt: skip
+    assert out.exit_code == 0, out.output
+    assert "terrain RMSE" in out.stdout

@@ -58,6 +58,24 @@ def evaluate(
     ] = None,
     preset: PresetOpt = None,
     format: FormatOpt = None,
+    band_reference: Annotated[
+        str | None,
+        typer.Option(
+            "--band-reference",
+            help="Measure the ground-truth clearance band from: plane (ground_z) or terrain (the labelled "
+            "ground surface); default terrain for ground_model: terrain, else plane.",
+            rich_help_panel=INPUT,
+        ),
+    ] = None,
+    ground_truth_ground: Annotated[
+        Path | None,
+        typer.Option(
+            "--ground-truth-ground",
+            help="Reference ground points (e.g. ISPRS *-ground.pcd) for the terrain RMSE; default the "
+            "ground-labelled points.",
+            rich_help_panel=INPUT,
+        ),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the scores as JSON.")] = False,
 ) -> None:
     """Score a method (or a map) against per-point ground-truth labels, cell by cell."""
@@ -66,7 +84,8 @@ def evaluate(
     res = evaluate_file(
         input, labels, label_map.value, method=value(method), config=config, params={"resolution": resolution},
         option_args=tuple(ctx.args), map_path=map_path, format=format,
-        source={"preset": preset} if preset else None,
+        source={"preset": preset} if preset else None, band_reference=band_reference,
+        ground_truth_ground=ground_truth_ground,
     )  # fmt: skip
     if as_json:
         print(json.dumps(res, indent=2))
@@ -96,3 +115,9 @@ def evaluate(
         f"coverage {cells['coverage']:.3f} (known cells decided)   "
         f"cells: {cells['cells']['gt_occupied']} occupied, {cells['cells']['gt_free']} free in the ground truth"
     )
+    ter = res["terrain"]
+    if ter is not None:
+        say(
+            f"terrain RMSE {ter['rmse']:.3f} m (bias {ter['bias']:+.3f} m, 95% within {ter['p95_abs']:.3f} m) "
+            f"at {ter['points']} {ter['reference']} ({100 * ter['covered']:.1f}% covered)"
+        )

@@ -4,12 +4,16 @@ Ground truth on the method's own GridSpec: a cell is **occupied** if it holds an
 non-ground point within the clearance band, **free** if it holds only ground
 points, **unknown** if it holds none (ignored / unlabelled points do not count).
 The clearance band drops non-ground points higher than ``max_obstacle_height``
-above ``ground_z`` (both in the cloud's z-up frame, m), as the methods do.
+above the ground, as the methods do: above ``ground_z`` (the plane, in the cloud's
+z-up frame, m), or — for methods on the terrain model — above the *labelled ground
+surface* (``labelled_ground``: linear interpolation between the ground-labelled points),
+so that a tree 5 m above a hillside is not an obstacle because the hill rises 4 m.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -20,7 +24,16 @@ from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN, GridSpec
 from cloud2grid.core.labels import PointLabel
 from cloud2grid.kernels.binning import cell_indices
 
-__all__ = ["LABEL_MAPS", "LabelMap", "ground_truth_grid", "point_classes", "score_grid", "score_points"]
+__all__ = [
+    "LABEL_MAPS",
+    "LabelMap",
+    "ground_truth_grid",
+    "labelled_ground",
+    "point_classes",
+    "score_grid",
+    "score_points",
+    "terrain_rmse",
+]
 
 GROUND, NON_GROUND, IGNORE = 1, 0, -1
 
@@ -95,21 +108,71 @@ def ground_truth_grid(
     *,
     ground_z: float = 0.0,
     max_obstacle_height: float | None = None,
+    ground_height: npt.NDArray[np.floating[Any]] | None = None,
 ) -> npt.NDArray[np.int8]:
-    """(height, width) int8 ground-truth grid from per-point classes; see the module docstring."""
+    """(height, width) int8 ground-truth grid from per-point classes; see the module docstring.
+
+    ``ground_height`` (N,): the band is measured above this per-point ground height (the labelled
+    ground surface, ``labelled_ground``) instead of the plane at ``ground_z``."""
     if len(classes) != len(cloud):
         raise ConfigError(f"{len(classes)} labels for {len(cloud)} points")
     idx = cell_indices(cloud.xyz, *spec.raster())
     ok = idx >= 0
     non_ground = ok & (classes == NON_GROUND)
     if max_obstacle_height is not None:
-        non_ground &= cloud.xyz[:, 2] - np.float32(ground_z) <= np.float32(max_obstacle_height)
+        base = np.float32(ground_z) if ground_height is None else np.asarray(ground_height, dtype=np.float32)
+        with np.errstate(invalid="ignore"):
+            non_ground &= ~(cloud.xyz[:, 2] - base > np.float32(max_obstacle_height))
     ground = ok & (classes == GROUND)
     n = spec.n_cells
     gt = np.full(n, UNKNOWN, dtype=np.int8)
     gt[np.bincount(idx[ground], minlength=n) > 0] = FREE
     gt[np.bincount(idx[non_ground], minlength=n) > 0] = OCCUPIED
     return gt.reshape(spec.shape)
+
+
+def labelled_ground(cloud: PointCloud, classes: npt.NDArray[np.int8]) -> npt.NDArray[np.float64]:
+    """(N,) height of the labelled ground surface under every point, m: linear interpolation between
+    the ground-labelled points (Delaunay), the nearest ground point outside their hull; NaN for
+    all when no point is labelled ground."""
+    from scipy.interpolate import griddata
+
+    xyz = cloud.xyz.astype(np.float64)
+    fin = np.isfinite(xyz).all(axis=1)
+    g = fin & (classes == GROUND)
+    out = np.full(len(xyz), np.nan)
+    if np.count_nonzero(g) < 3:
+        return out
+    lin = griddata(xyz[g, :2], xyz[g, 2], xyz[fin, :2], method="linear")
+    near = griddata(xyz[g, :2], xyz[g, 2], xyz[fin, :2], method="nearest")
+    out[fin] = np.where(np.isnan(lin), near, lin)
+    return out
+
+
+def terrain_rmse(
+    grid_terrain: npt.NDArray[np.float32], spec: GridSpec, ground_xyz: npt.NDArray[np.floating[Any]]
+) -> dict[str, float]:
+    """RMSE (m) of a terrain layer (the map's ``terrain_height``, sampled at the cell under each
+    point) against reference ground points (N, 3) in the map's frame, with the mean error (bias),
+    the 95th percentile of the absolute error and the share of points the terrain covers."""
+    pts = np.asarray(ground_xyz, dtype=np.float32)
+    idx = cell_indices(pts, *spec.raster())
+    ok = idx >= 0
+    z = np.full(len(pts), np.nan, dtype=np.float64)
+    z[ok] = np.asarray(grid_terrain, dtype=np.float64).ravel()[idx[ok]]
+    err = z - pts[:, 2]
+    fin = np.isfinite(err)
+    if not fin.any():
+        return {"rmse": float("nan"), "bias": float("nan"), "p95_abs": float("nan"), "covered": 0.0,
+                "points": len(pts)}  # fmt: skip
+    e = err[fin]
+    return {
+        "rmse": float(np.sqrt(np.mean(e**2))),
+        "bias": float(np.mean(e)),
+        "p95_abs": float(np.percentile(np.abs(e), 95)),
+        "covered": float(np.count_nonzero(fin)) / len(pts),
+        "points": len(pts),
+    }
 
 
 @dataclass
