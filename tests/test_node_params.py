@@ -9,7 +9,7 @@ from pydantic import BaseModel, Field
 
 from cloud2grid.frames.floor import GroundParams
 from cloud2grid.methods import available, get_method
-from cloud2grid.nodes.params import model_specs, to_model_value, to_ros_value
+from cloud2grid.nodes.params import model_specs, nested_values, to_model_value, to_ros_value
 
 
 class _Model(BaseModel):
@@ -41,10 +41,14 @@ def test_every_method_and_the_floor_search_map_to_ros_types() -> None:
     for name in available():
         model = get_method(name).params
         specs = model_specs(model)
-        assert [p.field for p in specs] == list(model.model_fields)
+        tops = [p.field.split(".")[0] for p in specs]
+        assert list(dict.fromkeys(tops)) == list(model.model_fields)  # groups: one spec per inner field
         for p in specs:  # a declared default validates back through the model
             if p.default is not None:
-                model.model_validate({p.field: to_model_value(p.kind, p.default)})
+                model.model_validate(nested_values({p.field: to_model_value(p.kind, p.default)}))
+        if "terrain" in model.model_fields:
+            names = {p.name for p in specs}
+            assert {"terrain.cell_size", "terrain.max_slope"} <= names
     ground = model_specs(GroundParams, prefix="ground", unset=list(GroundParams.model_fields), note="profile")
     assert all(p.name.startswith("ground.") and p.default is None for p in ground)
     assert all(p.description.endswith("(profile)") for p in ground)

@@ -31,6 +31,10 @@ SCENE = {"height": 0.8, "tilt_deg": 25.0, "wall_x": 3.6, "boxes": (LEFT, RIGHT),
 runner = CliRunner()
 
 
+#: the kinect preset's fogg looks over the camera's whole range; these tests set the reference's 1.8 m
+DEPTH = {"fogg": ["--", "--depth-max", "1.8"], "height": []}
+
+
 def _write_pcd(cloud: PointCloud, path: Path) -> Path:
     assert cloud.shape is not None
     h, w = cloud.shape
@@ -59,7 +63,7 @@ def _check(grid: OccupancyGrid, method: str) -> None:
         assert (cells == OCCUPIED).mean() >= 0.95, (
             f"{method}: {name} box {(cells == OCCUPIED).mean():.2f} occupied"
         )
-    if method == "fogg":  # the wall at 3.6 m is beyond the 1.8 m depth filter
+    if method == "fogg":  # the wall at 3.6 m is beyond the reference's 1.8 m depth filter (set below)
         s = grid.spec
         jj, ii = np.nonzero(grid.data == OCCUPIED)
         x = s.cell_to_world(np.stack([ii, jj], axis=1))[:, 0]
@@ -70,7 +74,9 @@ def _check(grid: OccupancyGrid, method: str) -> None:
 def test_organized_pcd_in_the_optical_frame(tmp_path: Path, method: str) -> None:
     pcd = _write_pcd(camera_frame("camera_depth_optical_frame", **SCENE), tmp_path / "frame.pcd")
     out = tmp_path / "m.yaml"
-    res = runner.invoke(app, ["convert", str(pcd), "--preset", "kinect", "-m", method, "-o", str(out)])
+    res = runner.invoke(
+        app, ["convert", str(pcd), "--preset", "kinect", "-m", method, "-o", str(out), *DEPTH[method]]
+    )
     assert res.exit_code == 0, res.output
     assert "frame: optical" in res.stdout and "aligned to the floor" in res.stdout
     _check(read_map(out), method)
@@ -81,7 +87,9 @@ def test_depth_image(tmp_path: Path, method: str) -> None:
     png = tmp_path / "depth.png"
     assert cv2.imwrite(str(png), depth_image(**SCENE))
     out = tmp_path / "m.yaml"
-    res = runner.invoke(app, ["convert", str(png), "--preset", "kinect", "-m", method, "-o", str(out)])
+    res = runner.invoke(
+        app, ["convert", str(png), "--preset", "kinect", "-m", method, "-o", str(out), *DEPTH[method]]
+    )
     assert res.exit_code == 0, res.output
     _check(read_map(out), method)
 
@@ -95,7 +103,8 @@ def test_pointcloud2_as_bags_and_nodes_receive_it(method: str) -> None:
         height=p.height, width=p.width, fields=p.fields, is_bigendian=p.is_bigendian,
         point_step=p.point_step, row_step=p.row_step, data=p.data, is_dense=p.is_dense,
     )  # fmt: skip
-    converter, warnings = converter_from_params({"method": method, "preset": "kinect"})
+    extra = {"depth_max": 1.8} if method == "fogg" else {}
+    converter, warnings = converter_from_params({"method": method, "preset": "kinect", **extra})
     assert warnings == []
     result = converter.run(decode(msg))
     assert result.preparation.convention == "optical" and result.preparation.aligned

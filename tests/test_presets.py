@@ -59,7 +59,8 @@ def test_presets_validate_for_every_method() -> None:
     assert {"kinect", "xtion", "realsense_d435", "tum_fr1", "tum_fr2", "tum_fr3"} <= set(PRESETS)
     assert {"velodyne_vlp16", "velodyne_hdl64", "ouster_os1", "hesai_xt32"} <= set(PRESETS)
     for p in PRESETS.values():
-        assert p.min_range < p.max_range
+        assert p.max_range is None or p.min_range < p.max_range
+        assert (p.max_range is None) == (p.kind == "als")  # an airborne scan has no sensor to range from
         get_frame(p.frame)
         if p.kind == "rgbd":
             assert p.frame == "optical" and p.intrinsics is not None and p.depth_scale is not None
@@ -77,7 +78,7 @@ def test_presets_validate_for_every_method() -> None:
 
 def test_preset_precedence_defaults_preset_config_options(tmp_path: Path) -> None:
     r = resolve_config("height", source={"preset": "velodyne_vlp16"})
-    assert r.params.resolution == 0.1 and r.params.min_obstacle_height == 0.25  # type: ignore[attr-defined]
+    assert r.params.resolution == 0.1 and r.params.min_obstacle_height == 0.1  # type: ignore[attr-defined]
     assert r.source.align_ground and r.source.preset is not None and r.source.frame is None
     cfg = tmp_path / "c.yaml"
     cfg.write_text("preset: velodyne_vlp16\nresolution: 0.2\nframe: optical\nalign_ground: false\n")
@@ -161,13 +162,16 @@ def test_raw_depth_image_gives_level_grid(tmp_path: Path) -> None:
     for x, y in ((1.7, -0.4), (2.35, 0.6), (3.02, -1.05), (4.03, 0.0)):
         assert _cell(out, x, y) == OCCUPIED, (x, y)
     # without the alignment the same image stays in the tilted camera frame, floor 1 m below z = 0:
-    # the 0.4 m box lies below the obstacle band and its cells come out free
-    res = runner.invoke(app, ["convert", str(src), "--preset", "kinect", "--no-align-ground", "-o", str(out)])
-    assert res.exit_code == 0, res.output and "aligned" not in res.stdout
+    # against a flat plane the 0.4 m box lies below the obstacle band and its cells come out free;
+    # the preset's ground model falls back to the terrain there, which follows the tilted floor
     pose = _world().sensor_pose
     assert pose is not None
     xc, yc, _, _ = invert(pose) @ [1.7, -0.4, 0.2, 1.0]
-    assert _cell(out, xc, yc) == FREE
+    for model, state in (("plane", FREE), ("auto", OCCUPIED)):
+        args = ["convert", str(src), "--preset", "kinect", "--no-align-ground", "-o", str(out)]
+        res = runner.invoke(app, [*args, "--", "--ground-model", model])
+        assert res.exit_code == 0, res.output and "aligned" not in res.stdout
+        assert _cell(out, xc, yc) == state, model
 
 
 def test_sensor_pose_places_a_camera_frame_cloud(tmp_path: Path) -> None:

@@ -2,8 +2,16 @@
 method defaults for common RGB-D cameras and LiDARs (no I/O).
 
 A preset is one layer of configuration: method defaults < preset < config file <
-explicit options. Every preset turns ground alignment on (``align_ground``), since
+explicit options. Every sensor preset turns ground alignment on (``align_ground``), since
 a raw sensor frame is not gravity-aligned; ``--no-align-ground`` turns it off.
+
+Every preset carries working parameters for *every* method (height, slope, fogg) at the
+sensor's point spacing: LiDAR presets measure heights against the terrain model
+(``ground_model: terrain``) with a slope search radius and FOGG leaves for 0.1–1 m spacing and
+an ego radius (``min_range``) inside which the vehicle's own returns neither mark nor block;
+camera presets use the floor plane when one fits the frame and the terrain otherwise
+(``ground_model: auto``) and mark anything standing ``max_step`` above the ground (desk
+tops, box lids) for the slope method too. ``als`` is for airborne scans in map coordinates.
 Intrinsics are nominal values: real units differ by a few pixels, so a
 camera_info file from the device (``--camera``) is better when you have one.
 """
@@ -28,9 +36,10 @@ class Preset:
     Attributes:
         name: preset name (``--preset NAME``).
         description: the sensor in words.
-        kind: ``rgbd`` (depth camera) or ``lidar``.
+        kind: ``rgbd`` (depth camera), ``lidar`` or ``als`` (airborne, no sensor pose).
         frame: frame convention of the sensor's clouds (``optical`` or ``body``).
-        min_range, max_range: valid range, m (the methods' ``min_range`` / ``max_range``).
+        min_range, max_range: valid range, m (the methods' ``min_range`` / ``max_range``);
+            ``min_range`` is the ego radius: the vehicle's own returns. ``max_range`` None = no limit.
         intrinsics: depth-image intrinsics (cameras only).
         depth_scale: metres per depth-image unit (cameras only).
         ground: floor-search parameters.
@@ -41,10 +50,10 @@ class Preset:
 
     name: str
     description: str
-    kind: Literal["rgbd", "lidar"]
+    kind: Literal["rgbd", "lidar", "als"]
     frame: str
     min_range: float
-    max_range: float
+    max_range: float | None
     intrinsics: Intrinsics | None = None
     depth_scale: float | None = None
     ground: GroundParams = CAMERA_GROUND
@@ -63,7 +72,7 @@ class Preset:
         """What the preset sets, as short human-readable strings keyed by topic."""
         out = {
             "frame": self.frame,
-            "range": f"{self.min_range:g}–{self.max_range:g} m",
+            "range": f"{self.min_range:g}–{self.max_range:g} m" if self.max_range else "no limit",
             "align_ground": "on" if self.align_ground else "off",
             "ground": (
                 f"tilt ≤ {self.ground.max_tilt:g}°, band ±{self.ground.distance:g} m, sensor "
@@ -83,40 +92,116 @@ class Preset:
         if shared:
             out["params"] = shared
         for method, values in self.method_params.items():
-            out[method] = ", ".join(
-                f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in values.items()
-            )
+            out[method] = ", ".join(_show(k, v) for k, v in values.items())
         return out
 
 
+def _show(key: str, value: Any) -> str:
+    if isinstance(value, float):
+        return f"{key} {value:g}"
+    if isinstance(value, Mapping):
+        return f"{key} {{" + ", ".join(_show(k, v) for k, v in value.items()) + "}"
+    return f"{key} {value}"
+
+
 _RGBD_PARAMS = {"resolution": 0.05}
-_RGBD_HEIGHT = {"min_obstacle_height": 0.08, "max_obstacle_height": 2.0}
+#: camera terrain: 0.1 m cells, Kinect-class noise, one pixel row ≈ 0.11° apart
+_RGBD_TERRAIN = {
+    "cell_size": 0.1, "tolerance": 0.03, "gap": 0.03, "max_rms": 0.015, "full_count": 20.0,
+    "own_count": 30, "clearance": 1.0, "scan_resolution": 0.11, "range_noise": 0.002,
+}  # fmt: skip
+_RGBD_GROUND = {"ground_model": "auto", "terrain": _RGBD_TERRAIN, "max_step": 0.1, "max_drop": 0.15}
+
+
+def _rgbd_methods(max_range: float) -> dict[str, Mapping[str, Any]]:
+    """Every method at camera spacing; fogg's depth filter spans the camera's whole range."""
+    return {
+        "height": {"min_obstacle_height": 0.08, "max_obstacle_height": 2.0, **_RGBD_GROUND},
+        "slope": {"max_obstacle_height": 2.0, "step_test": True, **_RGBD_GROUND},
+        "fogg": {"ground_tolerance": 0.03, "depth_max": max_range, **_RGBD_GROUND},
+    }
+
+
 _LIDAR_PARAMS = {"resolution": 0.1}
-_LIDAR_HEIGHT = {"min_obstacle_height": 0.25, "max_obstacle_height": 2.0}
+
+
+def _lidar_methods(scan_resolution: float, max_range: float) -> dict[str, Mapping[str, Any]]:
+    """Every method on the terrain at LiDAR spacing (0.1–1 m between points)."""
+    ground = {"ground_model": "terrain", "terrain": {"scan_resolution": scan_resolution}, "max_step": 0.1}
+    return {
+        "height": {"min_obstacle_height": 0.1, "max_obstacle_height": 2.0, **ground},
+        "slope": {
+            "search_radius": 0.5, "deviation": 35.0, "max_obstacle_height": 2.0, "voxel_fraction": 0.4,
+            **ground,
+        },
+        "fogg": {
+            "range_mode": "euclidean", "depth_max": max_range, "ground_tolerance": 0.1,
+            "leaf_x": 0.1, "leaf_y": 0.1, "leaf_z": 0.1, "cluster_tolerance": 0.3,
+            "min_cluster_size": 5, "max_cluster_size": 20000, "footprint": "cells", **ground,
+        },
+    }  # fmt: skip
 
 
 def _rgbd(name: str, description: str, lo: float, hi: float, intrinsics: str, scale: float = 0.001) -> Preset:
     return Preset(
         name, description, "rgbd", "optical", lo, hi, INTRINSICS_PRESETS[intrinsics], scale,
-        CAMERA_GROUND, _RGBD_PARAMS, {"height": _RGBD_HEIGHT},
+        CAMERA_GROUND, _RGBD_PARAMS, _rgbd_methods(hi),
     )  # fmt: skip
 
 
-def _lidar(name: str, description: str, lo: float, hi: float) -> Preset:
+def _lidar(name: str, description: str, lo: float, hi: float, scan_resolution: float) -> Preset:
+    """A spinning LiDAR: ``lo`` = ego radius, m; ``scan_resolution`` = degrees between beams."""
     ground = LIDAR_GROUND.model_copy(update={"min_range": max(LIDAR_GROUND.min_range, lo)})
     return Preset(
-        name,
-        description,
-        "lidar",
-        "body",
-        lo,
-        hi,
-        None,
-        None,
-        ground,
-        _LIDAR_PARAMS,
-        {"height": _LIDAR_HEIGHT},
-    )
+        name, description, "lidar", "body", lo, hi, None, None, ground, _LIDAR_PARAMS,
+        _lidar_methods(scan_resolution, hi),
+    )  # fmt: skip
+
+
+#: airborne scans in map coordinates (metres, z up): 1 m cells, a steep-terrain model, everything
+#: standing on the ground (buildings, vegetation) an obstacle, no sensor pose and no range limit
+_ALS_TERRAIN = {
+    "cell_size": 1.0, "max_slope": 50.0, "gap_slope": 45.0, "tolerance": 0.3, "gap": 0.3, "max_rms": 0.15,
+    "full_count": 1.0, "own_count": 4, "clearance": 40.0, "max_step": 0.5,
+}  # fmt: skip
+_ALS_GROUND = {"ground_model": "terrain", "terrain": _ALS_TERRAIN, "max_step": 0.5, "max_drop": 1.0,
+               "require_ground_evidence": False}  # fmt: skip
+ALS = Preset(
+    "als",
+    "airborne laser scanning in map coordinates (metres, z up; ISPRS, LAS/LAZ tiles)",
+    "als",
+    "body",
+    0.0,
+    None,
+    ground=LIDAR_GROUND,
+    params={"resolution": 1.0},
+    method_params={
+        "height": {"min_obstacle_height": 0.5, "max_obstacle_height": 200.0, **_ALS_GROUND},
+        "slope": {
+            "search_radius": 3.0,
+            "deviation": 50.0,
+            "voxel_fraction": 0.0,
+            "max_obstacle_height": 200.0,
+            **_ALS_GROUND,
+        },
+        "fogg": {
+            "range_mode": "euclidean",
+            "depth_max": None,
+            "raycast": False,
+            "ground_tolerance": 0.5,
+            "max_obstacle_height": 200.0,
+            "leaf_x": 1.0,
+            "leaf_y": 1.0,
+            "leaf_z": 0.5,
+            "cluster_tolerance": 2.0,
+            "min_cluster_size": 3,
+            "max_cluster_size": 100000,
+            "footprint": "cells",
+            **_ALS_GROUND,
+        },
+    },
+    align_ground=False,
+)
 
 
 PRESETS: dict[str, Preset] = {
@@ -154,12 +239,15 @@ PRESETS: dict[str, Preset] = {
             "tum_fr3",
             1 / 5000,
         ),
-        _lidar("velodyne_vlp16", "Velodyne VLP-16 (Puck), 16 beams", 0.5, 100.0),
-        _lidar("velodyne_hdl32", "Velodyne HDL-32E, 32 beams", 0.5, 100.0),
-        _lidar("velodyne_hdl64", "Velodyne HDL-64E (KITTI), 64 beams; car-roof mount", 2.0, 120.0),
-        _lidar("velodyne_vls128", "Velodyne VLS-128 (Alpha Prime), 128 beams", 0.5, 200.0),
-        _lidar("ouster_os1", "Ouster OS1 (32/64/128 beams), os_sensor frame", 0.5, 120.0),
-        _lidar("hesai_xt32", "Hesai PandarXT-32, 32 beams", 0.3, 120.0),
+        _lidar("velodyne_vlp16", "Velodyne VLP-16 (Puck), 16 beams", 1.0, 100.0, 2.0),
+        _lidar("velodyne_hdl32", "Velodyne HDL-32E, 32 beams", 1.0, 100.0, 1.33),
+        _lidar("velodyne_hdl64", "Velodyne HDL-64E (KITTI), 64 beams; car-roof mount", 2.0, 120.0, 0.4),
+        _lidar(
+            "velodyne_vls128", "Velodyne VLS-128 (Alpha Prime), 128 beams; car-roof mount", 1.5, 200.0, 0.2
+        ),
+        _lidar("ouster_os1", "Ouster OS1 (32/64/128 beams), os_sensor frame", 1.0, 120.0, 1.4),
+        _lidar("hesai_xt32", "Hesai PandarXT-32, 32 beams", 0.5, 120.0, 1.0),
+        ALS,
     )
 }
 

@@ -7,7 +7,9 @@ stay validated by the same models as ``convert``: these specs only say how a
 field is spelled as a ROS parameter.
 
 Types: ``float`` → double, ``int`` → integer, ``bool`` → bool, ``str`` and
-``Literal[...]`` → string (choices listed), tuples of floats → double array.
+``Literal[...]`` → string (choices listed), tuples of floats → double array. A field that is
+itself a model (a method's ``terrain``) becomes one parameter per field of it, named
+``terrain.cell_size`` …; ``nested_values`` gathers such values back into a mapping.
 ``X | None`` fields are declared *typed but without a value* when their default
 is None: not set means None, as in the model.
 """
@@ -24,7 +26,16 @@ from typing import Any, Literal
 from annotated_types import Ge, Gt, Le, Lt
 from pydantic import BaseModel
 
-__all__ = ["INT_MAX", "INT_MIN", "ParamKind", "ParamSpec", "model_specs", "to_model_value", "to_ros_value"]
+__all__ = [
+    "INT_MAX",
+    "INT_MIN",
+    "ParamKind",
+    "ParamSpec",
+    "model_specs",
+    "nested_values",
+    "to_model_value",
+    "to_ros_value",
+]
 
 ParamKind = Literal["bool", "integer", "double", "string", "double_array"]
 
@@ -150,6 +161,24 @@ def model_specs(
     defaults = defaults or {}
     for name, info in model.model_fields.items():
         annotation, _optional = _strip_optional(info.annotation)
+        if isinstance(annotation, type) and issubclass(annotation, BaseModel):  # a group: one spec per field
+            inner = defaults.get(name)
+            if isinstance(inner, BaseModel):
+                inner = inner.model_dump()
+            for spec in model_specs(annotation, inner if isinstance(inner, Mapping) else None):
+                out.append(
+                    ParamSpec(
+                        name=f"{prefix}.{name}.{spec.name}" if prefix else f"{name}.{spec.name}",
+                        field=f"{name}.{spec.field}",
+                        kind=spec.kind,
+                        default=spec.default,
+                        description=spec.description,
+                        lower=spec.lower,
+                        upper=spec.upper,
+                        constraints=spec.constraints,
+                    )
+                )
+            continue
         kind, choices = _kind(annotation, f"{model.__name__}.{name}")
         lower, upper, words = _bounds(info.metadata)
         if choices:
@@ -179,4 +208,19 @@ def model_specs(
                 constraints="; ".join(words),
             )
         )
+    return out
+
+
+def nested_values(values: Mapping[str, Any]) -> dict[str, Any]:
+    """``{"a": 1, "terrain.cell_size": 0.3}`` → ``{"a": 1, "terrain": {"cell_size": 0.3}}`` (the
+    fields of ``model_specs`` groups back into mappings)."""
+    out: dict[str, Any] = {}
+    for key, value in values.items():
+        head, dot, rest = key.partition(".")
+        if dot:
+            group = out.setdefault(head, {})
+            if isinstance(group, dict):
+                group.update(nested_values({rest: value}))
+        else:
+            out[key] = value
     return out

@@ -57,7 +57,7 @@ from cloud2grid.frames.floor import GroundParams
 from cloud2grid.frames.transforms import FRAMES, transform_cloud
 from cloud2grid.fusion import Fuser, FusionParams, fusion_params
 from cloud2grid.nodes.common import converter_from_params
-from cloud2grid.nodes.params import ParamSpec, model_specs, to_model_value
+from cloud2grid.nodes.params import ParamSpec, model_specs, nested_values, to_model_value
 from cloud2grid.pipelines.config import ResolvedConfig
 from cloud2grid.pipelines.convert import Converter
 from cloud2grid.ros.laserscan import decode_scan
@@ -305,14 +305,16 @@ class Cloud2GridNode:
         """
         values = self._values(changes)
         explicit = self._set_at_runtime | set(changes)
-        method_values = {
-            s.field: to_model_value(s.kind, values[n])
-            for n, s in self.specs.items()
-            if "." not in n
-            and s.field in self.method.params.model_fields
-            and values[n] is not None
-            and (n in explicit or values[n] != s.default)
-        }
+        method_values = nested_values(
+            {
+                s.field: to_model_value(s.kind, values[n])
+                for n, s in self.specs.items()
+                if not n.startswith("ground.")
+                and s.field.split(".")[0] in self.method.params.model_fields
+                and values[n] is not None
+                and (n in explicit or values[n] != s.default)
+            }
+        )
         ground = {
             s.field: values[n]
             for n, s in self.specs.items()

@@ -327,8 +327,21 @@ def resolve_config(
         **parse_option_args(method, option_args),
         **{k: v for k, v in (overrides or {}).items() if v is not None},
     }
-    values = {**preset_values, **method_file, **explicit}
+    values = _merged(_merged(preset_values, method_file), explicit)
     return ResolvedConfig(method, method.make_params(values), src, frozenset(explicit))
+
+
+def _merged(base: Mapping[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
+    """``top`` over ``base``; a mapping over a mapping is merged key by key (a config's
+    ``terrain: {cell_size: 0.3}`` keeps the preset's other terrain values)."""
+    out = dict(base)
+    for key, value in top.items():
+        below = out.get(key)
+        if isinstance(value, Mapping) and isinstance(below, Mapping):
+            out[key] = _merged(below, value)
+        else:
+            out[key] = value
+    return out
 
 
 def resolve_params(
