@@ -14,14 +14,18 @@ from cloud2grid.synthetic.sequences import (
     street_world,
     yaw_pose,
 )
+from cloud2grid.synthetic.terrain import REGIONS, Region, camera_pose, score_regions, terrain_scene
 
 __all__ = [
     "DEFAULT_BOXES",
+    "REGIONS",
     "Block",
     "Box",
     "Frame",
+    "Region",
     "World",
     "camera_frame",
+    "camera_pose",
     "depth_image",
     "footprint",
     "frame_stats",
@@ -29,6 +33,8 @@ __all__ = [
     "laser_frame",
     "lidar_frame",
     "room_world",
+    "score_regions",
     "street_world",
+    "terrain_scene",
     "yaw_pose",
 ]

@@ -1,0 +1,229 @@
+"""Terrain model: kernels with known answers, the model on synthetic ground, the methods on it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN
+from cloud2grid.core.labels import PointLabel
+from cloud2grid.frames.terrain import TerrainParams, estimate_terrain
+from cloud2grid.kernels.terrain import (
+    bin_points,
+    cell_statistics,
+    remove_dips,
+    slope_envelope,
+    step_cells,
+)
+from cloud2grid.methods import get_method
+
+RNG = np.random.default_rng(7)
+
+
+def _ground(f, extent: float = 8.0, step: float = 0.05, noise: float = 0.005) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """A dense sampling of the surface z = f(x, y) over [-extent, extent]², with noise."""
+    c = np.arange(-extent, extent, step) + step / 2
+    x, y = np.meshgrid(c, c)
+    z = f(x, y) + RNG.normal(0, noise, x.shape)
+    return np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1).astype(np.float32)
+
+
+def _box(x0: float, y0: float, x1: float, y1: float, h: float, step: float = 0.03) -> np.ndarray:
+    """Top and sides of an axis-aligned box standing on z = 0."""
+    xs = np.arange(x0, x1, step)
+    ys = np.arange(y0, y1, step)
+    zs = np.arange(0.0, h, step)
+    top = np.array([(x, y, h) for x in xs for y in ys])
+    sides = [(x, y, z) for z in zs for x in xs for y in (y0, y1)] + [
+        (x, y, z) for z in zs for y in ys for x in (x0, x1)
+    ]
+    return np.vstack([top, np.array(sides)]).astype(np.float32)
+
+
+# ------------------------------------------------------------------ kernels
+
+
+def test_robust_low_ignores_an_isolated_return_below_the_rest() -> None:
+    # one cell: a stray return 1 m below six ground returns at z = 0 ± 1 cm
+    pts = np.array(
+        [[0.1, 0.1, -1.0]] + [[0.05 * k, 0.1, 0.01 * (k % 3) - 0.01] for k in range(6)], np.float32
+    )
+    keep = np.ones(len(pts), bool)
+    _, start, _, sx = bin_points(pts, keep, (0.0, 0.0, 0.4), (1, 1))
+    zlow, *_ = cell_statistics(
+        sx, start, (0.0, 0.0, 0.4), (1, 1), gap=0.05, band=0.2, min_consistent=2, clear=1.0
+    )
+    assert zlow[0] == pytest.approx(-0.01, abs=1e-6)
+    # a lone cell far below three neighbours is a dip the envelope must not follow
+    z = np.array([0.0, 0.0, 0.0, -2.0], np.float32)
+    assert np.isnan(remove_dips(z, np.arange(4, dtype=np.int32), (2, 2), 0.3)[3])
+
+
+def test_slope_envelope_is_the_highest_slope_limited_surface_below_the_points() -> None:
+    # a 1 x 5 row: ground at 0, then a 1 m post in the middle cell, unknown at the ends
+    z = np.array([np.nan, 0.0, 1.0, 0.0, np.nan], np.float32)
+    env = slope_envelope(z, (1, 5), rise=0.25)
+    np.testing.assert_allclose(env, [0.25, 0.0, 0.25, 0.0, 0.25])
+
+
+def test_step_cells_mark_a_ledge_not_a_ramp() -> None:
+    # a row of 0.1 m cells: level, then a 30° ramp (rises 0.058 per cell), level top
+    ramp = np.concatenate([np.zeros(3), np.tan(np.radians(30)) * 0.1 * np.arange(1, 6), np.full(3, 0.289)])
+    grade = np.concatenate([np.zeros(3), np.full(5, np.tan(np.radians(30))), np.zeros(3)]).astype(np.float32)
+    z = ramp.astype(np.float32)
+    assert not step_cells(z, z + 0.01, np.ones(11, bool), grade, 11, 1, 0.1, 0.12).any()
+    # the same rise as a 0.15 m curb between two level stretches
+    curb = np.array([0, 0, 0, 0, 0.15, 0.15, 0.15], np.float32)
+    out = step_cells(curb, curb + 0.01, np.ones(7, bool), np.zeros(7, np.float32), 7, 1, 0.1, 0.12)
+    np.testing.assert_array_equal(np.flatnonzero(out), [4, 5])  # the upper side, within 2 cells
+
+
+# ------------------------------------------------------------------ the model
+
+
+def test_terrain_follows_a_hill_and_not_a_box() -> None:
+    hill = _ground(lambda x, y: 0.2 * x)  # 11.3° slope
+    box = _box(2.0, -0.5, 2.6, 0.1, 0.45)
+    box[:, 2] += 0.2 * box[:, 0]
+    pts = np.vstack([hill, box])
+    ter = estimate_terrain(pts, TerrainParams(cell_size=0.3), sensor=(0.0, 0.0, 1.0))
+    xy = np.array([[-4.0, 3.0], [0.0, 0.0], [5.0, -6.0]])
+    np.testing.assert_allclose(ter.at(xy), 0.2 * xy[:, 0], atol=0.02)
+    # under the box the ground is carried in from around it (within a tenth), never its lid
+    assert abs(float(ter.at(np.array([[2.3, -0.2]]))[0]) - 0.46) < 0.12
+    h = ter.height_above(box)
+    lid = box[:, 2] - 0.2 * box[:, 0] > 0.44
+    assert np.all(h[lid] > 0.4)
+    # RMSE over the hill itself
+    assert np.sqrt(np.mean(ter.height_above(hill) ** 2)) < 0.015  # 5 mm noise, planes per 0.3 m cell
+
+
+def test_terrain_drops_impossible_returns_below_seen_ground() -> None:
+    # flat ground seen from 1.7 m; five returns 1.5 m "below" the ground at 6 m (a puddle's mirror)
+    ground = _ground(lambda x, y: 0.0 * x, extent=8.0, step=0.1)
+    ghost = np.array([[6.0 + 0.02 * k, 0.3, -1.5] for k in range(5)], np.float32)
+    pts = np.vstack([ground, ghost])
+    ter = estimate_terrain(pts, TerrainParams(), sensor=(0.0, 0.0, 1.7))
+    assert ter.outliers[-5:].all() and not ter.outliers[:-5].any()
+    assert abs(float(ter.at(np.array([[6.0, 0.3]]))[0])) < 0.02
+    # without a sensor there is no line of sight: nothing can be called impossible
+    assert not estimate_terrain(pts, TerrainParams()).outliers.any()
+
+
+def test_terrain_confidence_falls_off_away_from_evidence() -> None:
+    ground = _ground(lambda x, y: 0.0 * x, extent=3.0, step=0.05)
+    ground = ground[(np.abs(ground[:, 0]) < 1.0) | (ground[:, 0] > 2.5)]  # a 1.5 m gap without returns
+    ter = estimate_terrain(ground, TerrainParams(reach=3), sensor=(0.0, 0.0, 1.0))
+    flat, _ = ter.cells_of(np.array([[0.0, 0.0], [1.2, 0.0], [1.6, 0.0]]))
+    conf = ter.confidence.ravel()[flat]
+    assert conf[0] == pytest.approx(1.0) and conf[0] > conf[1] > conf[2] > 0
+
+
+# ------------------------------------------------------------------ the methods on it
+
+
+def _hill_scene() -> PointCloud:
+    """A 15° hillside rising along +x from x = 2 m with a 0.4 m box on it, seen from 1 m up."""
+
+    def surface(x, y):  # type: ignore[no-untyped-def]
+        return np.tan(np.radians(15.0)) * np.maximum(x - 2.0, 0.0)
+
+    pts = _ground(surface, extent=6.0, step=0.04, noise=0.003)
+    box = _box(3.0, 1.0, 3.5, 1.5, 0.4, step=0.02)
+    box[:, 2] += surface(3.0, 0.0)
+    pose = np.eye(4)
+    pose[2, 3] = 1.0
+    return PointCloud(np.vstack([pts, box]), sensor_pose=pose)
+
+
+def _state(grid, x: float, y: float) -> int:  # type: ignore[no-untyped-def]
+    i, j = grid.spec.world_to_cell([[x, y]])[0]
+    return int(grid.data[j, i])
+
+
+@pytest.mark.parametrize("method", ["height", "slope", "fogg"])
+def test_methods_on_the_terrain_free_hill_occupied_box(method: str) -> None:
+    cloud = _hill_scene()
+    extra = {"fogg": {"range_mode": "euclidean", "depth_max": 10.0, "ground_tolerance": 0.05, "leaf_x": 0.05,
+                      "leaf_y": 0.05, "leaf_z": 0.05, "cluster_tolerance": 0.1, "min_cluster_size": 5},
+             "slope": {"search_radius": 0.2}}.get(method, {})  # fmt: skip
+    m = get_method(method)
+    grid = m.run(cloud, m.make_params({"resolution": 0.1, "ground_model": "terrain", **extra}))
+    for x, y in ((4.5, -2.0), (5.0, 3.0), (1.0, -4.0)):  # the hill and the flat ground at its foot
+        assert _state(grid, x, y) == FREE, (method, x, y)
+    assert _state(grid, 3.25, 1.25) == OCCUPIED  # the box lid: flat, 0.4 m above the hill
+    for name in ("terrain_height", "terrain_confidence", "height_above_terrain", "step", "drop"):
+        assert grid.layers[name].shape == grid.spec.shape
+    i, j = grid.spec.world_to_cell([[5.0, 0.0]])[0]
+    assert grid.layers["terrain_height"][j, i] == pytest.approx(np.tan(np.radians(15)) * 3.0, abs=0.03)
+    if method != "slope":  # against one flat plane the hill is an obstacle from about 0.4 m up
+        plane = m.run(cloud, m.make_params({"resolution": 0.1, **extra}))
+        assert _state(plane, 5.0, 3.0) != FREE
+
+
+def test_height_labels_overhang_negative_and_ignored() -> None:
+    ground = _ground(lambda x, y: 0.0 * x, extent=4.0, step=0.05)
+    slab = np.array([[1.0 + 0.05 * i, 0.05 * j, 2.5] for i in range(10) for j in range(10)], np.float32)
+    post = np.array([[-2.0, -2.0, 0.05 * k] for k in range(1, 20)], np.float32)
+    pts = np.vstack([ground, slab, post])
+    pose = np.eye(4)
+    pose[2, 3] = 1.0
+    m = get_method("height")
+    grid = m.run(
+        PointCloud(pts, sensor_pose=pose), m.make_params({"resolution": 0.1, "ground_model": "terrain"})
+    )
+    lab = grid.point_labels
+    assert lab is not None
+    n = len(ground)
+    assert np.all(lab[n : n + len(slab)] == PointLabel.OVERHANG)
+    assert np.all(lab[n + len(slab) + 3 :] == PointLabel.OBSTACLE)  # the post above 0.1 m
+    assert _state(grid, 1.2, 0.2) == FREE  # under the slab
+    assert _state(grid, -2.0, -2.0) == OCCUPIED
+
+
+def test_negative_obstacle_a_pit_seen_from_its_edge_and_the_flag() -> None:
+    # flat ground with a 0.5 m deep pit at x in [2, 4], |y| < 1, seen from 2 m up: the first
+    # 0.5 m behind its near edge lie in its shadow, the rest of its floor is seen
+    def surface(x, y):  # type: ignore[no-untyped-def]
+        return np.where((x > 2.0) & (x < 4.0) & (np.abs(y) < 1.0), -0.5, 0.0)
+
+    h = 2.0
+    pts = _ground(surface, extent=6.0, step=0.04, noise=0.003)
+    pit = (pts[:, 0] > 2.0) & (pts[:, 0] < 4.0) & (np.abs(pts[:, 1]) < 1.0)
+    with np.errstate(divide="ignore"):
+        above_edge = h + (pts[:, 2] - h) * (2.0 / pts[:, 0]) > 0.0  # the ray clears the near edge
+    pose = np.eye(4)
+    pose[2, 3] = h
+    cloud = PointCloud(pts[~pit | above_edge], sensor_pose=pose)
+    m = get_method("height")
+    params = {"resolution": 0.1, "ground_model": "terrain", "terrain": {"scan_resolution": 0.3}}
+    grid = m.run(cloud, m.make_params(params))
+    assert _state(grid, 2.2, 0.0) == OCCUPIED  # missing ground behind the edge
+    assert _state(grid, 3.5, 0.0) == OCCUPIED  # the pit's visible floor, 0.5 m below the edge
+    assert _state(grid, 1.0, 0.0) == FREE and _state(grid, 5.0, 0.0) == FREE
+    off = m.run(cloud, m.make_params({**params, "negative_obstacles": False}))
+    assert _state(off, 2.2, 0.0) == UNKNOWN and _state(off, 3.5, 0.0) == FREE
+
+
+def test_points_inside_the_ego_radius_neither_mark_nor_block() -> None:
+    # a ring of vehicle returns at 0.6 m around the sensor, a wall at 5 m; fogg with the ego radius
+    ground = _ground(lambda x, y: 0.0 * x, extent=6.0, step=0.05)
+    a = np.linspace(0, 2 * math.pi, 400, endpoint=False)
+    body = np.stack([0.6 * np.cos(a), 0.6 * np.sin(a), np.full_like(a, 0.5)], axis=1).astype(np.float32)
+    wall = np.array([[5.0, y, z] for y in np.arange(-1, 1, 0.03) for z in np.arange(0, 1, 0.05)], np.float32)
+    pose = np.eye(4)
+    pose[2, 3] = 1.2
+    cloud = PointCloud(np.vstack([ground, body, wall]), sensor_pose=pose)
+    m = get_method("fogg")
+    values = {"resolution": 0.1, "ground_model": "terrain", "min_range": 1.0, "range_mode": "euclidean",
+              "depth_max": 10.0, "ground_tolerance": 0.05, "leaf_x": 0.05, "leaf_y": 0.05, "leaf_z": 0.05,
+              "cluster_tolerance": 0.1, "min_cluster_size": 5}  # fmt: skip
+    grid = m.run(cloud, m.make_params(values))
+    assert _state(grid, 0.6, 0.0) != OCCUPIED and _state(grid, 0.0, 0.6) != OCCUPIED  # the body ring
+    assert _state(grid, 3.0, 0.0) == FREE  # rays from the sensor cross the ring
+    assert _state(grid, 5.0, 0.0) == OCCUPIED
+    inside = m.run(cloud, m.make_params({**values, "min_range": 0.0}))
+    assert _state(inside, 0.6, 0.0) == OCCUPIED  # without the radius the body is an obstacle
