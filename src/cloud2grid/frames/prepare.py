@@ -108,7 +108,7 @@ def default_ground_params(preset: Preset | None, convention: str) -> GroundParam
 def depth_plausibility(cloud: PointCloud, preset: Preset | None) -> list[str]:
     """A warning when the cloud of a depth-camera preset lies far beyond the camera's range
     (median depth over twice the preset's ``max_range``): a wrong depth encoding or scale."""
-    if preset is None or preset.kind != "rgbd" or not cloud.is_organized:
+    if preset is None or preset.kind != "rgbd" or preset.max_range is None or not cloud.is_organized:
         return []
     # the median of every 16th pixel: a plausibility check needs no exact median (full: ~4 ms a frame)
     z = cloud.xyz[::16, 2]
