@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,6 @@ from cloud2grid.core.grid import merge_grids
 from cloud2grid.pipelines.convert import convert
 from cloud2grid.ros.bag import BagSelection, GridBagWriter, pointcloud_topics, read_frames
 from cloud2grid.ros.pointcloud2 import decode
-from cloud2grid.ros.tf import TransformLookupError
 from tests.bagutil import write_bag
 from tests.scenes import plane_xy
 
@@ -68,8 +68,9 @@ def test_wrong_topic_lists_pointcloud_topics(bag: tuple[Path, bool]) -> None:
 
 def test_missing_transform_names_both_frames(bag: tuple[Path, bool]) -> None:
     path, _ = bag
-    with pytest.raises(TransformLookupError, match=r"from 'lidar' to 'map'"):
-        list(read_frames(path, BagSelection("/points", target_frame="map")))
+    frames = list(read_frames(path, BagSelection("/points", target_frame="map")))
+    assert frames and all(f.cloud is None for f in frames)  # each message skipped, with the reason
+    assert all(re.search(r"from 'lidar' to 'map'", f.skipped or "") for f in frames)
 
 
 def test_truncated_ros1_bag_yields_readable_part(tmp_path: Path) -> None:

@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from cloud2grid.cli.app import app, err, handle_errors, say
+from cloud2grid.cli.app import app, err, handle_errors, say, warn
 from cloud2grid.cli.fuse import (
     FUSION,
     ClearBandOpt,
@@ -40,6 +40,9 @@ from cloud2grid.cli.options import (
     value,
 )
 from cloud2grid.core.errors import ConfigError
+
+#: skipped messages listed one by one before the rest are counted
+MAX_SKIP_WARNINGS = 10
 
 
 @app.command("bag", context_settings=METHOD_OPTIONS, epilog=METHOD_EPILOG)
@@ -144,6 +147,7 @@ def bag(
 ) -> None:
     """Convert the PointCloud2 messages of a bag into map files (and an output bag), or with --fuse
     build one map from all its LaserScan / PointCloud2 frames."""
+    from cloud2grid.core.errors import InputError
     from cloud2grid.pipelines.bag import check_topic, convert_bag, default_output_bag
     from cloud2grid.ros.bag import BagSelection
 
@@ -188,8 +192,13 @@ def bag(
             output_bag=default_output_bag(input, out_dir) if out_bag else None, compression=compression.value,
             on_total=lambda n: progress.update(task, total=n), on_frame=on_frame, source=source,
         )  # fmt: skip
+    for skip in res.skipped[:MAX_SKIP_WARNINGS]:
+        warn(f"skipped {skip.describe()}")
+    if len(res.skipped) > MAX_SKIP_WARNINGS:
+        warn(f"... and {len(res.skipped) - MAX_SKIP_WARNINGS} more messages skipped")
     mode = "accumulated" if accumulate else "last"
-    say(f"{res.frames} frames from {chosen} in {res.seconds:.2f} s; map = {mode} grid")
+    skipped = f", {len(res.skipped)} skipped" if res.skipped else ""
+    say(f"{res.frames} frames from {chosen}{skipped} in {res.seconds:.2f} s; map = {mode} grid")
     shown = [p for p in res.written if p.parent.name != "frames"]
     for p in shown:
         say(f"  wrote {p}")
@@ -197,6 +206,13 @@ def bag(
         say(f"  wrote {len(res.written) - len(shown)} frame PNGs in {out_dir / 'frames'}")
     if res.error is not None:
         raise res.error
+    if res.skipped:  # the maps are written; the exit code (3) says that not every message made it
+        raise InputError(
+            f"{len(res.skipped)} of {res.frames + len(res.skipped)} selected messages were skipped "
+            "(see the warnings above); the map holds the other "
+            f"{res.frames}",
+            input,
+        )
 
 
 @app.command("ros1", context_settings=METHOD_OPTIONS)

@@ -8,12 +8,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cloud2grid.core.errors import Cloud2GridError, ConfigError, CorruptFileError
+from cloud2grid.core.errors import Cloud2GridError, ConfigError, CorruptFileError, InputError
 from cloud2grid.core.grid import OccupancyGrid, merge_grids
 from cloud2grid.io.outputs import write_outputs
 from cloud2grid.io.preview import write_png
 from cloud2grid.pipelines.convert import Converter, output_paths
 from cloud2grid.ros.bag import (
+    SKIPPABLE,
+    BagFrame,
     BagSelection,
     GridBagWriter,
     is_ros1,
@@ -21,18 +23,33 @@ from cloud2grid.ros.bag import (
     read_frames,
 )
 
-__all__ = ["BagResult", "convert_bag", "default_output_bag"]
+__all__ = ["BagResult", "SkippedMessage", "convert_bag", "default_output_bag"]
+
+
+@dataclass(frozen=True)
+class SkippedMessage:
+    """A selected message that was not converted, and why."""
+
+    index: int
+    stamp_ns: int
+    reason: str
+    error: type[Cloud2GridError] = InputError
+
+    def describe(self) -> str:
+        """``message 3 (stamp 1.300000000 s): <reason>``."""
+        return f"{BagFrame(self.index, self.stamp_ns, None).describe()}: {self.reason}"
 
 
 @dataclass
 class BagResult:
-    """What ``convert_bag`` did."""
+    """What ``convert_bag`` did: the map, how many messages were converted and which were skipped."""
 
     grid: OccupancyGrid | None
     frames: int
     written: list[Path] = field(default_factory=list)
     seconds: float = 0.0
     error: Cloud2GridError | None = None
+    skipped: list[SkippedMessage] = field(default_factory=list)
 
 
 def default_output_bag(input_bag: Path, out_dir: Path) -> Path:
@@ -75,6 +92,14 @@ def convert_bag(
     ``out_dir``, optional per-frame PNGs (``frames/frame_NNNNN.png``) and an output bag.
     If the bag breaks part-way, everything converted until then is written and the error
     is returned in ``BagResult.error`` (the CLI reports it and exits non-zero).
+
+    A message that cannot be converted (malformed PointCloud2, all points NaN, no transform
+    at its stamp, a grid its points cannot make) is skipped and listed in
+    ``BagResult.skipped``; the others still make the map.
+
+    Raises:
+        InputError: no message in the selection (the window is empty), or every selected
+            message was skipped (the first reason is given; a ConfigError when it was one).
     """
     t_start = time.perf_counter()
     bag = Path(bag)
@@ -87,10 +112,20 @@ def convert_bag(
     frames = 0
     written: list[Path] = []
     error: Cloud2GridError | None = None
+    skipped: list[SkippedMessage] = []
+    selected = 0
     try:
         try:
             for f in read_frames(bag, selection, on_total=on_total):
-                conv = converter.run(f.cloud, frame=frame)
+                selected += 1
+                if f.cloud is None:
+                    skipped.append(SkippedMessage(f.index, f.stamp_ns, f.skipped or "unreadable"))
+                    continue
+                try:
+                    conv = converter.run(f.cloud, frame=frame)
+                except SKIPPABLE as exc:
+                    skipped.append(SkippedMessage(f.index, f.stamp_ns, exc.problem, type(exc)))
+                    continue
                 grid = conv.grid
                 result = merge_grids(result, grid) if accumulate else grid
                 if frame_pngs:
@@ -117,4 +152,14 @@ def convert_bag(
         raise
     if result is None and error is not None:
         raise error
-    return BagResult(result, frames, written, time.perf_counter() - t_start, error)
+    if result is None:
+        if not skipped:
+            raise InputError(
+                f"no message of {selection.topic} in {selection.window()}: nothing to convert", bag
+            )
+        first = skipped[0]
+        kind = ConfigError if issubclass(first.error, ConfigError) else InputError
+        raise kind(
+            f"none of the {selected} selected messages could be converted; the first, {first.describe()}", bag
+        )
+    return BagResult(result, frames, written, time.perf_counter() - t_start, error, skipped)

@@ -11,6 +11,7 @@ the labelled cloud on ``/labelled_points`` at the input stamps.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import shutil
 from collections.abc import Callable, Iterator
@@ -20,11 +21,17 @@ from types import TracebackType
 from typing import Any
 
 from cloud2grid.core.cloud import PointCloud
-from cloud2grid.core.errors import CorruptFileError, InputError, InputNotFoundError, OutputError
+from cloud2grid.core.errors import ConfigError, CorruptFileError, InputError, InputNotFoundError, OutputError
 from cloud2grid.core.extras import require
 from cloud2grid.core.grid import OccupancyGrid
 from cloud2grid.frames.transforms import transform_cloud
-from cloud2grid.ros.bag1_scan import ScannedConnection, ScanStoppedError, scan_ros1
+from cloud2grid.ros.bag1_scan import (
+    ScannedConnection,
+    ScanStoppedError,
+    first_overrun,
+    mcap_overrun,
+    scan_ros1,
+)
 from cloud2grid.ros.messages import (
     GRID_TYPE,
     PC2_TYPE,
@@ -42,6 +49,9 @@ __all__ = [
     "pointcloud_topics",
     "read_frames",
 ]
+
+#: per-message problems that skip the message instead of ending the conversion
+SKIPPABLE = (InputError, ConfigError)
 
 TF_TYPE = "tf2_msgs/msg/TFMessage"
 
@@ -64,14 +74,43 @@ class BagSelection:
     end: float | None = None
     target_frame: str | None = None
 
+    def __post_init__(self) -> None:
+        if isinstance(self.every, bool) or not isinstance(self.every, int) or self.every < 1:
+            raise ConfigError(f"every must be a whole number >= 1, got {self.every!r}")
+        for name in ("start", "end"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"--{name} must be a finite number of seconds >= 0, got {v}")
+        if self.start is not None and self.end is not None and self.end <= self.start:
+            raise ConfigError(
+                f"--end {self.end:g} s is not after --start {self.start:g} s: the window holds no messages"
+            )
+
+    def window(self) -> str:
+        """The time window in words."""
+        if self.start is None and self.end is None:
+            return "the whole bag"
+        lo = f"{self.start:g} s" if self.start is not None else "the start"
+        hi = f"{self.end:g} s" if self.end is not None else "the end"
+        return f"{lo} to {hi} after the bag's start"
+
 
 @dataclass
 class BagFrame:
-    """One converted message."""
+    """One selected message: its cloud, or why it was skipped (``cloud`` is None then).
+
+    ``index`` counts the topic's messages in the window from 0; ``stamp_ns`` is the cloud's
+    header stamp (the bag's record time when the header has none or cannot be read).
+    """
 
     index: int
     stamp_ns: int
-    cloud: PointCloud
+    cloud: PointCloud | None
+    skipped: str | None = None
+
+    def describe(self) -> str:
+        """``message 3 (stamp 1.300000000 s)``."""
+        return f"message {self.index} (stamp {self.stamp_ns // 1_000_000_000}.{self.stamp_ns % 1_000_000_000:09d} s)"
 
 
 class _Source:
@@ -89,6 +128,17 @@ class _Source:
         self.salvaged = False
         self.stopped: str | None = None
         self.reader: Any = None
+        if is_ros1(path) and (bad := first_overrun(path)) is not None:
+            # a lying record length: rosbags would allocate it; the linear scan never does
+            self.salvaged = True
+            self.open_error = f"record at byte {bad[0]}: {bad[1]}"
+            self._scan_index()
+            return
+        for mcap in (
+            [path] if path.suffix == ".mcap" else (sorted(path.glob("*.mcap")) if path.is_dir() else [])
+        ):
+            if (bad := mcap_overrun(mcap)) is not None:
+                raise CorruptFileError(f"cannot open bag: MCAP record at byte {bad[0]}: {bad[1]}", mcap)
         try:
             self.reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
             self.reader.open()
@@ -137,23 +187,49 @@ class _Source:
     def start(self) -> int:
         return int(self.reader.start_time) if self.reader is not None else self.start_time
 
-    def messages(
+    def raw_messages(
         self, topics: set[str], start: int | None = None, stop: int | None = None
-    ) -> Iterator[tuple[str, int, Any]]:
-        """(topic, time ns, deserialized message) in time order, within [start, stop)."""
+    ) -> Iterator[tuple[str, int, bytes, str]]:
+        """(topic, time ns, serialized message, message type) in time order, within [start, stop)."""
         if self.reader is not None:
             conns = [c for c in self.reader.connections if c.topic in topics]
             if not conns:  # rosbags reads every connection when given none
                 return
             for conn, t, raw in self.reader.messages(connections=conns, start=start, stop=stop):
-                yield conn.topic, int(t), self.reader.deserialize(raw, conn.msgtype)
+                yield conn.topic, int(t), raw, conn.msgtype
             return
         try:
             for conn, t, raw in scan_ros1(self.path, {}):
                 if conn.topic in topics and (start is None or t >= start) and (stop is None or t < stop):
-                    yield conn.topic, t, self.ts.deserialize_ros1(raw, conn.msgtype)
+                    yield conn.topic, t, raw, conn.msgtype
         except ScanStoppedError:
             return  # already recorded by _scan_index
+
+    def deserialize(self, raw: bytes, msgtype: str) -> Any:
+        if self.reader is not None:
+            return self.reader.deserialize(raw, msgtype)
+        return self.ts.deserialize_ros1(raw, msgtype)
+
+    def messages(
+        self, topics: set[str], start: int | None = None, stop: int | None = None
+    ) -> Iterator[tuple[str, int, Any]]:
+        """(topic, time ns, deserialized message) in time order, within [start, stop)."""
+        for topic, t, raw, msgtype in self.raw_messages(topics, start, stop):
+            yield topic, t, self.deserialize(raw, msgtype)
+
+    def check_readable(self) -> None:
+        """CorruptFileError when the bag's index is damaged and scanning its records found no
+        PointCloud2 at all (a bag cut in its first kilobytes, a corrupt first chunk header)."""
+        if not self.salvaged:
+            return
+        if any(mt == PC2_TYPE and n for mt, n in self.topics().values()):
+            return
+        after = f", the scan stopped at {self.stopped}" if self.stopped else ""
+        raise CorruptFileError(
+            f"damaged bag: its index cannot be read ({self.open_error}) and scanning its records found no "
+            f"PointCloud2 messages{after}",
+            self.path,
+        )
 
     def close(self) -> None:
         if self.reader is not None:
@@ -169,6 +245,7 @@ def pointcloud_topics(path: str | Path) -> dict[str, int]:
     """PointCloud2 topics of a bag with their message counts."""
     src = _Source(Path(path))
     try:
+        src.check_readable()
         return {t: n for t, (mt, n) in src.topics().items() if mt == PC2_TYPE}
     finally:
         src.close()
@@ -188,26 +265,38 @@ def _load_tf(src: _Source) -> TransformBuffer:
     return buf
 
 
+def _stamp(msg: Any, fallback: int) -> int:
+    try:
+        st = msg.header.stamp
+        ns = int(st.sec) * 1_000_000_000 + int(st.nanosec)
+    except Exception:  # a message without a usable header
+        return fallback
+    return ns if ns > 0 else fallback
+
+
 def read_frames(
     path: str | Path,
     selection: BagSelection,
     *,
     on_total: Callable[[int], None] | None = None,
 ) -> Iterator[BagFrame]:
-    """Yield the selected clouds of a bag, in the target frame when one is given.
+    """Yield the selected messages of a bag: clouds in the target frame when one is given.
 
-    A bag that breaks part-way (truncated, corrupt chunk, damaged index) yields what
-    was readable, then raises CorruptFileError naming the bag and how far it got.
+    A message that cannot be used — it does not deserialize, its PointCloud2 is malformed
+    (zero width, a missing x/y/z field, a data size that does not match) or its frame cannot
+    be brought into the target frame at its stamp — is yielded with ``cloud=None`` and the
+    reason in ``skipped``; the messages after it still come. A bag that breaks part-way
+    (truncated, corrupt chunk, damaged index) yields what was readable, then raises
+    CorruptFileError naming the bag and how far it got.
 
     Raises:
-        InputError: no such topic (the message lists the PointCloud2 topics), bad selection.
-        TransformLookupError: a cloud's frame cannot be brought into the target frame.
+        InputError: no such topic (the message lists the PointCloud2 topics).
+        CorruptFileError: the bag is damaged before its first PointCloud2.
     """
     p = Path(path)
-    if selection.every < 1:
-        raise InputError(f"every must be >= 1, got {selection.every}")
     src = _Source(p)
     try:
+        src.check_readable()
         topics = src.topics()
         if selection.topic not in topics or topics[selection.topic][0] != PC2_TYPE:
             listing = (
@@ -224,22 +313,32 @@ def read_frames(
         k = -1
         done = 0
         try:
-            for _topic, t, msg in src.messages({selection.topic}, lo, hi):
+            for _topic, t, raw, msgtype in src.raw_messages({selection.topic}, lo, hi):
                 k += 1
                 if k % selection.every:
                     continue
+                stamp = int(t)
+                try:
+                    msg = src.deserialize(raw, msgtype)
+                except Exception as exc:  # rosbags' deserializers raise many kinds on damaged bytes
+                    yield BagFrame(k, stamp, None, f"cannot deserialize: {type(exc).__name__}: {exc}")
+                    continue
+                stamp = _stamp(msg, stamp)
                 try:
                     cloud = decode(msg)
-                except InputError as exc:
-                    raise type(exc)(f"message {k} at t = {t / 1e9:.3f} s: {exc.problem}", p) from None
-                stamp = cloud.stamp_ns if cloud.stamp_ns else int(t)
-                if tf is not None and selection.target_frame:
-                    m = tf.lookup(selection.target_frame, cloud.frame_id, stamp)
-                    cloud = transform_cloud(cloud, m, frame_id=selection.target_frame)
+                    stamp = cloud.stamp_ns if cloud.stamp_ns else stamp
+                    if len(cloud) == 0:
+                        raise InputError(f"the PointCloud2 holds no points ({msg.width} x {msg.height})")
+                    if cloud.n_valid == 0:
+                        raise InputError(f"all {len(cloud)} points of the PointCloud2 are NaN or infinite")
+                    if tf is not None and selection.target_frame:
+                        m = tf.lookup(selection.target_frame, cloud.frame_id, stamp)
+                        cloud = transform_cloud(cloud, m, frame_id=selection.target_frame)
+                except SKIPPABLE as exc:
+                    yield BagFrame(k, stamp, None, exc.problem)
+                    continue
                 done += 1
                 yield BagFrame(k, stamp, cloud)
-        except InputError:
-            raise
         except Exception as exc:  # rosbags' read errors on truncated/corrupt data
             raise CorruptFileError(
                 f"bag is unreadable after {done} converted messages: {type(exc).__name__}: {exc}", p

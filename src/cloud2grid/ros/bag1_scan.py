@@ -18,7 +18,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["ScannedConnection", "scan_ros1"]
+__all__ = ["ScannedConnection", "first_overrun", "mcap_overrun", "scan_ros1"]
 
 MAGIC = b"#ROSBAG V2.0\n"
 OP_MSG, OP_CHUNK, OP_CONN = 0x02, 0x05, 0x07
@@ -117,11 +117,11 @@ def scan_ros1(
         if mm[: len(MAGIC)] != MAGIC:
             raise ValueError("not a ROS 1 bag (no '#ROSBAG V2.0' line)")
         for header, data in _records(mm, len(MAGIC), len(mm), partial_tail=True):
-            op = header.get("op", b"\0")[0]
-            if op == OP_CONN and "_partial" not in header:
+            op = header.get("op", b"\0")[:1] or b"\0"
+            if op[0] == OP_CONN and "_partial" not in header:
                 _add_connection(header, data, connections)
-            elif op == OP_CHUNK:
-                kind = header.get("compression", b"none").decode()
+            elif op[0] == OP_CHUNK:
+                kind = header.get("compression", b"none").decode("ascii", "replace")
                 if "_partial" in header and kind != "none":
                     continue  # a cut-off compressed chunk cannot be decoded; the scan stops next
                 try:
@@ -135,21 +135,40 @@ def scan_ros1(
                         raise
 
 
+#: what a record with missing or malformed header fields raises while it is read
+_MALFORMED = (KeyError, IndexError, struct.error, ValueError, UnicodeDecodeError)
+
+
 def _chunk_messages(
     chunk: bytes, connections: dict[int, ScannedConnection]
 ) -> Iterator[tuple[ScannedConnection, int, bytes]]:
     for h, d in _records(chunk, 0, len(chunk)):
-        o = h.get("op", b"\0")[0]
-        if o == OP_CONN:
-            _add_connection(h, d, connections)
-        elif o == OP_MSG:
+        try:
+            o = h.get("op", b"\0")[0]
+            if o == OP_CONN:
+                _add_connection(h, d, connections)
+                continue
+            if o != OP_MSG:
+                continue
             conn = connections.get(struct.unpack("<I", h["conn"])[0])
-            if conn is not None:
-                sec, nsec = struct.unpack("<II", h["time"])
-                yield conn, sec * 1_000_000_000 + nsec, d
+            if conn is None:
+                continue
+            sec, nsec = struct.unpack("<II", h["time"])
+        except _MALFORMED as exc:
+            raise ScanStoppedError(0, f"malformed record in a chunk ({type(exc).__name__}: {exc})") from None
+        yield conn, sec * 1_000_000_000 + nsec, d
 
 
 def _add_connection(header: dict[str, bytes], data: bytes, connections: dict[int, ScannedConnection]) -> None:
+    try:
+        _add_connection_fields(header, data, connections)
+    except _MALFORMED as exc:
+        raise ScanStoppedError(0, f"malformed connection record ({type(exc).__name__}: {exc})") from None
+
+
+def _add_connection_fields(
+    header: dict[str, bytes], data: bytes, connections: dict[int, ScannedConnection]
+) -> None:
     cid = struct.unpack("<I", header["conn"])[0]
     if cid in connections:
         return
@@ -160,3 +179,88 @@ def _add_connection(header: dict[str, bytes], data: bytes, connections: dict[int
         _normalize(fields.get("type", b"").decode()),
         fields.get("message_definition", b"").decode(),
     )
+
+
+def first_overrun(path: Path) -> tuple[int, str] | None:
+    """Where the first top-level record of a ROS 1 bag claims more bytes than the file holds
+    (offset, reason), or None when every record fits. rosbags' reader trusts these lengths and
+    allocates them, so a lying one in the index at the end costs gigabytes; such a bag is read
+    by the linear scan instead (which never allocates beyond the file)."""
+    size = path.stat().st_size
+    if size < len(MAGIC):
+        return (0, "file shorter than the bag magic")
+    with path.open("rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+        if buf[: len(MAGIC)] != MAGIC:
+            return (0, "no ROS 1 bag magic")
+        i = len(MAGIC)
+        while i < size:
+            if i + 4 > size:
+                return (i, "record header length cut off")
+            (hl,) = struct.unpack_from("<I", buf, i)
+            if i + 8 + hl > size:
+                return (i, f"record header claims {hl} bytes, past the end of the file ({size} bytes)")
+            (dl,) = struct.unpack_from("<I", buf, i + 4 + hl)
+            if i + 8 + hl + dl > size:
+                return (i, f"record data claims {dl} bytes, past the end of the file ({size} bytes)")
+            i += 8 + hl + dl
+    return None
+
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _chunk_index_overrun(buf: mmap.mmap, at: int, n: int, size: int) -> str | None:
+    """A ChunkIndex record (opcode 0x08) must point at a chunk inside the file: rosbags reads
+    ``compressed_size`` bytes from ``chunk_start_offset`` as the index says."""
+    try:
+        start, length = struct.unpack_from("<QQ", buf, at + 16)
+        (map_len,) = struct.unpack_from("<I", buf, at + 32)
+        j = at + 36 + map_len + 8  # the message index offsets, then message_index_length
+        (name_len,) = struct.unpack_from("<I", buf, j)
+        compressed, _uncompressed = struct.unpack_from("<QQ", buf, j + 4 + name_len)
+    except struct.error:
+        return "chunk index record is cut off"
+    if j + 4 + name_len + 16 > at + n:
+        return "chunk index record runs past its length"
+    if start + length > size or compressed > length:
+        return (
+            f"chunk index points at {compressed} bytes of a {length}-byte chunk at byte {start}, "
+            f"past the end of the file ({size} bytes)"
+        )
+    return None
+
+
+def mcap_overrun(path: Path) -> tuple[int, str] | None:
+    """Like ``first_overrun`` for an MCAP file: every top-level record (opcode, u64 length) must
+    fit between the two magics."""
+    size = path.stat().st_size
+    with path.open("rb") as fh:
+        if fh.read(8) != MCAP_MAGIC:
+            return (0, "no MCAP magic")
+        if size < 16:
+            return (8, "file shorter than the two MCAP magics")
+        with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+            i, end = 8, size - 8
+            starts: set[int] = set()
+            footer: tuple[int, int] | None = None
+            while i < end:
+                starts.add(i)
+                if i + 9 > end:
+                    return (i, "record length cut off")
+                (n,) = struct.unpack_from("<Q", buf, i + 1)
+                if i + 9 + n > end:
+                    return (
+                        i,
+                        f"record (opcode 0x{buf[i]:02x}) claims {n} bytes, past the end of the file ({size} bytes)",
+                    )
+                if buf[i] == 0x08 and (bad := _chunk_index_overrun(buf, i + 9, n, size)) is not None:
+                    return (i, bad)
+                if buf[i] == 0x02 and n >= 16:  # footer: where the summary sections start
+                    footer = struct.unpack_from("<QQ", buf, i + 9)
+                i += 9 + n
+            if buf[end:] != MCAP_MAGIC:
+                return (end, "no MCAP magic at the end")
+            for offset in footer or ():
+                if offset and offset not in starts:  # rosbags would parse from there
+                    return (offset, "the footer points into the middle of a record")
+    return None
