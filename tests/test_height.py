@@ -103,8 +103,8 @@ def test_range_limits_about_sensor_origin() -> None:
 
 def test_stray_point_far_away_hits_the_cap() -> None:
     pts = np.concatenate([plane_xy(0, 1, 0, 1, 0.0), [[1000.0, 1000.0, 0.0]]]).astype(np.float32)
-    with pytest.raises(GridTooLargeError, match=r"exceeds the cap of 25,000,000.*0\.05 m/cell"):
-        convert(PointCloud(pts), "height")
+    with pytest.raises(GridTooLargeError, match=r"^1 of \d+ points lie far from the rest.*--max-range"):
+        convert(PointCloud(pts), "height")  # a FarOutliersError: the stray point is named, with the fix
     # cropping with max_range keeps the stray point out of the fitted grid
     grid = convert(PointCloud(pts), "height", max_range=10.0)
     assert grid.spec.width == 20

@@ -927,9 +927,17 @@ def test_text_header_comments_and_names(tmp_path: Path) -> None:
     assert set(cc.fields) == {"r", "g", "b"}
     plain = read_cloud(write(tmp_path, "p.xyz", b"1 2 3 9 8 7\n"))
     assert list(plain.fields) == ["intensity", "c4", "c5"]
-    unnamed = read_cloud(write(tmp_path, "u.txt", b"a b c d\n1 2 3 4\n"))
-    np.testing.assert_array_equal(unnamed.xyz, [[1, 2, 3]])
-    assert list(unnamed.fields) == ["d"]
+    # a header of other names is not taken as x, y, z (issue 13 item 7): refused, or named with fields
+    expect(
+        MissingFieldsError,
+        write(tmp_path, "u.txt", b"a b c d\n1 2 3 4\n"),
+        re.escape("the text header names the columns a, b, c, d, none of them x, y or z"),
+    )
+    named = read_cloud(tmp_path / "u.txt", fields="x,y,z,_")
+    np.testing.assert_array_equal(named.xyz, [[1, 2, 3]])
+    assert named.fields == {}
+    csv = read_cloud(write(tmp_path, "abc.csv", b"a,b,c\n1,2,3\n"), fields="y,x,z")
+    np.testing.assert_array_equal(csv.xyz, [[2, 1, 3]])
 
 
 def test_text_errors(tmp_path: Path) -> None:

@@ -14,6 +14,7 @@ __all__ = [
     "ConfigError",
     "CorruptFileError",
     "EmptyCloudError",
+    "FarOutliersError",
     "GridTooLargeError",
     "InputError",
     "InputNotFoundError",
@@ -83,6 +84,10 @@ class UnitsError(InputError):
 
 class GridTooLargeError(InputError):
     """The grid asked for would exceed the cell cap (a stray far point, or too fine a resolution)."""
+
+
+class FarOutliersError(GridTooLargeError):
+    """A handful of far-away points would set the grid's extent (stray returns, a bad point)."""
 
 
 class OutputError(Cloud2GridError):

@@ -76,7 +76,7 @@ class GroundParams(BaseModel):
     """Floor-search parameters (m and degrees). Defaults suit RGB-D cameras; ``LIDAR_GROUND``
     suits spinning LiDARs (wider band, level mounting, local search radius)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # NaN/inf: refused
 
     max_tilt: float = Field(
         35.0, gt=0, le=89, description="largest angle between floor normal and up prior, deg"

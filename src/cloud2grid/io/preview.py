@@ -20,6 +20,7 @@ __all__ = [
     "auto_scale",
     "render_preview",
     "scale_bar_length",
+    "shrink_factor",
     "write_png",
 ]
 
@@ -33,6 +34,8 @@ _MIN_BAR_PX = 10
 _LABEL_IMAGE = (64, 160)
 
 UInt8Array = npt.NDArray[np.uint8]
+#: longest preview side, pixels; wider grids are previewed scaled down
+MAX_PREVIEW_SIDE = 8192
 
 
 def auto_scale(spec: GridSpec, target_px: int = 512, max_scale: int = 8) -> int:
@@ -69,25 +72,50 @@ def _label(length_m: float) -> str:
     return f"{length_m * 100:g} cm"
 
 
-def render_preview(grid: OccupancyGrid, *, scale: int = 1, scale_bar: bool = True) -> UInt8Array:
+def shrink_factor(spec: GridSpec, max_side: int = MAX_PREVIEW_SIDE) -> int:
+    """Cells per preview pixel (1 unless the grid's longer side exceeds ``max_side``)."""
+    return max(1, math.ceil(max(spec.width, spec.height) / max_side))
+
+
+def _shrink(data: npt.NDArray[np.int8], f: int) -> npt.NDArray[np.int8]:
+    """Each f x f block as one value: the block's maximum, i.e. occupied if any cell is, then the
+    highest probability, free if any cell is known, unknown only where every cell is."""
+    h, w = data.shape
+    hp, wp = -(-h // f) * f, -(-w // f) * f
+    padded = np.full((hp, wp), -1, dtype=np.int8)
+    padded[:h, :w] = data
+    out: npt.NDArray[np.int8] = padded.reshape(hp // f, f, wp // f, f).max(axis=(1, 3))
+    return out
+
+
+def render_preview(
+    grid: OccupancyGrid, *, scale: int = 1, scale_bar: bool = True, max_side: int = MAX_PREVIEW_SIDE
+) -> UInt8Array:
     """The preview image, (height·scale, width·scale, 3) uint8 BGR, row 0 = highest grid y.
 
     Grey levels: unknown 205; value v in 0..100 → ``255 - round(2.55·v)`` (free
     255 white, occupied 0 black). The scale bar (red, bottom-left) is drawn
     when the image is at least 64x32 px and the bar at least 10 px long; its
-    label (e.g. ``1 m``) when the image is at least 160x64 px.
+    label (e.g. ``1 m``) when the image is at least 160x64 px. A grid wider or
+    taller than ``max_side`` cells is shown scaled down (``shrink_factor`` cells
+    per pixel, occupied winning in each block) instead of as an image no PNG
+    writer takes; ``scale`` is then ignored.
     """
     if isinstance(scale, bool) or not isinstance(scale, int) or scale < 1:
         raise ConfigError(f"preview scale must be an integer >= 1, got {scale!r}")
+    f = shrink_factor(grid.spec, max_side)
+    data = _shrink(grid.data, f) if f > 1 else grid.data
+    if f > 1:
+        scale = 1
     v = np.arange(-128, 128, dtype=np.int16)  # every int8 value, looked up (fast on large maps)
     lut = np.where(v < 0, UNKNOWN_GREY, 255 - np.rint(v * 2.55)).astype(np.uint8)
-    grey = lut[grid.data.astype(np.int8).view(np.uint8) ^ 0x80]
+    grey = lut[data.astype(np.int8).view(np.uint8) ^ 0x80]
     img = grey[::-1]
     if scale > 1:
         img = np.repeat(np.repeat(img, scale, axis=0), scale, axis=1)
     bgr = np.ascontiguousarray(np.repeat(img[:, :, None], 3, axis=2))
     if scale_bar:
-        _draw_scale_bar(bgr, scale / grid.spec.resolution)
+        _draw_scale_bar(bgr, scale / (grid.spec.resolution * f))
     return bgr
 
 

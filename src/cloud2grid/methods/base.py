@@ -30,6 +30,7 @@ __all__ = [
     "Method",
     "MethodParams",
     "Tiling",
+    "check_far_outliers",
     "fit_grid",
     "grid_from_extent",
     "is_ranged",
@@ -44,7 +45,7 @@ __all__ = [
 class MethodParams(BaseModel):
     """Grid parameters shared by every method."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)  # NaN/inf: refused
 
     #: name of a method-specific field that may stand in for ``resolution`` (the reference
     #: node's own name, e.g. ``cell_resolution``); it replaces ``resolution`` on validation.
@@ -113,9 +114,21 @@ class Method(Generic[P]):
         return validate_params(self.params, dict(values or {}), self.name)
 
     def run(self, cloud: PointCloud, params: P | None = None, spec: GridSpec | None = None) -> OccupancyGrid:
-        """The grid of ``cloud``; a kernel's limit (e.g. a leaf too small for the extent) is a ConfigError."""
+        """The grid of ``cloud``; a kernel's limit (e.g. a leaf too small for the extent) is a ConfigError.
+
+        When the grid is to be fitted to the cloud, a cloud whose extent a handful of far points
+        would set is refused first (``check_far_outliers``), whatever the method.
+        """
+        p = params if params is not None else self.params()
+        if spec is None and p.extent is None:
+            from cloud2grid.kernels.points import finite_bounds
+
+            keep = range_mask(cloud, p) if (p.min_range > 0 or p.max_range is not None) else None
+            lo, hi, count = finite_bounds(cloud.xyz, keep)
+            if count:
+                check_far_outliers(cloud, keep, lo, hi, p)
         with kernel_limits(f"method {self.name!r}"):
-            return self.function(cloud, params if params is not None else self.params(), spec)
+            return self.function(cloud, p, spec)
 
     __call__ = run
 
@@ -289,4 +302,75 @@ def grid_from_extent(
     lo, hi, _count = extent
     return GridSpec.from_bounds(
         lo, hi, params.resolution, margin=params.margin, frame_id=frame_id, max_cells=params.max_cells
+    )
+
+
+#: fitted grids with more cells than this are checked for far outliers first
+OUTLIER_CHECK_CELLS = 1_000_000
+#: points fewer than this fraction of the cloud (and at most ``_MAX_OUTLIERS``) count as a handful
+_OUTLIER_FRACTION = 0.001
+_MAX_OUTLIERS = 10
+
+
+def check_far_outliers(
+    cloud: PointCloud,
+    keep: npt.NDArray[np.bool_] | None,
+    lo: npt.ArrayLike,
+    hi: npt.ArrayLike,
+    params: MethodParams,
+) -> None:
+    """Refuse a fitted grid whose extent a handful of far points set (``FarOutliersError``).
+
+    Checked only when the grid over all points would have more than ``OUTLIER_CHECK_CELLS``
+    cells. The bulk is the box of x and y without the max(11, 0.1 % + 1) lowest and highest
+    values per axis, grown by half its size (at least 1 m); when at most max(10, 0.1 % of the
+    points) lie outside it and
+    the grid over all points would cover more than 4 times the grown box's area, those points
+    set the extent: the error gives their count, how far they are, and the ``max_range`` /
+    ``extent`` values that crop them.
+    """
+    lo2 = np.asarray(lo, dtype=np.float64)[:2]
+    hi2 = np.asarray(hi, dtype=np.float64)[:2]
+    res = params.resolution
+    cells = float(np.prod(np.floor((hi2 - lo2) / res) + 1))
+    if cells <= OUTLIER_CHECK_CELLS:
+        return
+    mask = cloud.finite_mask() if keep is None else keep
+    xy = cloud.xyz[mask][:, :2].astype(np.float64)
+    n = len(xy)
+    if n < 100:
+        return
+    sample = xy[:: max(1, n // 1_000_000)]
+    # the bulk: without the t lowest and t highest values per axis (t covers a handful of outliers)
+    t = max(_MAX_OUTLIERS, math.ceil(_OUTLIER_FRACTION * len(sample))) + 1
+    if len(sample) < 4 * t:
+        return
+    part = np.partition(sample, (t, len(sample) - 1 - t), axis=0)
+    qlo, qhi = part[t], part[len(sample) - 1 - t]
+    pad = np.maximum(0.5 * (qhi - qlo), max(1.0, 10 * res))
+    blo, bhi = qlo - pad, qhi + pad
+    below = np.maximum(blo - xy, 0.0)
+    above = np.maximum(xy - bhi, 0.0)
+    dist = np.hypot(*(below + above).T)
+    outside = dist > 0
+    k = int(np.count_nonzero(outside))
+    if k == 0 or k > max(_MAX_OUTLIERS, int(_OUTLIER_FRACTION * n)):
+        return
+    if float(np.prod(hi2 - lo2)) < 4.0 * float(np.prod(bhi - blo)):
+        return
+    far = int(np.argmax(dist))
+    origin = cloud.sensor_origin
+    o = np.zeros(2) if origin is None else origin[:2]
+    bulk_r = float(np.max(np.hypot(*(xy[~outside] - o).T)))
+    suggest_r = math.ceil(bulk_r * 1.05)
+    x0, y0 = (math.floor(v) for v in blo)
+    x1, y1 = (math.ceil(v) for v in bhi)
+    from cloud2grid.core.errors import FarOutliersError
+
+    raise FarOutliersError(
+        f"{k} of {n} points lie far from the rest and would set the grid's extent: the other points span "
+        f"x [{qlo[0]:.1f}, {qhi[0]:.1f}], y [{qlo[1]:.1f}, {qhi[1]:.1f}] m, these lie up to {dist[far]:.0f} m "
+        f"beyond (farthest at {xy[far, 0]:.1f}, {xy[far, 1]:.1f}); a grid over all of them would have "
+        f"{cells:,.0f} cells at {res:g} m. Crop them with --max-range {suggest_r} (m from the sensor) or "
+        f"--extent {x0},{y0},{x1},{y1}"
     )

@@ -123,7 +123,8 @@ READERS: dict[str, ReaderSpec] = {
         ),
         ReaderSpec(
             "text", (".xyz", ".csv", ".txt"), f"{_PKG}.text:read_text",
-            "whitespace/comma separated x y z [...] text, optional header line of names, # comments",
+            "whitespace/comma separated x y z [...] text, optional header line of names (or --fields), # comments",
+            ("fields",),
             chunks=f"{_PKG}.text:text_chunks",
         ),
         ReaderSpec(

@@ -7,6 +7,9 @@ the columns: the columns called x, y, z (any case) are the coordinates,
 the others become float64 fields under their (lower-cased) names. Without
 names, columns 0-2 are x, y, z in metres, column 3 is ``intensity`` and
 further columns are ``c4``, ``c5`` … (the same convention as the NPY reader).
+A header whose names include none of x, y, z (``a,b,c``) is refused rather than
+taken as coordinates; the ``fields`` option (``--fields x,y,z,_``) names the
+columns instead of, or over, a header line.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from cloud2grid.core.cloud import PointCloud
-from cloud2grid.core.errors import CorruptFileError, MissingFieldsError
+from cloud2grid.core.errors import ConfigError, CorruptFileError, MissingFieldsError
 from cloud2grid.io.readers._common import XYZ, file_size, stack_xyz
 from cloud2grid.io.readers.chunked import ChunkedReader, ChunkInfo, line_blocks
 
@@ -82,8 +85,8 @@ class _Layout:
     cols: list[int]
 
 
-def _layout(text: str) -> _Layout | None:
-    """The layout from the start of the text (None: no content line)."""
+def _layout(text: str, fields: str | Sequence[str] | None = None) -> _Layout | None:
+    """The layout from the start of the text (None: no content line); ``fields`` names the columns."""
     first = _first_content_line(text)
     if first is None:
         return None
@@ -100,7 +103,17 @@ def _layout(text: str) -> _Layout | None:
             f"line {index + 1} mixes numbers and names, so it is neither data nor a header: {line[:80]!r}"
         )
     k = len(header) if header is not None else len(tokens)
-    names = _column_names(header, k)
+    if fields is not None:
+        from cloud2grid.io.readers.kitti import parse_fields
+
+        given = list(parse_fields(fields))
+        if len(given) != k:
+            raise ConfigError(
+                f"fields {','.join(given)} names {len(given)} columns but the text rows have {k}"
+            )
+        names = [n if n != "_" else f"_{j}" for j, n in enumerate(given)]
+    else:
+        names = _column_names(header, k)
     if k < 3:
         raise MissingFieldsError(f"text data has {k} columns ({', '.join(names)}); need at least 3: x, y, z")
     if all(c in names for c in XYZ):
@@ -108,6 +121,11 @@ def _layout(text: str) -> _Layout | None:
     elif header is not None and any(c in names for c in XYZ):
         missing = "/".join(c for c in XYZ if c not in names)
         raise MissingFieldsError(f"text header has no {missing} column (columns found: {', '.join(names)})")
+    elif header is not None:  # names, but none of them x, y, z: guessing would be silent
+        raise MissingFieldsError(
+            f"the text header names the columns {', '.join(names)}, none of them x, y or z; name them in the "
+            "header, drop the header line (columns 1-3 are then x, y, z) or pass --fields x,y,z,..."
+        )
     else:
         cols = [0, 1, 2]
     return _Layout(delimiter, skip, header, names, cols)
@@ -140,13 +158,16 @@ def _cloud(data: np.ndarray, lay: _Layout, fields: Sequence[str] | None = None) 
     out = {
         name: np.ascontiguousarray(data[:, j])
         for j, name in enumerate(lay.names)
-        if j not in c and (fields is None or name in fields)
+        if j not in c and not name.startswith("_") and (fields is None or name in fields)
     }
     return PointCloud(xyz, out)
 
 
-def read_text(path: Path) -> PointCloud:
-    """Read a whitespace- or comma-separated text file of points (see the module docstring)."""
+def read_text(path: Path, *, fields: str | Sequence[str] | None = None) -> PointCloud:
+    """Read a whitespace- or comma-separated text file of points (see the module docstring).
+
+    ``fields`` names the columns (``x,y,z,intensity``; ``_`` skips one), over a header line.
+    """
     file_size(path, "text", empty_ok=True)
     raw = path.read_bytes()
     nul = raw.find(b"\x00", 0, _SNIFF)
@@ -157,15 +178,15 @@ def read_text(path: Path) -> PointCloud:
     except UnicodeDecodeError as exc:
         raise CorruptFileError(f"not a text file: invalid UTF-8 at byte {exc.start}") from None
     del raw
-    lay = _layout(text)
+    lay = _layout(text, fields)
     if lay is None:
         return PointCloud(np.empty((0, 3), dtype=np.float32))
     return _cloud(_parse(text, lay, lay.skip), lay)
 
 
-def text_chunks(path: Path) -> ChunkedReader:
+def text_chunks(path: Path, *, fields: str | Sequence[str] | None = None) -> ChunkedReader:
     """Open a text file of points for reading in blocks of whole lines; the layout (delimiter,
-    header line, columns) comes from its first content line, as for ``read_text``."""
+    header line, columns) comes from its first content line (or ``fields``), as for ``read_text``."""
     size = file_size(path, "text", empty_ok=True)
     with path.open("rb") as fp:
         head = fp.read(_SNIFF)
@@ -173,7 +194,7 @@ def text_chunks(path: Path) -> ChunkedReader:
     if nul >= 0:
         raise CorruptFileError(f"not a text file: binary data (NUL byte at offset {nul})")
     cut = head.rfind(b"\n") if len(head) == _SNIFF else len(head)
-    lay = _layout(head[: max(cut, 0)].decode("utf-8", errors="replace"))
+    lay = _layout(head[: max(cut, 0)].decode("utf-8", errors="replace"), fields)
     others = () if lay is None else tuple(n for j, n in enumerate(lay.names) if j not in lay.cols)
     info = ChunkInfo(None, None, others, 0.0 if size == 0 else 30.0)
 
@@ -182,7 +203,7 @@ def text_chunks(path: Path) -> ChunkedReader:
         skip = 0 if layout is None else layout.skip
         for _line, text in line_blocks(path):
             if layout is None:
-                layout = _layout(text)
+                layout = _layout(text, fields)
                 if layout is None:
                     continue
                 skip = layout.skip
