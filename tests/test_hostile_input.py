@@ -243,6 +243,34 @@ def _hostile_files(d: Path) -> list[tuple[str, Path, str, str]]:
         "CorruptFileError",
         r"inconsistent grid archive: RecursionError",
     )
+    versioned = bytearray(good)  # "version needed to extract" 25.5: zipfile raised NotImplementedError
+    cd = versioned.index(b"PK\x01\x02")
+    versioned[cd + 6] = 255
+    add(
+        "npz",
+        "version.npz",
+        bytes(versioned),
+        "CorruptFileError",
+        r"not a valid NPZ archive: NotImplementedError",
+    )
+    add(
+        "cloud", "blank.pgm", b"P5" + b" " * 32, "CorruptFileError", r"PNM header is malformed"
+    )  # was a regex hang
+    npy1 = (DATA / "fastgicp_sub.npy").read_bytes()
+    add(
+        "cloud",
+        "version.npy",
+        npy1[:6] + b"\x01\x03" + npy1[8:],
+        "CorruptFileError",
+        r"unknown format version 1\.3",
+    )
+    add(
+        "cloud",
+        "longheader.npy",
+        npy1[:6] + b"\x02\x00" + struct.pack("<I", 2_000_000_000) + npy1[10:],
+        "CorruptFileError",
+        r"it says it is 2000000000 bytes long",
+    )  # numpy read that much first
     return cases
 
 

@@ -30,7 +30,8 @@ __all__ = ["MAX_RATIO", "ImageHeader", "ImageSizeError", "check_image", "decode_
 #: most decoded bytes per file byte accepted (+ ``_SLACK`` for tiny files)
 MAX_RATIO = 2000
 _SLACK = 4 << 20
-_PNM = re.compile(rb"P([1-6])(?:\s+|#[^\n\r]*[\n\r])+(\d{1,9})(?:\s+|#[^\n\r]*[\n\r])+(\d{1,9})")
+# one whitespace character or one comment per repetition: no nested quantifier to backtrack into
+_PNM = re.compile(rb"P([1-6])(?:\s|#[^\n\r]*[\n\r])+(\d{1,9})(?:\s|#[^\n\r]*[\n\r])+(\d{1,9})")
 
 
 class ImageSizeError(ValueError):

@@ -18,8 +18,8 @@ file's magic bytes, so the suffix may be either.
 from __future__ import annotations
 
 import math
-import struct
 import tokenize
+import warnings
 import zipfile
 import zlib
 from collections.abc import Iterator, Sequence
@@ -40,6 +40,10 @@ _ZIP_MAGIC = b"PK"  # local file header, or end of central directory for an empt
 _NUMERIC = "fiu"
 
 
+#: longest NPY header accepted (numpy's own limit is 10000 bytes; it reads the header first)
+MAX_HEADER_BYTES = 1 << 16
+
+
 def _header(fp: IO[bytes], what: str) -> tuple[tuple[int, ...], np.dtype]:
     """Read an NPY header from ``fp``; returns (shape, dtype) and leaves ``fp`` at the data."""
     shape, dtype, _fortran = _header_order(fp, what)
@@ -48,13 +52,26 @@ def _header(fp: IO[bytes], what: str) -> tuple[tuple[int, ...], np.dtype]:
 
 def _header_order(fp: IO[bytes], what: str) -> tuple[tuple[int, ...], np.dtype, bool]:
     """``_header`` and whether the array is stored in Fortran (column) order."""
+    start = fp.tell()
+    head = fp.read(12)
+    if len(head) >= 10 and head[:6] == _NPY_MAGIC:
+        n = int.from_bytes(head[8:10], "little") if head[6] == 1 else int.from_bytes(head[8:12], "little")
+        if n > MAX_HEADER_BYTES:  # numpy would allocate and read all of it before its own check
+            raise CorruptFileError(f"bad NPY header in {what}: it says it is {n} bytes long")
+    fp.seek(start)
     try:
-        version = np.lib.format.read_magic(fp)
-        if version == (1, 0):
-            shape, fortran, dtype = np.lib.format.read_array_header_1_0(fp)
-        else:
-            shape, fortran, dtype = np.lib.format.read_array_header_2_0(fp)
-        dtype = np.dtype(dtype)
+        with warnings.catch_warnings():  # numpy warns about headers it had to repair (Python 2 files)
+            warnings.filterwarnings("ignore", "Reading `.npy` or `.npz` file required additional header")
+            version = np.lib.format.read_magic(fp)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(fp)
+            elif version in ((2, 0), (3, 0)):  # 3.0 differs only in allowing UTF-8 field names
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(fp)
+            else:
+                raise CorruptFileError(
+                    f"bad NPY header in {what}: unknown format version {version[0]}.{version[1]}"
+                )
+            dtype = np.dtype(dtype)
     except (ValueError, TypeError, SyntaxError, OverflowError, RecursionError, tokenize.TokenError) as exc:
         # numpy parses the header dict with ast / tokenize: any of these means a damaged header
         raise CorruptFileError(f"bad NPY header in {what}: {type(exc).__name__}: {exc}") from None
@@ -104,18 +121,11 @@ class NpzArchive:
         self.size = path.stat().st_size
         try:
             self._zf = zipfile.ZipFile(path)
-        except (
-            zipfile.BadZipFile,
-            zipfile.LargeZipFile,
-            EOFError,
-            ValueError,
-            OverflowError,
-            struct.error,
-        ) as exc:
-            raise CorruptFileError(f"not a valid NPZ archive: {exc}") from None
+        except Exception as exc:  # zipfile raises a dozen kinds on a damaged directory
+            raise CorruptFileError(f"not a valid NPZ archive: {type(exc).__name__}: {exc}") from None
         self.infos: dict[str, zipfile.ZipInfo] = {}
         for i in self._zf.infolist():
-            if not i.is_dir():
+            if i.filename and not i.is_dir():
                 self.infos[i.filename.removesuffix(".npy")] = i
 
     def __enter__(self) -> NpzArchive:
@@ -154,8 +164,10 @@ class NpzArchive:
             with self._zf.open(info) as fp:
                 shape, dtype = _header(fp, what)
                 header_len = fp.tell()
-        except (zipfile.BadZipFile, EOFError, OSError, zlib.error, NotImplementedError, RuntimeError) as exc:
-            raise CorruptFileError(f"{what} is corrupt: {exc}") from None
+        except CorruptFileError:
+            raise
+        except Exception as exc:  # zipfile / zlib on a damaged member (bad CRC, encrypted, cut short)
+            raise CorruptFileError(f"{what} is corrupt: {type(exc).__name__}: {exc}") from None
         if not dtype.hasobject:
             _check_size(shape, dtype, info.file_size - header_len, what)
         return shape, dtype
@@ -166,10 +178,11 @@ class NpzArchive:
         if dtype.hasobject:
             raise UnsupportedDtypeError(f"NPZ array {name!r} holds Python objects; it cannot be read safely")
         try:
-            with self._zf.open(self.infos[name]) as fp:
+            with self._zf.open(self.infos[name]) as fp, warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # the header was checked (and warned on) already
                 return np.asarray(np.lib.format.read_array(fp, allow_pickle=False))
-        except (zipfile.BadZipFile, EOFError, OSError, zlib.error, ValueError, RuntimeError) as exc:
-            raise CorruptFileError(f"NPZ array {name!r} is corrupt: {exc}") from None
+        except Exception as exc:  # zipfile / zlib / numpy on a damaged member
+            raise CorruptFileError(f"NPZ array {name!r} is corrupt: {type(exc).__name__}: {exc}") from None
 
 
 def cloud_from_array(arr: np.ndarray, what: str = "NPY array") -> PointCloud:
@@ -208,7 +221,9 @@ def load_array(path: Path, what: str = "NPY array") -> np.ndarray:
         _check_size(shape, dtype, size - fp.tell(), "NPY")
         fp.seek(0)
         try:
-            return np.asarray(np.load(fp, allow_pickle=False))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # the header was checked already
+                return np.asarray(np.load(fp, allow_pickle=False))
         except (ValueError, EOFError, OSError) as exc:
             raise CorruptFileError(f"NPY data is corrupt: {exc}") from None
 
