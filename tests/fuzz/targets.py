@@ -169,7 +169,64 @@ def _pgm16_seed() -> Seed:
     return Seed("grabber_depth_crop.pgm", {"depth.pgm": body}, "depth.pgm", "text-header")
 
 
+@cache
+def _bag_seeds() -> list[Seed]:
+    """Small bags written with rosbags: ROS 1 plain and BZ2, and a bare ROS 2 .mcap."""
+    import tempfile
+
+    from cloud2grid.core.cloud import PointCloud
+    from tests.bagutil import pc2, typestore
+
+    seeds = []
+    rng = np.random.default_rng(3)
+    clouds = [
+        PointCloud(np.c_[rng.uniform(-2, 2, 60), rng.uniform(-2, 2, 60), rng.uniform(0, 1, 60)].astype(np.float32),
+                   frame_id="lidar")
+        for _ in range(4)
+    ]  # fmt: skip
+    with tempfile.TemporaryDirectory() as d:
+        for name, ros1, bz2 in (
+            ("plain.bag", True, False),
+            ("bz2.bag", True, True),
+            ("scan.mcap", False, False),
+        ):
+            ts = typestore(ros1)
+            ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
+            path = Path(d) / name
+            if ros1:
+                from rosbags.rosbag1 import Writer as Writer1
+
+                writer = Writer1(path)
+                if bz2:
+                    writer.set_compression(Writer1.CompressionFormat.BZ2)
+            else:
+                from rosbags.rosbag2 import StoragePlugin
+                from rosbags.rosbag2 import Writer as Writer2
+
+                writer = Writer2(Path(d) / "mcapdir", version=9, storage_plugin=StoragePlugin.MCAP)
+            with writer:
+                conn = writer.add_connection("/points", "sensor_msgs/msg/PointCloud2", typestore=ts)
+                for k, cloud in enumerate(clouds):
+                    stamp = 10**9 + k * 10**8
+                    writer.write(
+                        conn, stamp, bytes(ser(pc2(ts, ros1, cloud, stamp), "sensor_msgs/msg/PointCloud2"))
+                    )
+            if not ros1:
+                path = next((Path(d) / "mcapdir").glob("*.mcap"))
+            seeds.append(Seed(name, {name: path.read_bytes()}, name, "raw"))
+    return seeds
+
+
 # --------------------------------------------------------------------------- calls
+
+
+def _call_bag(path: Path) -> Any:
+    from cloud2grid.ros.bag import BagSelection, pointcloud_topics, read_frames
+
+    topics = pointcloud_topics(path)
+    if "/points" not in topics:
+        return topics
+    return [f.index for f in read_frames(path, BagSelection("/points"))]
 
 
 def _call_map(path: Path) -> Any:
@@ -280,6 +337,7 @@ TARGETS: dict[str, Target] = {
         Target("gridnpz", _npz_seeds, _call_npz),
         Target("config", _config_seeds, _call_config),
         Target("camera", _camera_seeds, _call_camera),
+        Target("bag", _bag_seeds, _call_bag),
         # the harness's own checks: each of these must be reported as the failure it provokes
         Target("selftest-ok", _seeds(("fastgicp_sub.bin", "raw")), _selftest_ok, selftest=True),
         Target("selftest-hang", _seeds(("fastgicp_sub.bin", "raw")), _selftest_hang, selftest=True),
