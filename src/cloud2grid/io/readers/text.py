@@ -198,7 +198,7 @@ def text_chunks(path: Path, *, fields: str | Sequence[str] | None = None) -> Chu
     others = () if lay is None else tuple(n for j, n in enumerate(lay.names) if j not in lay.cols)
     info = ChunkInfo(None, None, others, 0.0 if size == 0 else 30.0)
 
-    def read(n: int, fields: Sequence[str] | None) -> Iterator[PointCloud]:
+    def read(n: int, keep: Sequence[str] | None) -> Iterator[PointCloud]:
         layout = lay
         skip = 0 if layout is None else layout.skip
         for _line, text in line_blocks(path):
@@ -210,6 +210,6 @@ def text_chunks(path: Path, *, fields: str | Sequence[str] | None = None) -> Chu
             data = _parse(text, layout, skip)
             skip = 0
             for a in range(0, len(data), n):
-                yield _cloud(data[a : a + n], layout, fields)
+                yield _cloud(data[a : a + n], layout, keep)
 
     return ChunkedReader(path, info, read)
