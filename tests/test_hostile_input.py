@@ -568,3 +568,25 @@ def test_pcd_compressed_fields_with_count_follow_pcl_layout(tmp_path: Path) -> N
     np.testing.assert_array_equal(c.xyz, xyz)
     np.testing.assert_array_equal(c.fields["normal"], normal)
     np.testing.assert_array_equal(c.fields["label"], label)
+
+
+def test_kernel_cache_is_keyed_on_every_kernel_source(tmp_path: Path) -> None:
+    """A kernel inlines the kernels it calls from other modules, so its cache must go stale when
+    any of them changes, not only its own file (a stale slope kernel binned with old arithmetic)."""
+    import numpy as np
+
+    from cloud2grid.kernels import _cache, points
+
+    src = Path(_cache.__file__).parent
+    for p in src.glob("*.py"):
+        shutil.copy(p, tmp_path / p.name)
+    before = _cache.kernel_digest(tmp_path)
+    assert before == _cache.DIGEST
+    (tmp_path / "binning.py").write_text((tmp_path / "binning.py").read_text() + "\n# changed\n")
+    assert _cache.kernel_digest(tmp_path) != before
+    points.finite_rows(np.zeros((2, 3), np.float32))  # compiled (or loaded) through our locator
+    locator = points._finite_rows._cache._impl.locator
+    assert type(locator).__name__ == "KernelsLocator"
+    assert locator.get_source_stamp() == _cache.DIGEST
+    assert points._finite_rows._cache.cache_path == str(_cache.cache_dir())
+    assert _cache.DIGEST[:16] in str(_cache.cache_dir())
