@@ -157,7 +157,6 @@ def throughput(n: int = 10_000_000, runs: int = 7) -> tuple[float, float]:
         np.float32
     )
     spec = GridSpec.fit(xyz, RESOLUTION)
-    keep = np.ones(n, dtype=np.bool_)
     geom, w, h = spec.raster()
     times = []
     for k in range(runs + 1):
@@ -167,7 +166,11 @@ def throughput(n: int = 10_000_000, runs: int = 7) -> tuple[float, float]:
         hn = np.full(spec.n_cells, np.nan, np.float32)
         lab = np.zeros(HEIGHT_LABELS, np.int64)
         t0 = time.perf_counter()
-        accumulate_height(xyz, keep, geom, w, h, 0.0, 0.1, 2.0, math.inf, a, b, hx, hn, lab)
+        accumulate_height(
+            xyz, geom, w, h, origin=None, range_min=0.0, range_max=math.inf, ground_z=0.0,
+            min_obstacle_height=0.1, max_obstacle_height=2.0, hole_depth=math.inf,
+            n_obstacle=a, n_ground=b, hmax=hx, hmin=hn, per_label=lab,
+        )  # fmt: skip
         if k:  # the first run compiles / loads the kernel
             times.append(time.perf_counter() - t0)
     return n / statistics.median(times), statistics.median(times)
@@ -309,6 +312,15 @@ def main() -> None:
             )
     for f in out.glob("*"):
         f.unlink()  # no map of an earlier run may pass for this run's
+    # warm-up: every command once on a small map, so numba's cache holds the compiled kernels and
+    # no measured run pays for compiling them (a fresh checkout compiles on its first run)
+    warm = work / "warmup.pcd"
+    if not warm.exists():
+        make_map(warm, 200_000, seed=9)
+    for _name, a in cases:
+        run("warm-up", [warm.as_posix() if x in (str(small), str(maps.get("big", small))) else x for x in a])
+    for f in out.glob("*"):
+        f.unlink()
     for name, a in cases:
         r = run(name, a)
         runs.append(r)
