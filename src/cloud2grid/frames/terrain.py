@@ -279,6 +279,16 @@ def _lattice(
     return (ox, oy, cell_size), (rows, cols)
 
 
+def _evidence_gradient(
+    gx: npt.NDArray[np.float32], gy: npt.NDArray[np.float32], evidence: npt.NDArray[np.bool_]
+) -> npt.NDArray[np.float32]:
+    """(2, cells) the patch gradient where the cell has ground evidence, NaN elsewhere."""
+    out = np.full((2, len(gx)), np.nan, dtype=np.float32)
+    np.copyto(out[0], gx, where=evidence)
+    np.copyto(out[1], gy, where=evidence)
+    return out
+
+
 def estimate_terrain(
     xyz: npt.ArrayLike,
     params: TerrainParams | None = None,
@@ -365,7 +375,7 @@ def estimate_terrain(
     if sens is not None:
         seed = math.nan if sensor_ground is None else float(sensor_ground)
         with np.errstate(invalid="ignore"):
-            grade = np.hypot(gx, gy).astype(np.float32)
+            grade = np.hypot(gx, gy).astype(np.float32, copy=False)
         t, conf, evidence, outlier_cell = grow_from_sensor(
             zc, grade, zlow, nband_cell, near, lattice, shape,
             sens, seed, max(0, math.ceil(ego_radius / s)), grad * s,
@@ -384,7 +394,7 @@ def estimate_terrain(
         tz = t[cell[cand]]
         outliers[cand[pts[cand, 2] < tz - np.float32(p.outlier_depth)]] = True
     rows, cols = shape
-    count = np.diff(start).astype(np.int32)
+    count = np.diff(start).astype(np.int32, copy=False)
     return Terrain(
         lattice,
         t.reshape(rows, cols),
@@ -393,6 +403,6 @@ def estimate_terrain(
         count.reshape(rows, cols),
         zlow.reshape(rows, cols),
         zmax.reshape(rows, cols),
-        np.where(evidence, np.stack([gx, gy]), np.float32(np.nan)).astype(np.float32).reshape(2, rows, cols),
+        _evidence_gradient(gx, gy, evidence).reshape(2, rows, cols),
         outliers,
     )
