@@ -1,12 +1,20 @@
-"""Cell-level accuracy of height, slope and fogg — and Patchwork++ + height projection — on
-labelled scans from ../shared/data (read from there, never committed: KITTI is CC BY-NC-SA).
+"""Cell-level accuracy of height, slope and fogg with the presets alone — beside the flat-plane
+ground and Patchwork++ in the same run — on labelled scans from ../shared/data (read from there,
+never committed: KITTI is CC BY-NC-SA).
 
     python bench/accuracy.py [--markdown out.md] [--json out.json]
 
-Every row is ``cloud2grid evaluate`` (cloud2grid.pipelines.evaluate.evaluate_file) with the
-parameters printed beside it; Patchwork++'s ground points are projected with the same
-ground-truth rule the evaluation uses (cells with non-ground points within the clearance band
-occupied, ground-only cells free) on the height method's grid.
+Every row is ``cloud2grid evaluate`` (``pipelines.evaluate.evaluate_file``) with ``--preset`` and
+the evaluation's cell size, nothing else: SemanticKITTI with ``velodyne_hdl64 -r 0.2``, the ISPRS
+and LAS airborne scans with ``als`` (moved to a local origin first; LAS units come from the
+file's CRS). "plane" rows are the height method against the floor plane (``ground_model
+plane``) for comparison. The ground truth's clearance band is measured two ways: above the
+labelled ground surface (``terrain band``: a tree 5 m above a hillside is not an obstacle
+because the hill rises) and above the floor plane (``plane band``, what evaluate did before the
+terrain model). Terrain RMSE: the map's ``terrain_height`` at the reference ground points (ISPRS
+``*-ground.pcd``; the ground-labelled points elsewhere). Patchwork++ (sensor height 1.73 m; a
+virtual sensor above the centre for ALS) is projected with the ground-truth rule itself: its
+ground points free, the rest occupied within the band above the floor plane.
 """
 
 from __future__ import annotations
@@ -21,190 +29,104 @@ from typing import Any
 import numpy as np
 
 from cloud2grid.core.extras import MissingDependencyError, require
-from cloud2grid.core.labels import PointLabel
-from cloud2grid.pipelines.config import resolve_config
 from cloud2grid.pipelines.convert import Converter, load_cloud
 from cloud2grid.pipelines.evaluate import evaluate_file, load_labels
-from cloud2grid.pipelines.scoring import ground_truth_grid, point_classes, score_grid, score_points
+from cloud2grid.pipelines.scoring import ground_truth_grid, labelled_ground, point_classes, score_grid
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
-KITTI = {
-    "name": "SemanticKITTI seq 01 #0 (HDL-64, highway)",
-    "input": DATA / "lidar_labeled" / "o3dml_semkitti_seq01_000000_points.npy",
-    "labels": DATA / "lidar_labeled" / "o3dml_semkitti_seq01_000000_labels.npy",
-    "label_map": "semantickitti-learning",
-    "source": {"preset": "velodyne_hdl64"},  # z up, floor found and moved to z = 0
-    "methods": {
-        "height": {"resolution": 0.2, "max_range": 40.0},
-        "slope": {
-            "resolution": 0.2,
-            "max_range": 40.0,
-            "search_radius": 0.5,
-            "deviation": 25.0,
-            "max_obstacle_height": 2.0,
-            "ground_tolerance": 0.1,
-        },
-        "fogg": {
-            "resolution": 0.2,
-            "max_range": 40.0,
-            "range_mode": "euclidean",
-            "depth_max": 40.0,
-            "ground_tolerance": 0.2,
-            "leaf_x": 0.1,
-            "leaf_y": 0.1,
-            "leaf_z": 0.1,
-            "cluster_tolerance": 0.3,
-            "min_cluster_size": 5,
-            "max_cluster_size": 20000,
-            "raycast": True,
-        },
-    },
-    "patchwork_height": 1.73,
-}
-FT = 0.3048  # Autzen is in international feet; the LAS reader converts to metres
-AUTZEN = {
-    "name": "Autzen LAZ (ALS, ASPRS classes; file in international feet, read in metres)",
-    "input": DATA / "als" / "laspy_autzen_trim.laz",
-    "labels": None,  # the file's own classification
-    "label_map": "asprs",
-    "source": {},
-    "patchwork_height": 1.73,
-    "virtual_sensor": True,
-    "methods": {  # the lengths that were tuned in feet (3 ft cells …), in metres
-        "height": {
-            "resolution": 3.0 * FT,
-            "ground_z": 0.0,
-            "min_obstacle_height": 6.0 * FT,
-            "max_obstacle_height": 500.0 * FT,
-        },
-        "slope": {
-            "resolution": 3.0 * FT,
-            "search_radius": 10.0 * FT,
-            "deviation": 35.0,
-            "voxel_fraction": 0.0,
-        },
-        "fogg": {
-            "resolution": 3.0 * FT,
-            "range_mode": "euclidean",
-            "depth_max": 100000.0,
-            "raycast": False,
-            "ground_test": "normals",
-            "normal_radius": 10.0 * FT,
-            "ground_max_slope": 35.0,
-            "ground_max_height": 2000.0 * FT,
-            "max_obstacle_height": 2000.0 * FT,
-            "leaf_x": 3.0 * FT,
-            "leaf_y": 3.0 * FT,
-            "leaf_z": 1.5 * FT,
-            "cluster_tolerance": 6.0 * FT,
-            "min_cluster_size": 3,
-            "max_cluster_size": 100000,
-        },
-    },
-}
-ISPRS = [
+DATASETS: list[dict[str, Any]] = [
     {
-        "name": f"ISPRS {s} (ALS, {theme})",
-        "input": DATA / "als" / f"isprs_{s}-utm.pcd",
-        "labels": DATA / "als" / f"isprs_{s}-utm.ground_mask.npy",
-        "label_map": "mask",
-        "source": {},
-        "patchwork_height": 1.73,
-        "virtual_sensor": True,
-        "methods": {
-            "height": {
-                "resolution": 1.0,
-                "ground_z": gz,
-                "min_obstacle_height": 2.0,
-                "max_obstacle_height": 200.0,
-            },
-            "slope": {"resolution": 1.0, "search_radius": 3.0, "deviation": 35.0, "voxel_fraction": 0.0},
-            "fogg": {
-                "resolution": 1.0,
-                "range_mode": "euclidean",
-                "depth_max": 100000.0,
-                "raycast": False,
-                "ground_test": "normals",
-                "normal_radius": 3.0,
-                "ground_max_slope": 35.0,
-                "ground_max_height": 500.0,
-                "max_obstacle_height": 500.0,
-                "leaf_x": 1.0,
-                "leaf_y": 1.0,
-                "leaf_z": 0.5,
-                "cluster_tolerance": 2.0,
-                "min_cluster_size": 3,
-                "max_cluster_size": 100000,
-            },
-        },
-    }
-    for s, theme, gz in (
-        ("samp11", "steep slope, vegetation, buildings", 0.0),
-        ("samp51", "steep slope, vegetation", 0.0),
-    )
+        "name": "SemanticKITTI seq 01 #0 (HDL-64)",
+        "input": DATA / "lidar_labeled" / "o3dml_semkitti_seq01_000000_points.npy",
+        "labels": DATA / "lidar_labeled" / "o3dml_semkitti_seq01_000000_labels.npy",
+        "label_map": "semantickitti-learning",
+        "preset": "velodyne_hdl64",
+        "resolution": 0.2,
+    },
+    *(
+        {
+            "name": f"ISPRS {s} (ALS)",
+            "input": DATA / "als" / f"isprs_{s}-utm.pcd",
+            "labels": DATA / "als" / f"isprs_{s}-utm.ground_mask.npy",
+            "ground": DATA / "als" / f"isprs_{s}-utm-ground.pcd",
+            "label_map": "mask",
+            "preset": "als",
+            "resolution": 1.0,
+            "local": True,
+        }
+        for s in ("samp11", "samp51")
+    ),
+    {
+        "name": "Autzen LAZ (ALS)",
+        "input": DATA / "als" / "laspy_autzen_trim.laz",
+        "labels": None,
+        "label_map": "asprs",
+        "preset": "als",
+        "resolution": 1.0,
+    },
 ]
 
 
-def _row(dataset: dict[str, Any], method: str, res: dict[str, Any], params: dict[str, Any]) -> dict[str, Any]:
+def _local(path: Path, origin: np.ndarray | None, tmp: Path) -> tuple[Path, np.ndarray]:
+    """The file's points moved to a local origin in float64, saved as .npy (MANIFEST: UTM first)."""
+    from cloud2grid.io.readers import read_cloud
+
+    xyz = read_cloud(path).xyz.astype(np.float64)
+    o = np.floor(xyz.min(axis=0)) if origin is None else origin
+    out = tmp / (path.stem + ".npy")
+    np.save(out, (xyz - o).astype(np.float32))
+    return out, o
+
+
+def _row(name: str, method: str, truth: str, res: dict[str, Any]) -> dict[str, Any]:
     c = res["cells"]
-    gs = res.get("ground_segmentation") or {}
+    ter = res.get("terrain") or {}
     return {
-        "dataset": dataset["name"], "method": method, "params": params,
-        "occ_f1": c["occupied"]["f1"], "occ_iou": c["occupied"]["iou"], "free_f1": c["free"]["f1"],
-        "free_iou": c["free"]["iou"], "false_free": c["false_free_rate"], "coverage": c["coverage"],
-        "ground_f1": gs.get("f1", float("nan")), "ground_p": gs.get("precision", float("nan")),
-        "ground_r": gs.get("recall", float("nan")),
+        "dataset": name, "method": method, "truth": truth,
+        "occ_f1": c["occupied"]["f1"], "free_f1": c["free"]["f1"], "false_free": c["false_free_rate"],
+        "coverage": c["coverage"], "terrain_rmse": ter.get("rmse", float("nan")),
     }  # fmt: skip
 
 
-def patchwork_row(ds: dict[str, Any]) -> dict[str, Any] | None:
+def patchwork(ds: dict[str, Any], path: Path, labels: Path | None) -> list[dict[str, Any]]:
     try:
         pw = require("pypatchworkpp", "bench", "the Patchwork++ comparison")
     except MissingDependencyError as exc:
         print(f"(skipped Patchwork++: {exc})", file=sys.stderr)
-        return None
-    cfg = resolve_config("height", None, ds["methods"]["height"], (), ds["source"])
-    raw, cloud, _ = load_cloud(ds["input"], Converter(cfg))
-    lab_path = None if ds["labels"] is None else Path(ds["labels"])
-    classes = point_classes(load_labels(lab_path, raw, ds["label_map"]), ds["label_map"])
-    params = pw.Parameters()
-    params.sensor_height = ds["patchwork_height"]
-    seg = pw.patchworkpp(params)
-    # Patchwork++ works in the sensor frame: the raw scan; same point order as the aligned cloud
-    xyz = (cloud if ds.get("virtual_sensor") else raw).xyz.astype(np.float64)
-    if ds.get("virtual_sensor"):  # ALS has no sensor: put one 1.73 m above the lowest ground at the centre
-        lo, hi = xyz.min(axis=0), xyz.max(axis=0)
-        xyz = xyz - [
-            (lo[0] + hi[0]) / 2,
-            (lo[1] + hi[1]) / 2,
-            np.percentile(xyz[:, 2], 2) + ds["patchwork_height"],
-        ]
-    seg.estimateGround(np.hstack([xyz, np.zeros((len(xyz), 1))]))
-    labels = np.full(len(xyz), PointLabel.OBSTACLE, dtype=np.uint8)
-    labels[np.asarray(seg.getGroundIndices(), dtype=np.int64)] = PointLabel.GROUND
-    grid = cfg.method.run(cloud, cfg.params, None)  # only for its grid geometry
-    band = None if ds.get("virtual_sensor") else cfg.params.max_obstacle_height  # type: ignore[attr-defined]
-    pw_classes = np.where(labels == PointLabel.GROUND, 1, 0).astype(np.int8)
-    pred = ground_truth_grid(cloud, pw_classes, grid.spec, ground_z=0.0, max_obstacle_height=band)
-    gt = ground_truth_grid(cloud, classes, grid.spec, ground_z=0.0, max_obstacle_height=band)
-    res = {"cells": score_grid(pred, gt), "ground_segmentation": score_points(labels, classes)}
-    return _row(ds, "Patchwork++ + height projection", res, {"sensor_height": ds["patchwork_height"]})
-
-
-def local_copy(ds: dict[str, Any], tmp: Path) -> dict[str, Any]:
-    """The scan shifted to a local origin (float64 → float32 after the shift) as .npy + .npy labels,
-    so no sensor pose is invented for a top-down ALS scan."""
-    from cloud2grid.io.readers import read_cloud
-
-    cloud = read_cloud(ds["input"])
-    lo, _ = cloud.bounds()
-    xyz = cloud.xyz.astype(np.float64) - np.floor(lo.astype(np.float64))
-    name = Path(ds["input"]).stem
-    np.save(tmp / f"{name}.npy", xyz.astype(np.float32))
-    labels = load_labels(None if ds["labels"] is None else Path(ds["labels"]), cloud, ds["label_map"])
-    np.save(tmp / f"{name}_labels.npy", np.asarray(labels).astype(np.int64))
-    return {**ds, "input": tmp / f"{name}.npy", "labels": tmp / f"{name}_labels.npy", "source": {}}
+        return []
+    conv = Converter.from_options(
+        "height", params={"resolution": ds["resolution"]}, source={"preset": ds["preset"]}
+    )
+    raw, cloud, _ = load_cloud(path, conv, strict=False)
+    classes = point_classes(load_labels(labels, raw, ds["label_map"]), ds["label_map"])
+    xyz = cloud.xyz.astype(np.float64)
+    als = ds["preset"] == "als"
+    fin = np.isfinite(xyz).all(axis=1)
+    if als:
+        lo, hi = xyz[fin].min(axis=0), xyz[fin].max(axis=0)
+        xyz = xyz - [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, np.percentile(xyz[fin, 2], 2) + 1.73]
+    else:
+        xyz = xyz - cloud.sensor_origin
+    p = pw.Parameters()
+    p.sensor_height = 1.73
+    p.verbose = False
+    seg = pw.patchworkpp(p)
+    seg.estimateGround(np.hstack([np.where(fin[:, None], xyz, 0.0), np.zeros((len(xyz), 1))]))
+    ground = np.zeros(len(xyz), dtype=np.bool_)
+    ground[np.asarray(seg.getGroundIndices(), dtype=np.int64)] = True
+    spec = conv.method.run(cloud, conv.params, None).spec  # the height method's grid
+    band = None if als else 2.0
+    pred = ground_truth_grid(cloud, ground.astype(np.int8), spec, max_obstacle_height=band)
+    rows = []
+    for truth, surface in (("terrain band", labelled_ground(cloud, classes)), ("plane band", None)):
+        gt = ground_truth_grid(cloud, classes, spec, max_obstacle_height=band, ground_height=surface)
+        rows.append(
+            _row(
+                ds["name"], "Patchwork++ (ground free, rest occupied)", truth, {"cells": score_grid(pred, gt)}
+            )
+        )
+    return rows
 
 
 def main() -> int:
@@ -214,27 +136,31 @@ def main() -> int:
     args = ap.parse_args()
     rows: list[dict[str, Any]] = []
     tmp = Path(tempfile.mkdtemp())
-    for ds in [KITTI, AUTZEN, *ISPRS]:
-        if not Path(ds["input"]).exists():
-            print(f"(skipped {ds['name']}: {ds['input']} not found)", file=sys.stderr)
+    for ds in DATASETS:
+        path, labels, ground = Path(ds["input"]), ds["labels"], ds.get("ground")
+        if not path.exists():
+            print(f"(skipped {ds['name']}: {path} not found)", file=sys.stderr)
             continue
-        if ds["label_map"] in ("mask", "asprs"):  # map coordinates: move to a local origin first (MANIFEST)
-            ds = local_copy(ds, tmp)
-        for method, params in ds["methods"].items():
-            res = evaluate_file(ds["input"], ds["labels"], ds["label_map"], method=method, params=params,
-                                source=ds["source"] or None)  # fmt: skip
-            rows.append(_row(ds, method, res, params))
-        if "patchwork_height" in ds:
-            r = patchwork_row(ds)
-            if r is not None:
-                rows.append(r)
-    head = "| scan | method | occupied F1 / IoU | free F1 / IoU | false-free rate | coverage | ground points P / R / F1 |"
-    lines = [head, "|---|---|---:|---:|---:|---:|---:|"]
+        if ds.get("local"):
+            path, origin = _local(path, None, tmp)
+            if ground is not None:
+                ground, _ = _local(Path(ground), origin, tmp)
+        source = {"preset": ds["preset"]}
+        runs = [(m, {"resolution": ds["resolution"]}) for m in ("height", "slope", "fogg")]
+        runs.append(("height (plane)", {"resolution": ds["resolution"], "ground_model": "plane"}))
+        for label, params in runs:
+            method = label.split()[0]
+            for truth, ref in (("terrain band", "terrain"), ("plane band", "plane")):
+                res = evaluate_file(path, labels, ds["label_map"], method=method, params=params, source=source,
+                                    band_reference=ref, ground_truth_ground=ground)  # fmt: skip
+                rows.append(_row(ds["name"], label, truth, res))
+        rows += patchwork(ds, path, None if labels is None else Path(labels))
+    head = "| scan | method | ground truth | occupied F1 | free F1 | false-free | coverage | terrain RMSE m |"
+    lines = [head, "|---|---|---|---:|---:|---:|---:|---:|"]
     for r in rows:
         lines.append(
-            f"| {r['dataset']} | {r['method']} | {r['occ_f1']:.3f} / {r['occ_iou']:.3f} | {r['free_f1']:.3f} / "
-            f"{r['free_iou']:.3f} | {r['false_free']:.3f} | {r['coverage']:.3f} | "
-            f"{r['ground_p']:.3f} / {r['ground_r']:.3f} / {r['ground_f1']:.3f} |"
+            f"| {r['dataset']} | {r['method']} | {r['truth']} | {r['occ_f1']:.3f} | {r['free_f1']:.3f} | "
+            f"{r['false_free']:.3f} | {r['coverage']:.3f} | {r['terrain_rmse']:.3f} |"
         )
     text = "\n".join(lines) + "\n"
     print(text)
