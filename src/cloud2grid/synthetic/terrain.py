@@ -200,10 +200,11 @@ def camera_scan(
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     origin = np.array([x, 0.0, height])
     r = _cast(origin, d, max_depth / 0.3)
-    p_world = origin + d * r[:, None]
-    depth = (p_world - origin) @ rot[:, 2]
+    depth = r * (d @ rot[:, 2])  # along the optical axis; NaN / inf where the ray hits nothing
     rng = np.random.default_rng(seed)
-    depth = depth + rng.normal(0.0, 1.0, len(depth)) * noise * depth**2
+    draw = rng.normal(0.0, 1.0, len(depth))
+    fin = np.isfinite(depth)
+    depth[fin] += draw[fin] * noise * depth[fin] ** 2
     ok = np.isfinite(depth) & (depth <= max_depth)
     xyz = np.full((len(d), 3), np.nan)
     xyz[ok] = ray_opt[ok] * depth[ok, None]
