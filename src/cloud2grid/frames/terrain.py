@@ -5,32 +5,43 @@ embankments, ramps and rough ground the ground is where the cloud says it is.
 
 How (``cloud2grid.kernels.terrain`` has one kernel per step):
 
-* **Ground candidates.** The points are binned on a square lattice of
-  ``cell_size``. Per cell, the *robust low* is the lowest height with at least
-  ``min_consistent - 1`` other points within ``gap`` above it (an isolated return
-  below the rest does not count), and the candidate ground height is the mean of
-  the points within ``band`` above it.
-* **Slope-limited envelope.** The highest surface below every candidate that rises
-  no faster than ``max_slope`` is computed in two raster passes. Candidates within
-  ``tolerance`` of it are ground evidence; box lids, desks, car roofs and
-  buildings stand above the cone rising from the ground beside them and are
-  rejected, while ramps and hills up to ``max_slope`` pass.
-* **Confidence.** Evidence cells get ``min(1, n / full_count)`` from the points in
-  their band, so a far cell hit by one return counts little.
-* **Interpolation.** Every other cell takes the confidence-weighted mean of its
-  known neighbours, visited in square rings outward from the sensor when its
-  position is known (the ground in front of a shadow continues into it), otherwise
-  in breadth-first layers outward from the evidence; confidence decays by
-  ``fill_decay`` per cell. A cell holding points never gets a ground above the
-  lowest of them (``tolerance`` allowed for noise).
-* **Impossible returns.** With a sensor, returns more than ``outlier_depth`` below
-  the terrain whose line of sight passes below confidently known ground on the way
-  (reflections, multipath) are dropped and the model is rebuilt without them.
+* **Cell statistics.** The points are binned on a square lattice of ``cell_size``
+  (counting sort). Per cell: the *robust low* — the lowest height with at least
+  ``min_consistent - 1`` other points within ``gap`` above it (an isolated return below
+  the rest does not count) — the points in the ground ``band`` above it and their plane
+  moments, and the points standing on it (between the band and ``clearance``).
+* **Bare-ground patches.** A plane is fitted to the band points of each cell's 3 × 3
+  patch (the cell alone when it holds ``own_count`` band points); the cell is a ground
+  candidate when the plane's rms residual is at most ``max_rms``, its slope at most
+  ``max_slope`` and at most ``max_impurity`` points per band point stand above the band
+  (variance and purity: GroundGrid's ground test). A patch that fails is refitted without
+  the neighbours far off its plane (a rock or a wall foot beside bare ground); points far
+  below a candidate's plane mark a face (the cell is no candidate).
+* **Slope-limited envelope.** The highest surface below every robust low that rises no
+  faster than ``max_slope`` (two raster passes; isolated dips removed first): candidates
+  more than ``tolerance`` above it stand on something (box lids, desks, car roofs) and are
+  dropped, while ramps and hills up to ``max_slope`` pass.
+* **Growth from the sensor.** With a sensor position, cells are visited in square rings
+  outward from it. Each predicts its ground from the confidence-weighted mean of the cells
+  grown around it (or the last grown cell on the line back to the sensor, within
+  ``bridge``); its candidate is accepted when it rises at most one cell's slope above the
+  prediction (``gap_slope`` across stretches without evidence), and at most ``max_step``
+  across cells holding an obstacle unless the candidate's own grade explains the rise (a
+  ramp behind a rough cell): the terrain does not climb onto a box or a building. Lower
+  candidates are accepted (the ground may drop) unless their line of sight passes below
+  confidently observed ground: then the returns more than ``outlier_depth`` below it are
+  *impossible returns* (reflections, multipath), flagged and ignored.
+* **Confidence and interpolation.** Evidence cells get ``min(1, n / full_count)`` from the
+  points in their band; every other cell within ``reach`` cells of a point takes its
+  neighbours' weighted mean, confidence decaying by ``fill_decay`` per cell (outward from
+  the sensor, else breadth-first from the evidence). A cell holding points never gets a
+  ground above the lowest of them (``tolerance`` allowed for noise).
 
 Inspired by GroundGrid (Steinke et al., RA-L 2023: elevation grid, variance-based
 ground cells, confidence-weighted updates, spiral interpolation from the vehicle,
-occlusion test for outliers); the slope-limited envelope replaces its
-multi-frame update so that one frame is enough.
+occlusion test for outliers) and Patchwork++ (Lee et al., RA-L 2022: plane fits per patch
+with flatness and elevation tests); the slope-limited envelope and the step limit on growth
+replace GroundGrid's multi-frame update, so that one frame is enough.
 """
 
 from __future__ import annotations
