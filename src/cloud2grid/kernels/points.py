@@ -14,7 +14,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["finite_bounds", "finite_rows", "range_bounds"]
+__all__ = ["finite_bounds", "finite_rows", "outside_box", "range_bounds"]
 
 _EXP = np.int32(0x7F800000)  # float32 exponent bits: all set = inf or NaN
 _LOW31 = np.int32(0x7FFFFFFF)
@@ -128,3 +128,55 @@ def range_bounds(
     lies in [range_min, range_max] (computed in float32, as the points; 0 and inf = no limit)."""
     pts = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1)
     return _bounds(pts, np.empty(0, np.bool_), False, range_limits(origin, range_min, range_max))
+
+
+@nb.njit(cache=True, nogil=True)
+def _outside_box(
+    flat: npt.NDArray[np.float32],
+    mask: npt.NDArray[np.bool_],
+    use_mask: bool,
+    box: npt.NDArray[np.float64],
+    origin: npt.NDArray[np.float64],
+) -> tuple[int, float, int, float]:
+    n = flat.shape[0] // 3
+    count = 0
+    far = 0.0
+    far_k = -1
+    bulk = 0.0
+    for k in range(n):
+        if use_mask and not mask[k]:
+            continue
+        x = float(flat[3 * k])
+        y = float(flat[3 * k + 1])
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(flat[3 * k + 2])):
+            continue
+        dx = max(box[0] - x, 0.0, x - box[2])
+        dy = max(box[1] - y, 0.0, y - box[3])
+        if dx > 0.0 or dy > 0.0:
+            count += 1
+            d = math.sqrt(dx * dx + dy * dy)
+            if d > far:
+                far = d
+                far_k = k
+        else:
+            ox = x - origin[0]
+            oy = y - origin[1]
+            bulk = max(bulk, ox * ox + oy * oy)
+    return count, far, far_k, math.sqrt(bulk)
+
+
+def outside_box(
+    xyz: npt.NDArray[np.float32],
+    mask: npt.NDArray[np.bool_] | None,
+    box: tuple[float, float, float, float],
+    origin: tuple[float, float],
+) -> tuple[int, float, int, float]:
+    """Points outside the x, y ``box`` [xmin, ymin, xmax, ymax] (finite, selected by ``mask``):
+    (how many, the farthest one's distance from the box, its index or -1, and the largest x, y
+    distance from ``origin`` of the points inside), in one pass without copies."""
+    flat = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1)
+    m = np.empty(0, np.bool_) if mask is None else np.ascontiguousarray(mask, dtype=np.bool_)
+    c, far, k, bulk = _outside_box(
+        flat, m, mask is not None, np.asarray(box, np.float64), np.asarray(origin, np.float64)
+    )
+    return int(c), float(far), int(k), float(bulk)

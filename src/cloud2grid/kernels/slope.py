@@ -108,7 +108,7 @@ def _vote(
     geom: npt.NDArray[np.float64],
     width: int,
     height: int,
-    rep_index: npt.NDArray[np.int64],
+    rep_index: npt.NDArray[np.int32],
     rows: int,
     cols: int,
     block: int,
@@ -226,7 +226,7 @@ def vote_slopes(
     geom: npt.NDArray[np.float64],
     width: int,
     height: int,
-    rep_index: npt.NDArray[np.int64] | None,
+    rep_index: npt.NDArray[np.int32] | npt.NDArray[np.int64] | None,
     layout: tuple[int, int, int] | None,
     rep_slope: npt.NDArray[np.float32],
     deviation: float,
@@ -257,9 +257,10 @@ def vote_slopes(
     """
     if layout is not None:
         rows, cols, block = layout
-        rep_index = np.empty(0, dtype=np.int64)
+        index = np.empty(0, dtype=np.int32)
     elif rep_index is not None:
         rows, cols, block = 1, len(xyz), 0
+        index = np.ascontiguousarray(rep_index, dtype=np.int32)  # one compiled signature
     else:
         raise KernelLimitError("vote_slopes needs rep_index (unorganized) or layout (organized)")
     return Votes(
@@ -270,7 +271,7 @@ def vote_slopes(
             geom,
             width,
             height,
-            rep_index,
+            index,
             rows,
             cols,
             block,

@@ -49,13 +49,16 @@ class Voxels(NamedTuple):
     Attributes:
         centroids: (M, 3) float32 centroid of each kept voxel, m.
         counts: (M,) int32 points per kept voxel.
-        point_voxel: (N,) int64 index into ``centroids`` for every input point,
+        point_voxel: (N,) int32 index into ``centroids`` for every input point,
             −1 for non-finite / masked points and points of dropped voxels.
+
+    Memory: besides the per-point keys and ``point_voxel`` (12 bytes a point), everything is
+    proportional to the number of voxels (the accumulators grow with the hash table).
     """
 
     centroids: npt.NDArray[np.float32]
     counts: npt.NDArray[np.int32]
-    point_voxel: npt.NDArray[np.int64]
+    point_voxel: npt.NDArray[np.int32]
 
 
 class VoxelFrame(NamedTuple):
@@ -107,6 +110,14 @@ def _grow(table: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
 
 
 @nb.njit(cache=True, nogil=True)
+def _grow_sums(sums: npt.NDArray[np.float64], rows: int, used: int) -> npt.NDArray[np.float64]:
+    """The per-voxel accumulators with room for ``rows`` voxels (the first ``used`` kept)."""
+    out = np.empty((rows, 4), dtype=np.float64)
+    out[:used] = sums[:used]
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
 def _fill(
     table: npt.NDArray[np.int64],
     keys: npt.NDArray[np.int64],
@@ -118,9 +129,11 @@ def _fill(
     bounds: npt.NDArray[np.float64],
     band: npt.NDArray[np.int32],
     n_band: int,
+    list_band: bool,
 ) -> tuple[int, int, int]:
     """Hash the points from ``start`` on into ``table`` until it is half full; returns the next
-    point, the number of voxels and of band (ground and obstacle) points listed in ``band``.
+    point, the number of voxels and of band (ground and obstacle) points listed in ``band``
+    (only with ``list_band``). ``sums`` has room for half the table plus two voxels.
     (A separate function: a table replaced inside the loop would cost the loop its registers.)"""
     n = keys.shape[0]
     size = table.shape[0]
@@ -130,7 +143,8 @@ def _fill(
         if key < 0:
             point_voxel[p] = -1
             if key == _GROUND_KEY:
-                band[n_band] = p
+                if list_band:
+                    band[n_band] = p
                 n_band += 1
                 x = flat[3 * p]
                 y = flat[3 * p + 1]
@@ -157,7 +171,8 @@ def _fill(
                 break
             s = (s + 1) & tmask
         point_voxel[p] = v
-        band[n_band] = p
+        if list_band:
+            band[n_band] = p
         n_band += 1
         x = flat[3 * p]
         y = flat[3 * p + 1]
@@ -202,7 +217,12 @@ def _centroids(
 
 @nb.njit(cache=True, nogil=True)
 def _accumulate(
-    keys: npt.NDArray[np.int64], flat: npt.NDArray[np.float32], guess: int, n_keyed: int, min_points: int
+    keys: npt.NDArray[np.int64],
+    flat: npt.NDArray[np.float32],
+    guess: int,
+    n_keyed: int,
+    min_points: int,
+    list_band: bool = True,
 ) -> tuple[
     npt.NDArray[np.int32],
     npt.NDArray[np.float32],
@@ -216,42 +236,134 @@ def _accumulate(
     points, and the indices of those points in order, in one pass over the points (``flat``: the (N, 3) points raveled).
 
     The [key, voxel] table (one cache line per probe) starts at 2 × ``guess`` slots and is
-    rehashed into one twice as large whenever it is half full; ``n_keyed`` (the number of
-    keys ≥ 0) bounds the number of voxels."""
+    rehashed into one twice as large whenever it is half full; the per-voxel sums grow with it
+    (memory follows the voxels, not the points). ``n_keyed`` (the number of keys ≥ 0) bounds
+    the number of voxels. Without ``list_band`` the point list is not kept (empty)."""
     n = keys.shape[0]
     size = 64
     while size < 2 * guess:
         size *= 2
     table = np.full((size, 2), -1, dtype=np.int64)
-    sums = np.empty((max(n_keyed, 1), 4), dtype=np.float64)  # x, y, z sums and count; rows set when used
+    # x, y, z sums and count per voxel, rows set when used; _fill returns once 2 n_vox > size
+    sums = np.empty((min(size // 2 + 2, max(n_keyed, 1)), 4), dtype=np.float64)
     point_voxel = np.empty(n, dtype=np.int32)
     bounds = np.array([np.inf, np.inf, -np.inf, -np.inf])
-    band = np.empty(n, dtype=np.int32)
+    band = np.empty(n if list_band else 0, dtype=np.int32)
     p = 0
     n_vox = 0
     n_band = 0
     while p < n:
-        p, n_vox, n_band = _fill(table, keys, flat, p, n_vox, sums, point_voxel, bounds, band, n_band)
+        p, n_vox, n_band = _fill(
+            table, keys, flat, p, n_vox, sums, point_voxel, bounds, band, n_band, list_band
+        )
         if p < n:
             table = _grow(table)
+            sums = _grow_sums(sums, min(table.shape[0] // 2 + 2, max(n_keyed, 1)), n_vox)
     keep, centroids, counts = _centroids(sums, n_vox, min_points)
-    return point_voxel, centroids, counts, keep, bounds, band[:n_band]
+    return point_voxel, centroids, counts, keep, bounds, band[: n_band if list_band else 0]
 
 
 # ---------------------------------------------------------------- plain voxel grid
 
 
 @nb.njit(cache=True, nogil=True)
-def _keys(
+def _fill_xyz(
+    table: npt.NDArray[np.int64],
+    flat: npt.NDArray[np.float32],
+    mask: npt.NDArray[np.bool_],
+    use_mask: bool,
+    ix: float,
+    iy: float,
+    iz: float,
+    start: int,
+    n_vox: int,
+    sums: npt.NDArray[np.float64],
+    point_voxel: npt.NDArray[np.int32],
+) -> tuple[int, int]:
+    """``_fill`` for the plain voxel grid with each point's key computed on the way (no per-point
+    key array); returns the next point and the number of voxels."""
+    n = point_voxel.shape[0]
+    size = table.shape[0]
+    tmask = size - 1
+    for p in range(start, n):
+        point_voxel[p] = -1
+        if use_mask and not mask[p]:
+            continue
+        x = flat[3 * p]
+        y = flat[3 * p + 1]
+        z = flat[3 * p + 2]
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            continue
+        key = _voxel_key(x, y, z, ix, iy, iz)
+        if key < 0:
+            continue
+        s = _slot_hash(key, tmask)
+        while True:
+            kk = table[s, 0]
+            if kk == key:
+                v = table[s, 1]
+                break
+            if kk == -1:
+                v = n_vox
+                table[s, 0] = key
+                table[s, 1] = v
+                sums[v, 0] = 0.0
+                sums[v, 1] = 0.0
+                sums[v, 2] = 0.0
+                sums[v, 3] = 0.0
+                n_vox += 1
+                break
+            s = (s + 1) & tmask
+        point_voxel[p] = v
+        sums[v, 0] += x
+        sums[v, 1] += y
+        sums[v, 2] += z
+        sums[v, 3] += 1.0
+        if 2 * n_vox > size:
+            return p + 1, n_vox
+    return n, n_vox
+
+
+@nb.njit(cache=True, nogil=True)
+def _accumulate_xyz(
+    flat: npt.NDArray[np.float32],
+    mask: npt.NDArray[np.bool_],
+    use_mask: bool,
+    ix: float,
+    iy: float,
+    iz: float,
+    guess: int,
+    n_keyed: int,
+    min_points: int,
+) -> tuple[npt.NDArray[np.int32], npt.NDArray[np.float32], npt.NDArray[np.int32], npt.NDArray[np.int64]]:
+    """``_accumulate`` without the per-point keys: voxel per point, kept centroids and counts,
+    raw → kept map. Memory beyond ``point_voxel`` follows the number of voxels."""
+    n = flat.shape[0] // 3
+    size = 64
+    while size < 2 * guess:
+        size *= 2
+    table = np.full((size, 2), -1, dtype=np.int64)
+    sums = np.empty((min(size // 2 + 2, max(n_keyed, 1)), 4), dtype=np.float64)
+    point_voxel = np.empty(n, dtype=np.int32)
+    p = 0
+    n_vox = 0
+    while p < n:
+        p, n_vox = _fill_xyz(table, flat, mask, use_mask, ix, iy, iz, p, n_vox, sums, point_voxel)
+        if p < n:
+            table = _grow(table)
+            sums = _grow_sums(sums, min(table.shape[0] // 2 + 2, max(n_keyed, 1)), n_vox)
+    keep, centroids, counts = _centroids(sums, n_vox, min_points)
+    return point_voxel, centroids, counts, keep
+
+
+@nb.njit(cache=True, nogil=True)
+def _count_keyed(
     xyz: npt.NDArray[np.float32], mask: npt.NDArray[np.bool_], use_mask: bool, ix: float, iy: float, iz: float
-) -> tuple[npt.NDArray[np.int64], int, bool]:
-    """Voxel key of every selected finite point, −1 for the others; count; overflow flag."""
-    n = xyz.shape[0]
-    keys = np.empty(n, dtype=np.int64)
+) -> tuple[int, bool]:
+    """How many selected finite points get a voxel key, and whether any index overflows."""
     m = 0
     overflow = False
-    for p in range(n):
-        keys[p] = -1
+    for p in range(xyz.shape[0]):
         if use_mask and not mask[p]:
             continue
         x = xyz[p, 0]
@@ -259,13 +371,11 @@ def _keys(
         z = xyz[p, 2]
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
             continue
-        key = _voxel_key(x, y, z, ix, iy, iz)
-        if key < 0:
+        if _voxel_key(x, y, z, ix, iy, iz) < 0:
             overflow = True
             continue
-        keys[p] = key
         m += 1
-    return keys, m, overflow
+    return m, overflow
 
 
 def _check_leaf(leaf: float | tuple[float, float, float], min_points: int) -> tuple[float, float, float]:
@@ -282,6 +392,10 @@ def _overflow_error(leaf: tuple[float, float, float]) -> KernelLimitError:
         f"leaf size {leaf} m is too small for the cloud's extent (integer voxel indices "
         "would overflow); crop the cloud or use larger leaves"
     )
+
+
+#: voxels the plain voxel grid's hash table is sized for at first (it doubles when half full)
+_TABLE_START = 1 << 16
 
 
 def voxelize(
@@ -304,15 +418,20 @@ def voxelize(
     lx, ly, lz = _check_leaf(leaf, min_points)
     m = np.ascontiguousarray(mask, dtype=np.bool_) if mask is not None else np.empty(0, np.bool_)
     pts = np.ascontiguousarray(xyz, dtype=np.float32)
-    keys, n_sel, overflow = _keys(pts, m, mask is not None, 1.0 / lx, 1.0 / ly, 1.0 / lz)
+    ix, iy, iz = 1.0 / lx, 1.0 / ly, 1.0 / lz
+    n_sel, overflow = _count_keyed(pts, m, mask is not None, ix, iy, iz)
     if overflow:
         raise _overflow_error((lx, ly, lz))
-    pv, cent, counts, keep, _, _ = _accumulate(keys, pts.reshape(-1), n_sel // 2, n_sel, min_points)
-    out = pv.astype(np.int64)
+    # keys computed on the way and a hash table that starts small and doubles as voxels appear:
+    # beyond point_voxel (4 bytes a point), memory follows the voxels
+    guess = min(n_sel // 2, _TABLE_START)
+    pv, cent, counts, keep = _accumulate_xyz(
+        pts.reshape(-1), m, mask is not None, ix, iy, iz, guess, n_sel, min_points
+    )
     if min_points > 1:
-        sel = out >= 0
-        out[sel] = keep[out[sel]]
-    return Voxels(cent, counts, out)
+        sel = pv >= 0
+        pv[sel] = keep[pv[sel]]
+    return Voxels(cent, counts, pv)
 
 
 # ---------------------------------------------------------------- fused filter + ground cut + voxel grid
@@ -593,7 +712,7 @@ def _accumulate_labelled(
     while size < 2 * guess:
         size *= 2
     table = np.full((size, 2), -1, dtype=np.int64)
-    sums = np.empty((max(n_keyed, 1), 4), dtype=np.float64)
+    sums = np.empty((min(size // 2 + 2, max(n_keyed, 1)), 4), dtype=np.float64)  # grows with the table
     point_voxel = np.full(n, -1, dtype=np.int32)
     bounds = np.array([np.inf, np.inf, -np.inf, -np.inf])
     band = np.empty(n, dtype=np.int32)
@@ -606,6 +725,7 @@ def _accumulate_labelled(
         )
         if p < n:
             table = _grow(table)
+            sums = _grow_sums(sums, min(table.shape[0] // 2 + 2, max(n_keyed, 1)), n_vox)
     keep, centroids, counts = _centroids(sums, n_vox, min_points)
     return point_voxel, centroids, counts, keep, bounds, band[:n_band]
 

@@ -126,7 +126,7 @@ class Method(Generic[P]):
             keep = range_mask(cloud, p) if (p.min_range > 0 or p.max_range is not None) else None
             lo, hi, count = finite_bounds(cloud.xyz, keep)
             if count:
-                check_far_outliers(cloud, keep, lo, hi, p)
+                check_far_outliers(cloud, keep, lo, hi, p, count)
         with kernel_limits(f"method {self.name!r}"):
             return self.function(cloud, p, spec)
 
@@ -312,14 +312,23 @@ _OUTLIER_FRACTION = 0.001
 _MAX_OUTLIERS = 10
 
 
+def count_points(cloud: PointCloud, keep: npt.NDArray[np.bool_] | None) -> int:
+    """Finite points (selected by ``keep``)."""
+    return int(np.count_nonzero(cloud.finite_mask() if keep is None else keep))
+
+
 def check_far_outliers(
     cloud: PointCloud,
     keep: npt.NDArray[np.bool_] | None,
     lo: npt.ArrayLike,
     hi: npt.ArrayLike,
     params: MethodParams,
+    count: int | None = None,
 ) -> None:
     """Refuse a fitted grid whose extent a handful of far points set (``FarOutliersError``).
+
+    ``count``: the number of finite selected points, when the caller has it. Memory: a sample
+    of at most a million points and one pass over the cloud (``kernels.points.outside_box``).
 
     Checked only when the grid over all points would have more than ``OUTLIER_CHECK_CELLS``
     cells. The bulk is the box of x and y without the max(11, 0.1 % + 1) lowest and highest
@@ -335,42 +344,44 @@ def check_far_outliers(
     cells = float(np.prod(np.floor((hi2 - lo2) / res) + 1))
     if cells <= OUTLIER_CHECK_CELLS:
         return
-    mask = cloud.finite_mask() if keep is None else keep
-    xy = cloud.xyz[mask][:, :2].astype(np.float64)
-    n = len(xy)
+    from cloud2grid.kernels.points import outside_box
+
+    n = count if count is not None else count_points(cloud, keep)
     if n < 100:
         return
-    sample = xy[:: max(1, n // 1_000_000)]
+    step = max(1, len(cloud) // 1_000_000)
+    strided = cloud.xyz[::step, :2]  # a view; then at most a million rows are copied
+    ok = np.isfinite(strided).all(axis=1) & np.isfinite(cloud.xyz[::step, 2])
+    if keep is not None:
+        ok &= keep[::step]
+    sample = strided[ok].astype(np.float64)
+    del strided, ok
     # the bulk: without the t lowest and t highest values per axis (t covers a handful of outliers)
     t = max(_MAX_OUTLIERS, math.ceil(_OUTLIER_FRACTION * len(sample))) + 1
     if len(sample) < 4 * t:
         return
     part = np.partition(sample, (t, len(sample) - 1 - t), axis=0)
     qlo, qhi = part[t], part[len(sample) - 1 - t]
+    del sample, part
     pad = np.maximum(0.5 * (qhi - qlo), max(1.0, 10 * res))
     blo, bhi = qlo - pad, qhi + pad
-    below = np.maximum(blo - xy, 0.0)
-    above = np.maximum(xy - bhi, 0.0)
-    dist = np.hypot(*(below + above).T)
-    outside = dist > 0
-    k = int(np.count_nonzero(outside))
+    origin = cloud.sensor_origin
+    o = (0.0, 0.0) if origin is None else (float(origin[0]), float(origin[1]))
+    k, far_d, far, bulk_r = outside_box(cloud.xyz, keep, (blo[0], blo[1], bhi[0], bhi[1]), o)
     if k == 0 or k > max(_MAX_OUTLIERS, int(_OUTLIER_FRACTION * n)):
         return
     if float(np.prod(hi2 - lo2)) < 4.0 * float(np.prod(bhi - blo)):
         return
-    far = int(np.argmax(dist))
-    origin = cloud.sensor_origin
-    o = np.zeros(2) if origin is None else origin[:2]
-    bulk_r = float(np.max(np.hypot(*(xy[~outside] - o).T)))
     suggest_r = math.ceil(bulk_r * 1.05)
     x0, y0 = (math.floor(v) for v in blo)
     x1, y1 = (math.ceil(v) for v in bhi)
+    fx, fy = (float(v) for v in cloud.xyz[far, :2])
     from cloud2grid.core.errors import FarOutliersError
 
     raise FarOutliersError(
         f"{k} of {n} points lie far from the rest and would set the grid's extent: the other points span "
-        f"x [{qlo[0]:.1f}, {qhi[0]:.1f}], y [{qlo[1]:.1f}, {qhi[1]:.1f}] m, these lie up to {dist[far]:.0f} m "
-        f"beyond (farthest at {xy[far, 0]:.1f}, {xy[far, 1]:.1f}); a grid over all of them would have "
+        f"x [{qlo[0]:.1f}, {qhi[0]:.1f}], y [{qlo[1]:.1f}, {qhi[1]:.1f}] m, these lie up to {far_d:.0f} m "
+        f"beyond (farthest at {fx:.1f}, {fy:.1f}); a grid over all of them would have "
         f"{cells:,.0f} cells at {res:g} m. Crop them with --max-range {suggest_r} (m from the sensor) or "
         f"--extent {x0},{y0},{x1},{y1}"
     )

@@ -59,8 +59,8 @@ class NormalField:
     Attributes:
         normals: (M, 3) float32 unit normal per representative (voxel centroid, pixel block
             or point), NaN where undefined.
-        index: (N,) int64 representative of every input point, −1 for points without one
-            (non-finite, masked); None for organized clouds, whose index follows ``layout``.
+        index: (N,) int32 or int64 representative of every input point, −1 for points without
+            one (non-finite, masked); None for organized clouds, whose index follows ``layout``.
         layout: (height, width, block) of an organized cloud: pixel (v, u) belongs to block
             ``(v // block) · ⌈width / block⌉ + u // block``; None otherwise.
         valid: (N,) True for the points that have a representative.
@@ -68,12 +68,12 @@ class NormalField:
     """
 
     normals: npt.NDArray[np.float32]
-    index: npt.NDArray[np.int64] | None
+    index: npt.NDArray[np.int32] | npt.NDArray[np.int64] | None
     layout: tuple[int, int, int] | None
     valid: npt.NDArray[np.bool_]
     method: str
 
-    def point_index(self) -> npt.NDArray[np.int64]:
+    def point_index(self) -> npt.NDArray[np.int32] | npt.NDArray[np.int64]:
         """(N,) representative of every point, −1 where none."""
         if self.index is not None:
             return self.index
@@ -183,7 +183,7 @@ def _normal_field(pc: PointCloud, use: npt.NDArray[np.bool_], options: NormalOpt
         vox = voxelize(pc.xyz, o.voxel_fraction * o.search_radius, mask=use)
         normals, _ = radius_normals(vox.centroids, o.search_radius, o.max_nn)
         return NormalField(normals, vox.point_voxel, None, use, "radius")
-    index = np.where(use, np.cumsum(use) - 1, -1).astype(np.int64)
+    index = np.where(use, np.cumsum(use) - 1, -1).astype(np.int32)
     normals, _ = radius_normals(pc.xyz[use], o.search_radius, o.max_nn)
     return NormalField(normals, index, None, use, "radius")
 
