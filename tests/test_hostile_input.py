@@ -217,6 +217,13 @@ def _hostile_files(d: Path) -> list[tuple[str, Path, str, str]]:
         "ConfigError",
         r"nested deeper than 100",
     )
+    add(
+        "config",
+        "method_list.yaml",
+        "method: [1, 2]\n",
+        "ConfigError",
+        r"'method' must be a method name, got \[1, 2\]",
+    )
     add("camera", "camera.yaml", "camera_matrix: {rows: 3, cols: 3, data: [" + "9" * 400 + ", 0, 1, 0, 1, 1, 0, 0, 1]}\n",
         "ConfigError", r"camera_info camera_matrix must hold numbers")  # fmt: skip
     add("camera", "camera_size.yaml", "image_width: [1]\nimage_height: 480\nK: [525, 0, 319.5, 0, 525, 239.5, 0, 0, 1]\n",

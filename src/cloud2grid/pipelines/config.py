@@ -309,6 +309,8 @@ def resolve_config(
     cfg = Path(config_path) if config_path is not None else None
     file_values = load_config_file(cfg) if cfg is not None else {}
     file_method = file_values.pop("method", None)
+    if file_method is not None and not isinstance(file_method, str):
+        raise ConfigError(f"'method' must be a method name, got {short_repr(file_method)}", cfg)
     if method_name is not None and file_method is not None and method_name != file_method:
         raise ConfigError(
             f"config file is for method {file_method!r} but --method {method_name!r} was given", cfg

@@ -170,7 +170,8 @@ class _Source:
             if c.msgtype not in self.ts.types and c.msgdef:
                 from rosbags.typesys import get_types_from_msg
 
-                self.ts.register(get_types_from_msg(c.msgdef, c.msgtype))
+                with contextlib.suppress(Exception):  # a damaged definition: its messages will not decode
+                    self.ts.register(get_types_from_msg(c.msgdef, c.msgtype))
 
     def topics(self) -> dict[str, tuple[str, int]]:
         """topic → (message type, count)."""
