@@ -101,16 +101,16 @@ class Converter:
 
     def _floor_fallback(self, prep: Preparation) -> None:
         est = prep.ground
-        why = est.describe() if est is not None else "no floor"
+        why = est.reason if est is not None else "no floor search was made"
         if "ground_z" in self.config.explicit and "ground_z" in type(self.params).model_fields:
             z = float(getattr(self.params, "ground_z", 0.0))
-            prep.warnings.append(f"no floor alignment ({why}); using the given ground_z = {z:g} m")
+            prep.warnings.append(f"no plausible floor ({why}); using the given ground_z = {z:g} m")
             return
         if self.source.sensor_pose is not None:
-            prep.warnings.append(f"no floor alignment ({why}); the sensor pose places the ground")
+            prep.warnings.append(f"no plausible floor ({why}); the sensor pose places the ground")
             return
         raise NoFloorError(
-            f"floor alignment found no plausible floor ({why}); pass --ground-z Z (the floor's height "
+            f"floor alignment found no plausible floor: {why}; pass --ground-z Z (the floor's height "
             "in the cloud's frame, m) or --sensor-pose (the sensor's pose above the floor), "
             "or --no-align-ground if the cloud is already level with the floor at z = 0"
         )
