@@ -21,6 +21,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV_FLAGS) $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/cloud2grid warmup --quiet  # compile every numba kernel now: no command waits for it later
 	touch $(STAMP)
 
 $(ROS2_STAMP): pyproject.toml

@@ -21,13 +21,25 @@ from typer.core import TyperGroup
 from cloud2grid import __version__
 from cloud2grid.core.errors import Cloud2GridError
 
-__all__ = ["app", "config_app", "err", "handle_errors", "main", "out", "say", "warn"]
+__all__ = ["COMPILING", "app", "config_app", "err", "handle_errors", "main", "out", "say", "warn"]
 
 
 class _Commands(TyperGroup):
     """Lists the commands in the order a user needs them, not alphabetically."""
 
-    order = ("convert", "bag", "fuse", "evaluate", "info", "demo", "methods", "presets", "formats", "config")
+    order = (
+        "convert",
+        "bag",
+        "fuse",
+        "evaluate",
+        "info",
+        "demo",
+        "methods",
+        "presets",
+        "formats",
+        "config",
+        "warmup",
+    )
 
     def list_commands(self, ctx: Any) -> list[str]:
         names = super().list_commands(ctx)
@@ -100,8 +112,38 @@ def _main(
     _state["stdout_is_data"] = False  # a command that prints data on stdout sets it
 
 
+#: shown on stderr when a run starts compiling kernels (a cold numba cache: a fresh install)
+COMPILING = "compiling kernels (first run only) …"
+
+
+def _compiling() -> None:
+    from cloud2grid.kernels._cache import cache_mode
+
+    if cache_mode() == "off":  # nowhere to cache: every run compiles (read-only install, no HOME, no /tmp)
+        err.print(Text("compiling kernels (every run: no writable cache directory; set NUMBA_CACHE_DIR) …"))
+    else:
+        err.print(Text(COMPILING))
+
+
+def _compiled() -> None:
+    from cloud2grid.kernels._compile import compiled
+
+    rep = compiled()
+    if rep.kernels:
+        err.print(
+            Text(
+                f"compiled {rep.kernels} kernels in {rep.seconds:.1f} s; later runs load them from the cache"
+            )
+        )
+
+
 def main() -> None:
     """Console-script entry point."""
     import cloud2grid.cli  # noqa: F401  (registers the commands)
+    from cloud2grid.kernels._compile import watch
 
-    app()
+    watch(_compiling)  # numba is not imported here: commands that need no kernel never load it
+    try:
+        app()
+    finally:
+        _compiled()

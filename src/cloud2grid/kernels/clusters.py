@@ -44,7 +44,7 @@ class Components(NamedTuple):
     sizes: npt.NDArray[np.int64]
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, nogil=True)
 def _find(parent: npt.NDArray[np.int32], a: int) -> int:
     while parent[a] != a:
         parent[a] = parent[parent[a]]
@@ -52,7 +52,7 @@ def _find(parent: npt.NDArray[np.int32], a: int) -> int:
     return a
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, nogil=True)
 def _union(parent: npt.NDArray[np.int32], ra: int, b: int) -> int:
     """Join root ``ra`` with ``b``'s tree; returns the new root (the smaller index)."""
     rb = _find(parent, b)
@@ -66,76 +66,41 @@ def _union(parent: npt.NDArray[np.int32], ra: int, b: int) -> int:
 
 
 @nb.njit(cache=True, nogil=True)
-def _column_index(
-    ci: npt.NDArray[np.int64], cj: npt.NDArray[np.int64]
-) -> tuple[npt.NDArray[np.int64], int, npt.NDArray[np.int64], npt.NDArray[np.int64], int, int, int, int]:
-    """Compact column id per point, number of columns, and the lookup structure.
-
-    Returns (col, n_cols, dense_or_table_keys, table_vals, imin, jmin, nj, mode) where mode 0 =
-    dense grid (index (i − imin) · nj + (j − jmin)), 1 = hash table.
-    """
-    m = ci.shape[0]
-    imin = ci.min()
-    imax = ci.max()
-    jmin = cj.min()
-    jmax = cj.max()
-    ni = imax - imin + 1
-    nj = jmax - jmin + 1
-    col = np.empty(m, dtype=np.int64)
-    n_cols = 0
-    if ni * nj <= max(4 * m, 4096) and ni * nj <= _DENSE_LIMIT:
-        # ids in (i, j) raster order, so that neighbouring columns sit close in memory
-        dense = np.full(ni * nj, -1, dtype=np.int64)
-        for p in range(m):
-            dense[(ci[p] - imin) * nj + (cj[p] - jmin)] = 0
-        for g in range(ni * nj):
-            if dense[g] == 0:
-                dense[g] = n_cols
-                n_cols += 1
-            else:
-                dense[g] = -1
-        for p in range(m):
-            col[p] = dense[(ci[p] - imin) * nj + (cj[p] - jmin)]
-        return col, n_cols, dense, np.empty(0, np.int64), imin, jmin, nj, 0
-    size = 64
-    while size < 4 * m:
-        size *= 2
-    tmask = size - 1
-    keys = np.full(size, -1, dtype=np.int64)
-    vals = np.empty(size, dtype=np.int64)
+def _cells(
+    flat: npt.NDArray[np.float32], inv: float
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """Column (i, j) and z cell k of every point (``floor(coordinate / tolerance)``), and their
+    ranges [imin, imax, jmin, jmax, kmin, kmax]."""
+    m = flat.shape[0] // 3
+    ci = np.empty(m, dtype=np.int64)
+    cj = np.empty(m, dtype=np.int64)
+    ck = np.empty(m, dtype=np.int64)
+    big = np.int64(1) << 62
+    r0 = r2 = r4 = big
+    r1 = r3 = r5 = -big
     for p in range(m):
-        key = (ci[p] - imin) * nj + (cj[p] - jmin)
-        s = _slot_hash(key, tmask)
-        while True:
-            k = keys[s]
-            if k == key:
-                col[p] = vals[s]
-                break
-            if k == -1:
-                keys[s] = key
-                vals[s] = n_cols
-                col[p] = n_cols
-                n_cols += 1
-                break
-            s = (s + 1) & tmask
-    return col, n_cols, keys, vals, imin, jmin, nj, 1
+        i = np.int64(math.floor(flat[3 * p] * inv))
+        j = np.int64(math.floor(flat[3 * p + 1] * inv))
+        k = np.int64(math.floor(flat[3 * p + 2] * inv))
+        ci[p] = i
+        cj[p] = j
+        ck[p] = k
+        r0 = min(r0, i)
+        r1 = max(r1, i)
+        r2 = min(r2, j)
+        r3 = max(r3, j)
+        r4 = min(r4, k)
+        r5 = max(r5, k)
+    ranges = np.empty(6, dtype=np.int64)
+    ranges[0], ranges[1], ranges[2], ranges[3], ranges[4], ranges[5] = r0, r1, r2, r3, r4, r5
+    return ci, cj, ck, ranges
 
 
 @nb.njit(cache=True, nogil=True)
-def _lookup_column(
-    keys: npt.NDArray[np.int64],
-    vals: npt.NDArray[np.int64],
-    mode: int,
-    i: int,
-    j: int,
-    ni: int,
-    nj: int,
-) -> int:
-    """Compact id of column (i, j) (offsets from imin, jmin), −1 when empty or outside."""
-    if i < 0 or j < 0 or i >= ni or j >= nj:
-        return -1
-    key = i * nj + j
-    if mode == 0:
+def _lookup(keys: npt.NDArray[np.int64], vals: npt.NDArray[np.int64], dense: bool, key: int) -> int:
+    """Compact id of the column with ``key`` = i · nj + j (offsets from the minima), −1 when empty:
+    a dense index (``keys`` holds the ids) or an open-addressing table."""
+    if dense:
         return keys[key]  # type: ignore[no-any-return]
     tmask = keys.shape[0] - 1
     s = _slot_hash(key, tmask)
@@ -148,116 +113,160 @@ def _lookup_column(
         s = (s + 1) & tmask
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, nogil=True)
 def _dist2(pts: npt.NDArray[np.float32], a: int, b: int) -> float:
-    """Squared distance of rows a and b, in float64 (exact for float32 inputs, as a float64 reference)."""
-    dx = np.float64(pts[b, 0]) - np.float64(pts[a, 0])
-    dy = np.float64(pts[b, 1]) - np.float64(pts[a, 1])
-    dz = np.float64(pts[b, 2]) - np.float64(pts[a, 2])
+    """Squared distance of sorted points a and b (rows of 4 in ``pts``), in float64 (exact for float32 inputs)."""
+    dx = np.float64(pts[4 * b]) - np.float64(pts[4 * a])
+    dy = np.float64(pts[4 * b + 1]) - np.float64(pts[4 * a + 1])
+    dz = np.float64(pts[4 * b + 2]) - np.float64(pts[4 * a + 2])
     return float(dx * dx + dy * dy + dz * dz)
 
 
 @nb.njit(cache=True, nogil=True)
-def _sort_by_column(
-    xyz: npt.NDArray[np.float32], col: npt.NDArray[np.int64], n_cols: int, inv: float
-) -> tuple[
-    npt.NDArray[np.int64],
-    npt.NDArray[np.int64],
-    npt.NDArray[np.float32],
-]:
-    """Point order grouped by column and sorted by z inside each column, column starts,
-    and the points in that order as (M, 4) float32 rows [x, y, z, 0] (one cache line each)."""
-    m = xyz.shape[0]
-    # counting sort by z cell, then a stable counting sort by column: columns come out
-    # sorted by z cell, and an insertion sort finishes each (short) run of equal z cell
-    kz = np.empty(m, dtype=np.int64)
-    kmin = np.int64(1) << 62
-    kmax = -kmin
-    for p in range(m):
-        k = np.int64(math.floor(xyz[p, 2] * inv))
-        kz[p] = k
-        kmin = min(kmin, k)
-        kmax = max(kmax, k)
-    nk = kmax - kmin + 1
-    by_k = np.empty(m, dtype=np.int64)
-    if nk <= 4 * m + 1024:
+def _join_segments(
+    parent: npt.NDArray[np.int32], s: int, e: int, ds: int, de: int, pts: npt.NDArray[np.float32], tol: float
+) -> None:
+    """Join two segments (each one tree, both sorted by z) if any pair of their points are
+    neighbours; one join suffices."""
+    tol2 = tol * tol
+    lo = ds
+    for a in range(s, e):
+        za = np.float64(pts[4 * a + 2])
+        while lo < de and np.float64(pts[4 * lo + 2]) < za - tol:
+            lo += 1
+        if lo == de:
+            return
+        for b in range(lo, de):
+            if np.float64(pts[4 * b + 2]) - za > tol:
+                break
+            if _dist2(pts, a, b) <= tol2:
+                _union(parent, _find(parent, a), b)
+                return
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _components(
+    flat: npt.NDArray[np.float32],
+    ci: npt.NDArray[np.int64],
+    cj: npt.NDArray[np.int64],
+    ck: npt.NDArray[np.int64],
+    ranges: npt.NDArray[np.int64],
+    by_k: npt.NDArray[np.int64],
+    use_by_k: bool,
+    dense: bool,
+    tol: float,
+) -> tuple[npt.NDArray[np.int32], npt.NDArray[np.int64], int]:
+    """Labels (in order of each component's first point), sizes (the first n_comp entries) and
+    the number of components. ``by_k``: the points ordered by z cell when the z spread is too
+    wide for the counting sort (``use_by_k``); ``dense``: index the columns densely."""
+    m = ci.shape[0]
+    imin, jmin, kmin = ranges[0], ranges[2], ranges[4]
+    ni = ranges[1] - imin + 1
+    nj = ranges[3] - jmin + 1
+    # compact column ids, in (i, j) raster order when dense (neighbouring columns close in memory)
+    col = np.empty(m, dtype=np.int64)
+    n_cols = 0
+    if dense:
+        keys = np.empty(ni * nj, dtype=np.int64)
+        vals = np.empty(0, dtype=np.int64)
+        for g in range(ni * nj):
+            keys[g] = -1
+        for p in range(m):
+            keys[(ci[p] - imin) * nj + (cj[p] - jmin)] = 0
+        for g in range(ni * nj):
+            if keys[g] == 0:
+                keys[g] = n_cols
+                n_cols += 1
+        for p in range(m):
+            col[p] = keys[(ci[p] - imin) * nj + (cj[p] - jmin)]
+    else:
+        size = 64
+        while size < 4 * m:
+            size *= 2
+        tmask = size - 1
+        keys = np.empty(size, dtype=np.int64)
+        vals = np.empty(size, dtype=np.int64)
+        for g in range(size):
+            keys[g] = -1
+        for p in range(m):
+            key = (ci[p] - imin) * nj + (cj[p] - jmin)
+            s = _slot_hash(key, tmask)
+            while True:
+                k = keys[s]
+                if k == key:
+                    col[p] = vals[s]
+                    break
+                if k == -1:
+                    keys[s] = key
+                    vals[s] = n_cols
+                    col[p] = n_cols
+                    n_cols += 1
+                    break
+                s = (s + 1) & tmask
+    # points by z cell (counting sort, or the order given), then stably by column: each column
+    # comes out sorted by z cell, and an insertion sort finishes the short runs of equal cell
+    if not use_by_k:
+        nk = ranges[5] - kmin + 1
         kstart = np.zeros(nk + 1, dtype=np.int64)
         for p in range(m):
-            kstart[kz[p] - kmin + 1] += 1
+            kstart[ck[p] - kmin + 1] += 1
         for k in range(nk):
             kstart[k + 1] += kstart[k]
+        by_k = np.empty(m, dtype=np.int64)
         for p in range(m):
-            k = kz[p] - kmin
+            k = ck[p] - kmin
             by_k[kstart[k]] = p
             kstart[k] += 1
-    else:  # z spread too wide for a counting sort: fall back to a comparison sort
-        by_k[:] = np.argsort(kz, kind="mergesort")
     start = np.zeros(n_cols + 1, dtype=np.int64)
     for p in range(m):
         start[col[p] + 1] += 1
     for c in range(n_cols):
         start[c + 1] += start[c]
-    fill = start[:-1].copy()
+    fill = np.empty(n_cols, dtype=np.int64)
+    for c in range(n_cols):
+        fill[c] = start[c]
     order = np.empty(m, dtype=np.int64)
     for q in range(m):
         p = by_k[q]
         c = col[p]
         order[fill[c]] = p
         fill[c] += 1
-    pts = np.zeros((m, 4), dtype=np.float32)
+    pts = np.zeros(4 * m, dtype=np.float32)  # sorted points as rows of 4 (x, y, z, 0): one cache line
     for c in range(n_cols):
         s, e = start[c], start[c + 1]
         for a in range(s, e):
             p = order[a]
-            zp = xyz[p, 2]
+            zp = flat[3 * p + 2]
             b = a
-            while b > s and pts[b - 1, 2] > zp:
-                pts[b, 2] = pts[b - 1, 2]
+            while b > s and pts[4 * (b - 1) + 2] > zp:
+                pts[4 * b + 2] = pts[4 * (b - 1) + 2]
                 order[b] = order[b - 1]
                 b -= 1
-            pts[b, 2] = zp
+            pts[4 * b + 2] = zp
             order[b] = p
         for a in range(s, e):
-            pts[a, 0] = xyz[order[a], 0]
-            pts[a, 1] = xyz[order[a], 1]
-    return order, start, pts
+            pts[4 * a] = flat[3 * order[a]]
+            pts[4 * a + 1] = flat[3 * order[a] + 1]
 
-
-@nb.njit(cache=True, nogil=True)
-def _join_within(
-    parent: npt.NDArray[np.int32],
-    start: npt.NDArray[np.int64],
-    pts: npt.NDArray[np.float32],
-    tol: float,
-) -> None:
-    """Join the neighbours inside each column (points sorted by z)."""
+    # neighbours inside each column (points sorted by z)
+    parent = np.empty(m, dtype=np.int32)
+    for a in range(m):
+        parent[a] = a
     tol2 = tol * tol
-    for c in range(start.shape[0] - 1):
+    for c in range(n_cols):
         s, e = start[c], start[c + 1]
         for a in range(s, e):
             ra = _find(parent, a)
-            za = np.float64(pts[a, 2])
+            za = np.float64(pts[4 * a + 2])
             for b in range(a + 1, e):
-                if np.float64(pts[b, 2]) - za > tol:
+                if np.float64(pts[4 * b + 2]) - za > tol:
                     break
                 if parent[b] == ra:
                     continue
                 if _dist2(pts, a, b) <= tol2:
                     ra = _union(parent, ra, b)
 
-
-@nb.njit(cache=True, nogil=True)
-def _segments(
-    parent: npt.NDArray[np.int32], start: npt.NDArray[np.int64]
-) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
-    """Split each column into segments: maximal z-runs of points with one root.
-
-    Returns (seg_start, col_seg): segment g holds points seg_start[g]:seg_start[g + 1];
-    column c holds segments col_seg[c]:col_seg[c + 1]. After this call every point's
-    parent is its root.
-    """
-    m = parent.shape[0]
-    n_cols = start.shape[0] - 1
+    # segments: maximal z-runs of one root in each column (every parent is its root first)
     for a in range(m):
         parent[a] = _find(parent, a)
     seg_start = np.empty(m + 1, dtype=np.int64)
@@ -265,121 +274,55 @@ def _segments(
     g = 0
     for c in range(n_cols):
         col_seg[c] = g
-        s, e = start[c], start[c + 1]
-        for a in range(s, e):
-            if a == s or parent[a] != parent[a - 1]:
+        for a in range(start[c], start[c + 1]):
+            if a == start[c] or parent[a] != parent[a - 1]:
                 seg_start[g] = a
                 g += 1
     col_seg[n_cols] = g
     seg_start[g] = m
-    return seg_start[: g + 1].copy(), col_seg
 
-
-@nb.njit(cache=True, nogil=True)
-def _join_segments(
-    parent: npt.NDArray[np.int32],
-    s: int,
-    e: int,
-    ds: int,
-    de: int,
-    pts: npt.NDArray[np.float32],
-    tol: float,
-) -> None:
-    """Join two segments (each one tree, both sorted by z) if any pair of their points are
-    neighbours; one join suffices."""
-    tol2 = tol * tol
-    lo = ds
-    for a in range(s, e):
-        za = np.float64(pts[a, 2])
-        while lo < de and np.float64(pts[lo, 2]) < za - tol:
-            lo += 1
-        if lo == de:
-            return
-        for b in range(lo, de):
-            if np.float64(pts[b, 2]) - za > tol:
-                break
-            if _dist2(pts, a, b) <= tol2:
-                _union(parent, _find(parent, a), b)
-                return
-
-
-@nb.njit(cache=True, nogil=True)
-def _join_columns(
-    parent: npt.NDArray[np.int32],
-    seg_start: npt.NDArray[np.int64],
-    c_seg: tuple[int, int],
-    d_seg: tuple[int, int],
-    pts: npt.NDArray[np.float32],
-    tol: float,
-) -> None:
-    """Join the segments of two neighbouring columns whose z ranges come within ``tol``."""
-    h0 = d_seg[0]
-    for g in range(c_seg[0], c_seg[1]):
-        s, e = seg_start[g], seg_start[g + 1]
-        zlo = np.float64(pts[s, 2]) - tol
-        zhi = np.float64(pts[e - 1, 2]) + tol
-        # segments partition the z-sorted column: their z ranges rise monotonically
-        while h0 < d_seg[1] and np.float64(pts[seg_start[h0 + 1] - 1, 2]) < zlo:
-            h0 += 1
-        for h in range(h0, d_seg[1]):
-            ds, de = seg_start[h], seg_start[h + 1]
-            if np.float64(pts[ds, 2]) > zhi:
-                break
-            if _find(parent, s) != _find(parent, ds):
-                _join_segments(parent, s, e, ds, de, pts, tol)
-
-
-@nb.njit(cache=True, nogil=True)
-def _components(
-    xyz: npt.NDArray[np.float32], tol: float
-) -> tuple[npt.NDArray[np.int32], npt.NDArray[np.int64]]:
-    m = xyz.shape[0]
-    if m == 0:
-        return np.empty(0, dtype=np.int32), np.empty(0, dtype=np.int64)
-    inv = 1.0 / tol
-    ci = np.empty(m, dtype=np.int64)
-    cj = np.empty(m, dtype=np.int64)
-    for p in range(m):
-        ci[p] = math.floor(xyz[p, 0] * inv)
-        cj[p] = math.floor(xyz[p, 1] * inv)
-    col, n_cols, keys, vals, imin, jmin, nj, mode = _column_index(ci, cj)
-    ni = ci.max() - imin + 1
-    order, start, pts = _sort_by_column(xyz, col, n_cols, inv)
-
-    parent = np.arange(m).astype(np.int32)
-    _join_within(parent, start, pts, tol)
-    seg_start, col_seg = _segments(parent, start)
-    # the four forward neighbour columns; the other four see this column as forward
+    # the four forward neighbour columns; the other four see this column as forward. Segments of
+    # two columns whose z ranges come within tol and whose roots differ are joined point by point.
     for c in range(n_cols):
         p = order[start[c]]
         i = ci[p] - imin
         j = cj[p] - jmin
-        for k in range(4):
-            di = 0 if k == 0 else 1
-            dj = 1 if k == 0 else k - 2
-            d = _lookup_column(keys, vals, mode, i + di, j + dj, ni, nj)
-            if d >= 0:
-                _join_columns(
-                    parent,
-                    seg_start,
-                    (col_seg[c], col_seg[c + 1]),
-                    (col_seg[d], col_seg[d + 1]),
-                    pts,
-                    tol,
-                )
+        for nbr in range(4):
+            di = 0 if nbr == 0 else 1
+            dj = 1 if nbr == 0 else nbr - 2
+            if i + di >= ni or j + dj < 0 or j + dj >= nj:
+                continue
+            d = _lookup(keys, vals, dense, (i + di) * nj + (j + dj))
+            if d < 0:
+                continue
+            h0 = col_seg[d]
+            h1 = col_seg[d + 1]
+            for gg in range(col_seg[c], col_seg[c + 1]):
+                s, e = seg_start[gg], seg_start[gg + 1]
+                zlo = np.float64(pts[4 * s + 2]) - tol
+                zhi = np.float64(pts[4 * (e - 1) + 2]) + tol
+                # segments partition the z-sorted column: their z ranges rise monotonically
+                while h0 < h1 and np.float64(pts[4 * (seg_start[h0 + 1] - 1) + 2]) < zlo:
+                    h0 += 1
+                for h in range(h0, h1):
+                    ds, de = seg_start[h], seg_start[h + 1]
+                    if np.float64(pts[4 * ds + 2]) > zhi:
+                        break
+                    if _find(parent, s) != _find(parent, ds):
+                        _join_segments(parent, s, e, ds, de, pts, tol)
 
     # compact labels in order of each component's first point (original indexing)
-    root_label = np.full(m, -1, dtype=np.int32)
-    labels = np.empty(m, dtype=np.int32)
-    for a in range(m):
-        parent[a] = _find(parent, a)
-    sizes = np.zeros(m, dtype=np.int64)
     pos = np.empty(m, dtype=np.int64)
     for a in range(m):
         pos[order[a]] = a
+    root_label = np.empty(m, dtype=np.int32)
+    for a in range(m):
+        root_label[a] = -1
+    labels = np.empty(m, dtype=np.int32)
+    sizes = np.zeros(m, dtype=np.int64)
     n_comp = 0
     for p in range(m):
-        r = parent[pos[p]]
+        r = _find(parent, pos[p])
         lab = root_label[r]
         if lab < 0:
             lab = n_comp
@@ -387,7 +330,7 @@ def _components(
             n_comp += 1
         labels[p] = lab
         sizes[lab] += 1
-    return labels, sizes[:n_comp].copy()
+    return labels, sizes, n_comp
 
 
 def euclidean_clusters(xyz: npt.NDArray[np.float32], tolerance: float) -> Components:
@@ -404,10 +347,20 @@ def euclidean_clusters(xyz: npt.NDArray[np.float32], tolerance: float) -> Compon
     if not (math.isfinite(tolerance) and tolerance > 0):
         raise KernelLimitError(f"cluster tolerance must be a positive number of metres, got {tolerance}")
     pts = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1, 3)
-    if len(pts) and float(np.abs(pts[:, :2]).max()) / tolerance >= _COORD_LIMIT:
+    m = len(pts)
+    if m == 0:
+        return Components(np.empty(0, dtype=np.int32), np.empty(0, dtype=np.int64))
+    if float(np.abs(pts[:, :2]).max()) / tolerance >= _COORD_LIMIT:
         raise KernelLimitError(f"cluster tolerance {tolerance} m is too small for the cloud's extent")
-    labels, sizes = _components(pts, float(tolerance))
-    return Components(labels, sizes)
+    flat = pts.reshape(-1)
+    ci, cj, ck, ranges = _cells(flat, 1.0 / tolerance)
+    ni, nj, nk = (int(ranges[2 * a + 1] - ranges[2 * a]) + 1 for a in range(3))
+    dense = ni * nj <= max(4 * m, 4096) and ni * nj <= _DENSE_LIMIT
+    # the z cells by counting sort in the kernel; a z spread too wide for it is sorted here
+    wide = nk > 4 * m + 1024
+    by_k = np.argsort(ck, kind="stable") if wide else np.empty(0, dtype=np.int64)
+    labels, sizes, n = _components(flat, ci, cj, ck, ranges, by_k, wide, dense, float(tolerance))
+    return Components(labels, sizes[:n].copy())
 
 
 @nb.njit(cache=True, nogil=True)
