@@ -63,7 +63,12 @@ def test_warmup_compiles_what_the_commands_use(tmp_path: Path) -> None:
             {"frame": "optical"},
             {"ground_z": -1.0, "depth_max": 6.0, "min_cluster_size": 20},
         ),
-        ("grabber_depth_crop.png", "fogg", {"preset": "kinect", "align_ground": False}, {"ground_z": -0.6}),
+        (
+            "grabber_depth_crop.png",
+            "fogg",
+            {"preset": "kinect", "align_ground": False},
+            {"ground_z": -0.6, "ground_model": "plane"},
+        ),
         ("vlp16_sub.pcd", "height", {"preset": "velodyne_vlp16", "align_ground": False}, {"ground_z": -1.0}),
         ("vlp16_sub.pcd", "slope", {"preset": "velodyne_vlp16", "align_ground": False}, {}),
         ("vlp16_sub.pcd", "fogg", {"preset": "velodyne_vlp16", "align_ground": False}, {"ground_z": -1.0}),

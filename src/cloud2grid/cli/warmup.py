@@ -82,6 +82,15 @@ def _fogg() -> None:
     _run("fogg", frame.valid(), min_cluster_size=5, ground_test="normals", normal_radius=0.15)
 
 
+def _terrain() -> None:
+    frame = _frame()
+    lidar = frame.valid()
+    for method in ("height", "slope", "fogg"):
+        extra: dict[str, Any] = {"min_cluster_size": 5} if method == "fogg" else {}
+        _run(method, frame, ground_model="auto", **extra)  # camera presets: the floor plane or the terrain
+        _run(method, lidar, ground_model="terrain", **extra)  # LiDAR presets
+
+
 def _readers() -> None:
     import cv2
     import pypcd4
@@ -129,6 +138,7 @@ WARMUP_STEPS: tuple[tuple[str, Callable[[], None]], ...] = (
     ("height", _height),
     ("slope", _slope),
     ("fogg", _fogg),
+    ("terrain ground model", _terrain),
     ("readers", _readers),
     ("fusion", _fusion),
     ("scoring", _scoring),

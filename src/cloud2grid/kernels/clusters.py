@@ -524,7 +524,10 @@ def _candidates(x: npt.NDArray[np.float64], y: npt.NDArray[np.float64]) -> npt.N
             lowest = min(lowest, ex[e] * (y[p] - ay[e]) - ey[e] * (x[p] - ax[e]) + off[e])
         inside[p] = lowest > margin
     if not span > 0.0:
-        return np.arange(n)
+        every = np.empty(n, dtype=np.int64)
+        for p in range(n):
+            every[p] = p
+        return every
     m = 0
     for p in range(n):
         m += not inside[p]

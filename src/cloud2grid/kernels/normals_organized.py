@@ -46,11 +46,12 @@ def _pitch(
     origin: npt.NDArray[np.float64],
     du: int,
     dv: int,
-) -> float:
-    """Median angle (rad) between the rays of valid pixel pairs (v, u) – (v + dv, u + du)."""
+) -> tuple[npt.NDArray[np.float64], int]:
+    """Angles (rad) between the rays of up to ~1024 valid pixel pairs (v, u) – (v + dv, u + du):
+    (buffer, how many); ``estimate_pitch`` takes their median (numpy's: no sort to compile)."""
     n_pairs = (h - dv) * (w - du)
     if n_pairs <= 0:
-        return math.nan
+        return np.empty(0), 0
     stride = max(1, n_pairs // _PITCH_SAMPLES)
     out = np.empty(n_pairs // stride + 1, dtype=np.float64)
     m = 0
@@ -76,9 +77,7 @@ def _pitch(
         cz = az / ra - bz / rb
         out[m] = 2.0 * math.asin(min(1.0, 0.5 * math.sqrt(cx * cx + cy * cy + cz * cz)))
         m += 1
-    if m == 0:
-        return math.nan
-    return float(np.median(out[:m]))
+    return out, m
 
 
 def estimate_pitch(
@@ -92,7 +91,13 @@ def estimate_pitch(
     neighbouring pair is valid."""
     h, w = shape
     o = np.ascontiguousarray(origin, dtype=np.float64)
-    return _pitch(xyz, valid, h, w, o, 1, 0), _pitch(xyz, valid, h, w, o, 0, 1)
+    xyz = np.ascontiguousarray(xyz, dtype=np.float32)
+    valid = np.ascontiguousarray(valid, dtype=np.bool_)
+    pitch = []
+    for du, dv in ((1, 0), (0, 1)):
+        angles, m = _pitch(xyz, valid, int(h), int(w), o, du, dv)
+        pitch.append(float(np.median(angles[:m])) if m else math.nan)
+    return pitch[0], pitch[1]
 
 
 @nb.njit(cache=True, inline="always")

@@ -242,7 +242,7 @@ def _normals_within(
             gx = np.empty(cap, dtype=np.float32)
             gy = np.empty(cap, dtype=np.float32)
             gz = np.empty(cap, dtype=np.float32)
-        g = 0
+        g = np.int64(0)  # typed: a literal 0 would compile the moment kernels twice
         for c in range(n_cells):
             for t in range(starts[nbr[c]], starts[nbr[c] + 1]):
                 gx[g] = sp[t, 0]
@@ -287,7 +287,7 @@ def _normals_nearest(
             gy = np.empty(cap, dtype=np.float32)
             gz = np.empty(cap, dtype=np.float32)
             dd = np.empty(cap, dtype=np.float32)
-        g = 0
+        g = np.int64(0)  # typed: a literal 0 would compile the moment kernels twice
         for c in range(n_cells):
             for t in range(starts[nbr[c]], starts[nbr[c] + 1]):
                 gx[g] = sp[t, 0]
@@ -325,12 +325,26 @@ def _nearest_moments(
         dy = gy[t] - qy
         dz = gz[t] - qz
         dd[t] = dx * dx + dy * dy + dz * dz
-    order = np.argsort(dd[:g], kind="mergesort")
+    # the max_nn nearest within the radius in ascending distance, ties in storage order (a stable
+    # sort's first max_nn), kept in a small sorted buffer: no sort to compile, O(g) for most candidates
+    k = min(max_nn, g)
+    best = np.empty(k, dtype=np.int64)
+    m = 0
+    for t in range(g):
+        d = dd[t]
+        if d > r2 or (m == k and not d < dd[best[k - 1]]):
+            continue
+        pos = m if m < k else k - 1
+        while pos > 0 and dd[best[pos - 1]] > d:
+            if pos < k:
+                best[pos] = best[pos - 1]
+            pos -= 1
+        best[pos] = t
+        if m < k:
+            m += 1
     n = sx = sy = sz = sxx = sxy = sxz = syy = syz = szz = 0.0
-    for w in range(min(max_nn, g)):
-        t = order[w]
-        if dd[t] > r2:
-            break
+    for w in range(m):
+        t = best[w]
         dx = np.float64(gx[t] - qx)
         dy = np.float64(gy[t] - qy)
         dz = np.float64(gz[t] - qz)

@@ -21,9 +21,8 @@ _LOW31 = np.int32(0x7FFFFFFF)
 
 
 @nb.njit(cache=True, nogil=True)
-def _finite_rows(flat: npt.NDArray[np.float32]) -> npt.NDArray[np.bool_]:
-    n = flat.shape[0] // 3
-    bits = flat.view(np.int32)
+def _finite_rows(bits: npt.NDArray[np.int32]) -> npt.NDArray[np.bool_]:
+    n = bits.shape[0] // 3
     out = np.empty(n, dtype=np.bool_)
     for k in range(n):
         out[k] = (
@@ -36,25 +35,26 @@ def _finite_rows(flat: npt.NDArray[np.float32]) -> npt.NDArray[np.bool_]:
 
 def finite_rows(xyz: npt.NDArray[np.float32]) -> npt.NDArray[np.bool_]:
     """(N,) True where all three coordinates of a row are finite."""
-    return _finite_rows(np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1))
+    return _finite_rows(np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1).view(np.int32))
 
 
 @nb.njit(cache=True, nogil=True)
 def _bounds(
     flat: npt.NDArray[np.float32],
+    bits: npt.NDArray[np.int32],
     mask: npt.NDArray[np.bool_],
     use_mask: bool,
     limits: npt.NDArray[np.float64],
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], int]:
+) -> tuple[npt.NDArray[np.int32], int]:
     """x, y bounds of the finite rows (with ``mask`` True if used; within the range limits
-    ``limits`` = [ox, oy, oz, range_min², range_max²] of the float32 distance)."""
+    ``limits`` = [ox, oy, oz, range_min², range_max²] of the float32 distance), as the ordered
+    integers [xmin, ymin, xmax, ymax] (``bits``: ``flat`` viewed as int32; see ``_float_bounds``)."""
     ox = np.float32(limits[0])
     oy = np.float32(limits[1])
     oz = np.float32(limits[2])
     rmin2 = np.float32(limits[3])
     rmax2 = np.float32(limits[4])
     ranged = rmin2 > 0 or rmax2 < np.inf
-    bits = flat.view(np.int32)
     lo0 = lo1 = _LOW31
     hi0 = hi1 = -_LOW31
     count = 0
@@ -81,15 +81,18 @@ def _bounds(
         hi1 = max(hi1, sy if ok else -_LOW31)
     s = np.empty(4, dtype=np.int32)
     s[0], s[1], s[2], s[3] = lo0, lo1, hi0, hi1
-    for i in range(4):
-        s[i] = s[i] ^ ((s[i] >> 31) & _LOW31)
-    f = s.view(np.float32)
-    lo = np.empty(2)
-    hi = np.empty(2)
-    for i in range(2):
-        lo[i] = f[i] if count > 0 else np.inf
-        hi[i] = f[2 + i] if count > 0 else -np.inf
-    return lo, hi, count
+    return s, count
+
+
+def _float_bounds(
+    ordered: npt.NDArray[np.int32], count: int
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], int]:
+    """(min (2,), max (2,), count) back from ``_bounds``' ordered integers; inf / −inf when empty."""
+    if count == 0:
+        return np.full(2, np.inf), np.full(2, -np.inf), 0
+    s = ordered ^ ((ordered >> 31) & _LOW31)
+    f = s.view(np.float32).astype(np.float64)
+    return f[:2].copy(), f[2:].copy(), int(count)
 
 
 _NO_RANGE = np.array([0.0, 0.0, 0.0, -1.0, np.inf])
@@ -102,7 +105,8 @@ def finite_bounds(
     (and, if given, whose ``mask`` entry is True); inf / −inf bounds when there are none."""
     use = mask is not None
     m = np.ascontiguousarray(mask, dtype=np.bool_) if mask is not None else np.empty(0, np.bool_)
-    return _bounds(np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1), m, use, _NO_RANGE)
+    flat = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1)
+    return _float_bounds(*_bounds(flat, flat.view(np.int32), m, use, _NO_RANGE))
 
 
 def range_limits(
@@ -126,8 +130,9 @@ def range_bounds(
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], int]:
     """``finite_bounds`` of the finite rows whose distance from ``origin`` (frame origin if None)
     lies in [range_min, range_max] (computed in float32, as the points; 0 and inf = no limit)."""
-    pts = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1)
-    return _bounds(pts, np.empty(0, np.bool_), False, range_limits(origin, range_min, range_max))
+    flat = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1)
+    limits = range_limits(origin, range_min, range_max)
+    return _float_bounds(*_bounds(flat, flat.view(np.int32), np.empty(0, np.bool_), False, limits))
 
 
 @nb.njit(cache=True, nogil=True)

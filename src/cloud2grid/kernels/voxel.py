@@ -249,9 +249,9 @@ def _accumulate(
     point_voxel = np.empty(n, dtype=np.int32)
     bounds = np.array([np.inf, np.inf, -np.inf, -np.inf])
     band = np.empty(n if list_band else 0, dtype=np.int32)
-    p = 0
-    n_vox = 0
-    n_band = 0
+    p = np.int64(0)  # typed, not literals: a literal argument compiles a kernel twice
+    n_vox = np.int64(0)
+    n_band = np.int64(0)
     while p < n:
         p, n_vox, n_band = _fill(
             table, keys, flat, p, n_vox, sums, point_voxel, bounds, band, n_band, list_band
@@ -345,8 +345,8 @@ def _accumulate_xyz(
     table = np.full((size, 2), -1, dtype=np.int64)
     sums = np.empty((min(size // 2 + 2, max(n_keyed, 1)), 4), dtype=np.float64)
     point_voxel = np.empty(n, dtype=np.int32)
-    p = 0
-    n_vox = 0
+    p = np.int64(0)  # typed, not literals: a literal argument compiles a kernel twice
+    n_vox = np.int64(0)
     while p < n:
         p, n_vox = _fill_xyz(table, flat, mask, use_mask, ix, iy, iz, p, n_vox, sums, point_voxel)
         if p < n:
@@ -594,6 +594,7 @@ def _unlabelled(word: np.uint64) -> bool:
 def _fill_labelled(
     table: npt.NDArray[np.int64],
     labels: npt.NDArray[np.uint8],
+    words: npt.NDArray[np.uint64],
     flat: npt.NDArray[np.float32],
     f: npt.NDArray[np.float64],
     inv: npt.NDArray[np.float64],
@@ -623,7 +624,6 @@ def _fill_labelled(
     n = labels.shape[0]
     size = table.shape[0]
     tmask = size - 1
-    words = labels[: n - n % 8].view(np.uint64)
     p = start
     while p < n:
         if p % 8 == 0 and p + 8 <= n and _unlabelled(words[p // 8]):
@@ -692,6 +692,7 @@ def _fill_labelled(
 @nb.njit(cache=True, nogil=True)
 def _accumulate_labelled(
     labels: npt.NDArray[np.uint8],
+    words: npt.NDArray[np.uint64],
     flat: npt.NDArray[np.float32],
     f: npt.NDArray[np.float64],
     inv: npt.NDArray[np.float64],
@@ -716,12 +717,12 @@ def _accumulate_labelled(
     point_voxel = np.full(n, -1, dtype=np.int32)
     bounds = np.array([np.inf, np.inf, -np.inf, -np.inf])
     band = np.empty(n, dtype=np.int32)
-    p = 0
-    n_vox = 0
-    n_band = 0
+    p = np.int64(0)  # typed, not literals: a literal argument compiles a kernel twice
+    n_vox = np.int64(0)
+    n_band = np.int64(0)
     while p < n:
         p, n_vox, n_band = _fill_labelled(
-            table, labels, flat, f, inv, p, n_vox, sums, point_voxel, bounds, band, n_band
+            table, labels, words, flat, f, inv, p, n_vox, sums, point_voxel, bounds, band, n_band
         )
         if p < n:
             table = _grow(table)
@@ -780,8 +781,9 @@ def classify_voxelize(
     n_obstacle = int(np.count_nonzero(labels == _OBSTACLE))
     inv = np.array([1.0 / lx, 1.0 / ly, 1.0 / lz])
     if 8 * n_obstacle < len(labels):  # few obstacle points: keys only for them, on the way
+        words = labels[: len(labels) - len(labels) % 8].view(np.uint64)  # eight labels per test
         pv, cent, counts, keep, bounds, listed = _accumulate_labelled(
-            labels, flat, f, inv, n_obstacle // 4, n_obstacle, min_points
+            labels, words, flat, f, inv, n_obstacle // 4, n_obstacle, min_points
         )
     else:  # mostly obstacle: all keys in one vectorized pass first
         keys = _band_keys(labels, flat, f, inv)
