@@ -14,6 +14,7 @@ import argparse
 import json
 import os
 import re
+import resource
 import statistics
 import subprocess
 import sys
@@ -27,7 +28,11 @@ DATA = ROOT.parent / "shared" / "data"
 OFFICE = DATA / "rgbd" / "pcl_office1.pcd"
 DEPTH = DATA / "rgbd" / "open3d_TUM_depth.png"
 LIDAR = DATA / "lidar" / "nebula_velodyne_vls128_1585897255376374245.pcd"
-CLI = [sys.executable, "-c", "import sys; from cloud2grid.cli import main; sys.argv[0] = 'cloud2grid'; main()"]
+CLI = [
+    sys.executable,
+    "-c",
+    "import sys; from cloud2grid.cli import main; sys.argv[0] = 'cloud2grid'; main()",
+]
 
 
 def commands(out: Path) -> dict[str, list[str]]:
@@ -52,14 +57,23 @@ def commands(out: Path) -> dict[str, list[str]]:
 _COMPILED = re.compile(r"compiled (\d+) kernels in ([0-9.]+) s")
 
 
-def run(args: list[str], cache: Path) -> tuple[float, int, int, float]:
-    """(wall seconds, exit code, kernels compiled, compile seconds) of one fresh process."""
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def run(args: list[str], cache: Path) -> tuple[float, float, int, int, float]:
+    """(wall seconds, CPU seconds, exit code, kernels compiled, compile seconds) of one fresh
+    process. CPU time is what the run costs itself; wall time includes waiting for the other
+    users of a shared machine."""
     env = {**os.environ, "NUMBA_CACHE_DIR": str(cache), "OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
+    c0 = _children_cpu()
     t0 = time.perf_counter()
     p = subprocess.run([*CLI, *args], capture_output=True, text=True, env=env, timeout=900)
     wall = time.perf_counter() - t0
+    cpu = _children_cpu() - c0
     m = _COMPILED.search(p.stderr)
-    return wall, p.returncode, int(m.group(1)) if m else 0, float(m.group(2)) if m else 0.0
+    return wall, cpu, p.returncode, int(m.group(1)) if m else 0, float(m.group(2)) if m else 0.0
 
 
 def bench(runs: int, only: list[str]) -> list[dict[str, Any]]:
@@ -70,16 +84,18 @@ def bench(runs: int, only: list[str]) -> list[dict[str, Any]]:
         for name, args in commands(out).items():
             if only and not any(o in name for o in only):
                 continue
-            cold, warm, compiled, compile_s, codes = [], [], [], [], set()
+            cold, cold_cpu, warm, warm_cpu, compiled, compile_s, codes = [], [], [], [], [], [], set()
             for r in range(runs):
                 cache = Path(tmp) / f"cache-{len(rows)}-{r}"
-                wall, code, n, s = run(args, cache)  # empty cache: a fresh install
+                wall, cpu, code, n, s = run(args, cache)  # empty cache: a fresh install
                 cold.append(wall)
+                cold_cpu.append(cpu)
                 compiled.append(n)
                 compile_s.append(s)
                 codes.add(code)
-                wall, code, n, _ = run(args, cache)  # the cache the cold run left
+                wall, cpu, code, n, _ = run(args, cache)  # the cache the cold run left
                 warm.append(wall)
+                warm_cpu.append(cpu)
                 codes.add(code)
                 assert n == 0, f"{name}: the warm run compiled {n} kernels"
             rows.append(
@@ -87,33 +103,37 @@ def bench(runs: int, only: list[str]) -> list[dict[str, Any]]:
                     "command": name,
                     "args": args,
                     "cold_s": statistics.median(cold),
+                    "cold_cpu_s": statistics.median(cold_cpu),
                     "warm_s": statistics.median(warm),
+                    "warm_cpu_s": statistics.median(warm_cpu),
                     "kernels": int(statistics.median(compiled)),
                     "compile_s": statistics.median(compile_s),
                     "runs": runs,
                     "exit_codes": sorted(codes),
                 }
             )
+            r0 = rows[-1]
             print(
-                f"{name:40s} cold {rows[-1]['cold_s']:5.1f} s (compiling {rows[-1]['kernels']} kernels "
-                f"{rows[-1]['compile_s']:4.1f} s)  warm {rows[-1]['warm_s']:4.1f} s  exit {sorted(codes)}",
+                f"{name:40s} cold {r0['cold_s']:5.1f} s (CPU {r0['cold_cpu_s']:5.1f} s; compiling {r0['kernels']} "
+                f"kernels {r0['compile_s']:4.1f} s)  warm {r0['warm_s']:4.1f} s  exit {sorted(codes)}",
                 flush=True,
             )
     return rows
 
 
-def markdown(rows: list[dict[str, Any]], runs: int) -> str:
+def markdown(rows: list[dict[str, Any]], runs: int, load: str) -> str:
     lines = [
-        f"**First run on an empty numba cache vs warm, wall time of one process, median of {runs}**",
+        f"**First run on an empty numba cache vs warm: one process per run, median of {runs}** "
+        f"(load average at the start: {load})",
         "",
-        "| command | cold (first run) | kernels compiled | of which compiling | warm | ≤ 5 s cold |",
-        "|---|---:|---:|---:|---:|---|",
+        "| command | cold wall | cold CPU | kernels compiled | compiling | warm wall | ≤ 5 s cold |",
+        "|---|---:|---:|---:|---:|---:|---|",
     ]
     for r in rows:
         ok = "yes" if r["cold_s"] <= 5.0 else "**no**"
         lines.append(
-            f"| `{r['command']}` | {r['cold_s']:.1f} s | {r['kernels']} | {r['compile_s']:.1f} s | "
-            f"{r['warm_s']:.1f} s | {ok} |"
+            f"| `{r['command']}` | {r['cold_s']:.1f} s | {r['cold_cpu_s']:.1f} s | {r['kernels']} | "
+            f"{r['compile_s']:.1f} s | {r['warm_s']:.1f} s | {ok} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -127,8 +147,9 @@ def main() -> int:
     if not OFFICE.exists():
         print(f"skipped: {OFFICE} not found", file=sys.stderr)
         return 0
+    load = " ".join(Path("/proc/loadavg").read_text().split()[:3]) if Path("/proc/loadavg").exists() else "?"
     rows = bench(args.runs, args.only)
-    text = markdown(rows, args.runs)
+    text = markdown(rows, args.runs, load)
     print(text)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench_coldstart.md").write_text(text)
