@@ -217,7 +217,9 @@ def _oriented(
 
 
 @nb.njit(cache=True, nogil=True)
-def _plane3(pts: F64, i: int, j: int, k: int, up: F64) -> tuple[float, float, float, float, bool]:
+def _plane3(
+    pts: F64, i: int | np.int64, j: int | np.int64, k: int | np.int64, up: F64
+) -> tuple[float, float, float, float, bool]:
     """Plane through points i, j, k, normal oriented along ``up``; False when degenerate."""
     ax = pts[j, 0] - pts[i, 0]
     ay = pts[j, 1] - pts[i, 1]
@@ -266,7 +268,15 @@ def _fit_plane(
 
 @nb.njit(cache=True, nogil=True)
 def _moments_plane(
-    pts: F64, nx: float, ny: float, nz: float, d: float, thr: float, stride: int, tukey: bool, up: F64
+    pts: F64,
+    nx: float,
+    ny: float,
+    nz: float,
+    d: float,
+    thr: float,
+    stride: int | np.int64,
+    tukey: bool | np.bool_,
+    up: F64,
 ) -> tuple[float, float, float, float, bool]:
     """Plane of the (optionally Tukey-weighted) scatter of every ``stride``-th point within
     ``thr`` of (n, d); its normal is oriented along ``up``. Single pass, no allocation per point."""

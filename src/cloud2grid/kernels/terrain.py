@@ -472,7 +472,7 @@ def plane_outliers(
 
 @nb.njit(cache=True, nogil=True)
 def _remove_dips(zlow: F32, occ: I32, width: int, height: int, depth: float) -> F32:
-    out = zlow.copy()  # (a slice assignment would compile numba's shape-mismatch error machinery)
+    out: F32 = zlow.copy()  # (a slice assignment would compile numba's shape-mismatch error machinery)
     for q in range(occ.shape[0]):
         c = occ[q]
         i = c % width
