@@ -129,7 +129,7 @@ def _fill(
     bounds: npt.NDArray[np.float64],
     band: npt.NDArray[np.int32],
     n_band: int,
-    list_band: bool,
+    list_band: bool | np.bool_,
 ) -> tuple[int, int, int]:
     """Hash the points from ``start`` on into ``table`` until it is half full; returns the next
     point, the number of voxels and of band (ground and obstacle) points listed in ``band``
@@ -254,7 +254,7 @@ def _accumulate(
     n_band = np.int64(0)
     while p < n:
         p, n_vox, n_band = _fill(
-            table, keys, flat, p, n_vox, sums, point_voxel, bounds, band, n_band, list_band
+            table, keys, flat, p, n_vox, sums, point_voxel, bounds, band, n_band, np.bool_(list_band)
         )
         if p < n:
             table = _grow(table)
