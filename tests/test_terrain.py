@@ -10,10 +10,19 @@ import pytest
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN
 from cloud2grid.core.labels import PointLabel
-from cloud2grid.frames.terrain import TerrainParams, estimate_terrain
+from cloud2grid.frames.terrain import (
+    TerrainCells,
+    TerrainParams,
+    estimate_terrain,
+    terrain_cells,
+    terrain_from_cells,
+    terrain_halo,
+    terrain_lattice,
+)
 from cloud2grid.kernels.terrain import (
     bin_points,
     cell_statistics,
+    lattice_cells,
     remove_dips,
     slope_envelope,
     step_cells,
@@ -120,6 +129,75 @@ def test_terrain_confidence_falls_off_away_from_evidence() -> None:
     flat, _ = ter.cells_of(np.array([[0.0, 0.0], [1.2, 0.0], [1.6, 0.0]]))
     conf = ter.confidence.ravel()[flat]
     assert conf[0] == pytest.approx(1.0) and conf[0] > conf[1] > conf[2] > 0
+
+
+def _rough_yard() -> np.ndarray:
+    """A hill with a box, a curb and a pit, half the coordinates rounded to 0.1 m (exactly on
+    lattice borders at 0.1 / 0.2 / 0.4 m cells), in a shuffled order."""
+    hill = _ground(
+        lambda x, y: np.where(x > 1.0, np.tan(np.radians(12)) * (x - 1.0), 0.0), extent=6.0, step=0.07
+    )
+    hill[(np.abs(hill[:, 0] + 3) < 0.8) & (np.abs(hill[:, 1] - 2) < 0.8), 2] -= 0.5  # a pit
+    hill[hill[:, 1] < -3.0, 2] += 0.15  # a curb up to a sidewalk
+    pts = np.vstack([hill, _box(-1.0, -1.5, -0.2, -0.6, 0.5)])
+    k = len(pts) // 2
+    pts[:k] = np.round(pts[:k], 1)
+    return pts[RNG.permutation(len(pts))]
+
+
+@pytest.mark.parametrize("sensor", [None, (0.3, -0.2, 1.6)])
+def test_local_stage_on_tiles_with_the_halo_is_the_whole_lattice(sensor) -> None:  # type: ignore[no-untyped-def]
+    """The LOCAL stage run on each tile's points plus the halo ring gives the tile's cells bit for bit
+    as on the whole cloud; without the halo, border cells differ (the halo is needed)."""
+    pts = _rough_yard()
+    p = TerrainParams(cell_size=0.4, range_noise=0.001)
+    keep = np.ones(len(pts), dtype=bool)
+    lo, hi = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
+    lattice, shape = terrain_lattice((float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])), p.cell_size)
+    whole = terrain_cells(pts, p, lattice, shape, keep=keep, sensor=sensor)
+    assert np.isfinite(whole.candidate).sum() > 200
+    halo = terrain_halo(p)
+    cell = lattice_cells(pts, keep, lattice, shape)
+    ci, cj = cell % shape[1], cell // shape[1]
+    merged = TerrainCells.empty(shape)
+    bare = TerrainCells.empty(shape)
+    tile = 7
+    for j0 in range(0, shape[0], tile):
+        for i0 in range(0, shape[1], tile):
+            cols, rows = min(tile, shape[1] - i0), min(tile, shape[0] - j0)
+            a0, b0 = max(i0 - halo, 0), max(j0 - halo, 0)
+            a1, b1 = min(i0 + cols + halo, shape[1]), min(j0 + rows + halo, shape[0])
+            mine = (ci >= a0) & (ci < a1) & (cj >= b0) & (cj < b1)
+            part = terrain_cells(
+                pts[mine], p, lattice, shape, sensor=sensor, window=(a0, b0, a1 - a0, b1 - b0)
+            )
+            merged.paste(part.crop(i0, j0, cols, rows))
+            own = (ci >= i0) & (ci < i0 + cols) & (cj >= j0) & (cj < j0 + rows)
+            bare.paste(terrain_cells(pts[own], p, lattice, shape, sensor=sensor, window=(i0, j0, cols, rows)))
+    for f in TerrainCells.FIELDS:
+        assert np.array_equal(getattr(merged, f), getattr(whole, f), equal_nan=True), f
+    assert not np.array_equal(bare.candidate, whole.candidate, equal_nan=True)
+    # the global stage on the merged tiles is the one-pass terrain; CLASSIFY is pointwise (chunks)
+    one = estimate_terrain(pts, p, sensor=sensor, sensor_ground=0.0 if sensor else None, ego_radius=0.5)
+    ter = terrain_from_cells(
+        merged, p, lattice, sensor=sensor, sensor_ground=0.0 if sensor else None, ego_radius=0.5
+    )
+    for name in ("height", "confidence", "evidence", "points", "low", "top", "gradient", "outlier_cells"):
+        assert np.array_equal(getattr(ter, name), getattr(one, name), equal_nan=True), name
+    flags = np.concatenate([ter.outliers_of(c) for c in np.array_split(pts, 5)])
+    assert np.array_equal(flags, one.outliers)
+
+
+def test_outliers_of_classifies_points_of_flagged_cells() -> None:
+    ground = _ground(lambda x, y: 0.0 * x, extent=8.0, step=0.1)
+    ghost = np.array([[6.0 + 0.02 * k, 0.3, -1.5] for k in range(5)], np.float32)
+    ter = estimate_terrain(np.vstack([ground, ghost]), TerrainParams(), sensor=(0.0, 0.0, 1.7))
+    assert ter.outlier_cells.sum() >= 1
+    probe = np.array(
+        [[6.05, 0.3, -1.0], [6.05, 0.3, 0.0], [-6.0, 0.3, -1.0], [6.05, 0.3, np.nan]], np.float32
+    )
+    assert ter.outliers_of(probe).tolist() == [True, False, False, False]
+    assert not ter.outliers_of(probe, np.zeros(4, dtype=bool)).any()
 
 
 # ------------------------------------------------------------------ the methods on it

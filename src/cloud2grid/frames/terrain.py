@@ -37,6 +37,20 @@ How (``cloud2grid.kernels.terrain`` has one kernel per step):
   the sensor, else breadth-first from the evidence). A cell holding points never gets a
   ground above the lowest of them (``tolerance`` allowed for noise).
 
+Three stages (so that a stream can run the model on clouds bigger than memory, exactly):
+
+* **LOCAL** (``terrain_cells``): everything that reads points — binning, robust low, band
+  moments, patch planes, the own-point check — into per-cell statistics (``TerrainCells``:
+  count, low, top, nband, candidate, gx, gy). A cell needs its own points and the statistics
+  of its 8 neighbours: halo ``terrain_halo(params)`` = 1 lattice cell. Tiles run on their
+  points plus the halo ring and ``paste`` their interior cells into the whole lattice.
+* **GLOBAL** (``terrain_from_cells``): the lattice only — dips, slope envelope, growth from
+  the sensor (line-of-sight test: flags *cells*), fill. Bounded by the lattice.
+* **CLASSIFY** (``Terrain.outliers_of``): per point, given the terrain — the impossible
+  returns of the flagged cells.
+
+``estimate_terrain`` = LOCAL on the whole lattice → GLOBAL → CLASSIFY on the same points.
+
 Inspired by GroundGrid (Steinke et al., RA-L 2023: elevation grid, variance-based
 ground cells, confidence-weighted updates, spiral interpolation from the vehicle,
 occlusion test for outliers) and Patchwork++ (Lee et al., RA-L 2022: plane fits per patch
@@ -47,7 +61,8 @@ replace GroundGrid's multi-frame update, so that one frame is enough.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 import numpy.typing as npt
@@ -63,13 +78,29 @@ from cloud2grid.kernels.terrain import (
     near_cells,
     patch_planes,
     plane_outliers,
+    point_outliers,
     remove_dips,
     slope_envelope,
 )
 
-__all__ = ["Terrain", "TerrainParams", "estimate_terrain"]
+__all__ = [
+    "TERRAIN_HALO",
+    "Terrain",
+    "TerrainCells",
+    "TerrainParams",
+    "estimate_terrain",
+    "terrain_cells",
+    "terrain_from_cells",
+    "terrain_halo",
+    "terrain_lattice",
+]
 
 F32 = npt.NDArray[np.float32]
+I32 = npt.NDArray[np.int32]
+Lattice = tuple[float, float, float]
+
+#: lattice cells around a window whose points the LOCAL stage needs (``terrain_halo``)
+TERRAIN_HALO = 1
 
 
 class TerrainParams(BaseModel):
@@ -199,7 +230,11 @@ class Terrain:
         gradient: (2, rows, cols) ∂z/∂x and ∂z/∂y of the plane of each ground-evidence cell, NaN
             elsewhere: heights inside such a cell follow its own plane (a curb between two cells
             stays a step), elsewhere they are bilinear between cell centres.
-        outliers: (N,) True for points dropped as impossible below-ground returns.
+        outliers: (N,) True for the points the terrain was estimated from (``estimate_terrain``)
+            that are impossible below-ground returns; empty for a terrain made from merged cell
+            statistics (``terrain_from_cells``): ``outliers_of`` classifies any points.
+        outlier_cells: (rows, cols) True for the cells the line-of-sight test flagged.
+        outlier_depth: a point of a flagged cell this far below its height is an outlier, m.
     """
 
     lattice: tuple[float, float, float]
@@ -211,6 +246,8 @@ class Terrain:
     top: F32
     gradient: F32
     outliers: npt.NDArray[np.bool_]
+    outlier_cells: npt.NDArray[np.bool_]
+    outlier_depth: float
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -220,6 +257,20 @@ class Terrain:
     @property
     def cell_size(self) -> float:
         return self.lattice[2]
+
+    def outliers_of(
+        self, xyz: npt.ArrayLike, keep: npt.NDArray[np.bool_] | None = None
+    ) -> npt.NDArray[np.bool_]:
+        """(N,) CLASSIFY stage: the points (of ``keep``: default all) that are impossible returns —
+        in a cell the line-of-sight test flagged and more than ``outlier_depth`` below its height.
+        Pointwise: a stream classifies chunk by chunk and gets the one-pass flags."""
+        p = np.ascontiguousarray(np.asarray(xyz, dtype=np.float32))
+        use = np.ones(len(p), dtype=np.bool_) if keep is None else keep
+        if not self.outlier_cells.any():
+            return np.zeros(len(p), dtype=np.bool_)
+        return point_outliers(
+            p, use, self.height, self.outlier_cells, self.lattice, self.shape, self.outlier_depth
+        )
 
     def at(self, xy: npt.ArrayLike) -> F32:
         """(N,) terrain height at world (x, y) (the first two columns), bilinear between cell
@@ -273,21 +324,225 @@ class Terrain:
         return flat, ok
 
 
-def _lattice(
-    xyz: F32, keep: npt.NDArray[np.bool_], cell_size: float, extent: tuple[float, float, float, float] | None
-) -> tuple[tuple[float, float, float], tuple[int, int]]:
-    if extent is None:
-        lo, hi, count = finite_bounds(xyz, keep)
-        if count == 0:
-            return (0.0, 0.0, cell_size), (1, 1)
-        xmin, ymin, xmax, ymax = float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
-    else:
-        xmin, ymin, xmax, ymax = extent
+def terrain_lattice(
+    bounds: tuple[float, float, float, float] | None, cell_size: float
+) -> tuple[Lattice, tuple[int, int]]:
+    """((ox, oy, cell_size), (rows, cols)) of the lattice covering ``bounds`` (xmin, ymin, xmax,
+    ymax, m: the kept points' — ``kernels.points.finite_bounds``, which merge by min / max over
+    chunks — or a fixed extent); one cell at the origin when None (no points)."""
+    if bounds is None:
+        return (0.0, 0.0, cell_size), (1, 1)
+    xmin, ymin, xmax, ymax = bounds
     ox = math.floor(xmin / cell_size) * cell_size
     oy = math.floor(ymin / cell_size) * cell_size
     cols = max(1, math.floor((xmax - ox) / cell_size) + 1)
     rows = max(1, math.floor((ymax - oy) / cell_size) + 1)
     return (ox, oy, cell_size), (rows, cols)
+
+
+def _lattice(
+    xyz: F32, keep: npt.NDArray[np.bool_], cell_size: float, extent: tuple[float, float, float, float] | None
+) -> tuple[Lattice, tuple[int, int]]:
+    if extent is not None:
+        return terrain_lattice(extent, cell_size)
+    lo, hi, count = finite_bounds(xyz, keep)
+    if count == 0:
+        return terrain_lattice(None, cell_size)
+    return terrain_lattice((float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])), cell_size)
+
+
+def terrain_halo(params: TerrainParams) -> int:
+    """Lattice cells of halo the LOCAL stage needs around a window: a cell's statistics need only
+    its own points, its candidate (patch plane + own-point check) the statistics of its 8
+    neighbours. The stage run on a window's points plus this ring gives the window's interior
+    cells exactly as on the whole cloud."""
+    del params  # the patch is 3 x 3 whatever the parameters
+    return TERRAIN_HALO
+
+
+@dataclass
+class TerrainCells:
+    """LOCAL stage output: per-cell statistics of a window of the lattice, flat row-major
+    (``shape`` = (rows, cols) of the window, at ``offset`` = (i0, j0) of the lattice).
+
+    Attributes:
+        count: points binned per cell (outliers included).
+        low: robust low per cell, m (NaN where no point).
+        top: highest point per cell, m (NaN where no point).
+        nband: points in the ground band above the low.
+        candidate: the cell's bare-ground candidate height at its centre, m (patch plane,
+            checked against the cell's own points); NaN where the cell is no candidate.
+        gx, gy: the candidate plane's gradient, m/m (NaN likewise).
+    """
+
+    offset: tuple[int, int]
+    shape: tuple[int, int]
+    count: I32
+    low: F32
+    top: F32
+    nband: I32
+    candidate: F32
+    gx: F32
+    gy: F32
+
+    FIELDS: ClassVar[tuple[str, ...]] = ("count", "low", "top", "nband", "candidate", "gx", "gy")
+
+    @classmethod
+    def empty(cls, shape: tuple[int, int], offset: tuple[int, int] = (0, 0)) -> TerrainCells:
+        """A window without points (what ``terrain_cells`` gives it)."""
+        n = shape[0] * shape[1]
+        nan = np.full(n, np.nan, dtype=np.float32)
+        zero = np.zeros(n, dtype=np.int32)
+        return cls(offset, shape, zero, nan, nan.copy(), zero.copy(), nan.copy(), nan.copy(), nan.copy())
+
+    def crop(self, i0: int, j0: int, cols: int, rows: int) -> TerrainCells:
+        """The cells of the sub-window at lattice (i0, j0) of ``cols`` x ``rows`` cells (inside this one)."""
+        a, b = i0 - self.offset[0], j0 - self.offset[1]
+        h, w = self.shape
+        if a < 0 or b < 0 or a + cols > w or b + rows > h:
+            raise ValueError(f"window {(i0, j0, cols, rows)} is not inside {(*self.offset, w, h)}")
+        sub = {
+            f: np.ascontiguousarray(getattr(self, f).reshape(h, w)[b : b + rows, a : a + cols]).ravel()
+            for f in self.FIELDS
+        }
+        return TerrainCells((i0, j0), (rows, cols), **sub)
+
+    def paste(self, part: TerrainCells) -> None:
+        """In place: ``part``'s cells replace this window's at their lattice position (merge of
+        tiles: every cell comes from the one tile whose interior holds it)."""
+        a, b = part.offset[0] - self.offset[0], part.offset[1] - self.offset[1]
+        rows, cols = part.shape
+        h, w = self.shape
+        if a < 0 or b < 0 or a + cols > w or b + rows > h:
+            raise ValueError(f"window {(*part.offset, cols, rows)} is not inside {(*self.offset, w, h)}")
+        for f in self.FIELDS:
+            getattr(self, f).reshape(h, w)[b : b + rows, a : a + cols] = getattr(part, f).reshape(rows, cols)
+
+
+def _sensor(sensor: npt.ArrayLike | None) -> tuple[float, float, float] | None:
+    if sensor is None:
+        return None
+    sx, sy, sz = (float(v) for v in np.asarray(sensor, dtype=np.float64)[:3])
+    return (sx, sy, sz)
+
+
+def terrain_cells(
+    xyz: npt.ArrayLike,
+    params: TerrainParams,
+    lattice: Lattice,
+    shape: tuple[int, int],
+    *,
+    keep: npt.NDArray[np.bool_] | None = None,
+    sensor: npt.ArrayLike | None = None,
+    window: tuple[int, int, int, int] | None = None,
+) -> TerrainCells:
+    """LOCAL stage: the per-cell statistics of the lattice cells of ``window`` (i0, j0, cols,
+    rows; default the whole lattice ``shape``) from the points that fall in it.
+
+    Everything that reads points happens here: binning, the robust low, the band moments, the
+    patch planes and the check of each candidate against its own points. A cell needs only the
+    points of its own cell for its statistics and those of its 8 neighbours for its candidate
+    (``terrain_halo``): run on a window grown by the halo, the window's interior cells are
+    exactly the whole cloud's (``crop`` them). The points of a cell must come in the same order
+    as in the whole cloud (the band moments are float64 sums in input order).
+    """
+    p = params
+    pts = np.ascontiguousarray(np.asarray(xyz, dtype=np.float32))
+    use = np.ones(len(pts), dtype=np.bool_) if keep is None else np.ascontiguousarray(keep, dtype=np.bool_)
+    if window is None:
+        window = (0, 0, shape[1], shape[0])
+    i0, j0, cols, rows = window
+    if i0 < 0 or j0 < 0 or i0 + cols > shape[1] or j0 + rows > shape[0] or cols < 1 or rows < 1:
+        raise ValueError(f"window {window} is not inside the lattice of {shape[1]} x {shape[0]} cells")
+    off = (i0, j0)
+    wshape = (rows, cols)
+    s = p.cell_size
+    _cell, start, _order, sorted_xyz = bin_points(pts, use, lattice, wshape, off)
+    zlow, zmax, occ, slot, nband, nabove, mom = cell_statistics(
+        sorted_xyz, start, lattice, wshape, p.gap, p.band_height(), p.min_consistent, p.clearance, off
+    )
+    sens = _sensor(sensor)
+    zc, gx, gy = patch_planes(
+        zlow, occ, slot, nband, nabove, mom, wshape, s, p.ridge, p.max_rms,
+        math.tan(math.radians(p.max_slope)), p.max_impurity, p.own_count,
+        max(p.max_step / 2, 2 * p.max_rms), lattice[:2], sens, p.range_noise, off,
+    )  # fmt: skip
+    face = max(p.max_step / 2, 1.5 * p.max_rms)  # off-plane distance that makes a face, m
+    if p.max_step > 0:
+        plane_outliers(
+            sorted_xyz, start, zc, gx, gy, zlow, lattice, wshape, p.band_height(), face, p.ridge,
+            p.max_rms, sens, p.range_noise, off,
+        )  # fmt: skip
+    n_cells = rows * cols
+    nband_cell = np.zeros(n_cells, dtype=np.int32)
+    nband_cell[occ] = nband
+    count = np.diff(start).astype(np.int32, copy=False)
+    return TerrainCells(off, wshape, count, zlow, zmax, nband_cell, zc, gx, gy)
+
+
+def terrain_from_cells(
+    cells: TerrainCells,
+    params: TerrainParams,
+    lattice: Lattice,
+    *,
+    sensor: npt.ArrayLike | None = None,
+    sensor_ground: float | None = None,
+    ego_radius: float = 0.0,
+) -> Terrain:
+    """GLOBAL stage: the terrain from the statistics of every lattice cell (``cells`` covers the
+    whole lattice: ``terrain_cells`` on all points, or tiles merged with ``paste``). Lattice
+    only, no point: slope envelope, growth from the sensor (with the line-of-sight test, which
+    flags cells), fill. The result's ``outliers`` is empty: ``Terrain.outliers_of`` (CLASSIFY)
+    flags the points."""
+    p = params
+    if cells.offset != (0, 0):
+        raise ValueError("the global stage needs the statistics of the whole lattice")
+    shape = cells.shape
+    s = p.cell_size
+    zlow = cells.low
+    zc = cells.candidate.copy()
+    gx, gy = cells.gx, cells.gy
+    occ = np.flatnonzero(cells.count > 0).astype(np.int32)
+    grad = math.tan(math.radians(p.max_slope))
+    sens = _sensor(sensor)
+    env = slope_envelope(remove_dips(zlow, occ, shape, p.outlier_depth), shape, grad * s)
+    with np.errstate(invalid="ignore"):
+        zc[~(zlow - env <= p.tolerance)] = np.nan  # other cells' lows say it stands on something
+    del env
+    n_cells = shape[0] * shape[1]
+    nband_cell = cells.nband.astype(np.float32)
+    outlier_cell = np.zeros(n_cells, dtype=np.bool_)
+    near = near_cells(occ, shape, p.reach)
+    if sens is not None:
+        seed = math.nan if sensor_ground is None else float(sensor_ground)
+        with np.errstate(invalid="ignore"):
+            grade = np.hypot(gx, gy).astype(np.float32, copy=False)
+        t, conf, evidence, outlier_cell = grow_from_sensor(
+            zc, grade, zlow, nband_cell, near, lattice, shape,
+            sens, seed, max(0, math.ceil(ego_radius / s)), grad * s,
+            math.tan(math.radians(p.gap_slope)), p.max_step, p.tolerance, p.full_count, p.fill_decay,
+            p.outlier_depth, ego_radius, math.ceil(p.bridge / s),
+        )  # fmt: skip
+        del grade
+    else:
+        t = zc.copy()
+        evidence = np.isfinite(t)
+        conf = np.where(evidence, np.minimum(1.0, nband_cell / p.full_count), 0.0).astype(np.float32)
+    fill_outward(t, conf, zlow, near, shape, p.fill_decay, p.tolerance, n_cells)
+    rows, cols = shape
+    return Terrain(
+        lattice,
+        t.reshape(rows, cols),
+        conf.reshape(rows, cols),
+        evidence.reshape(rows, cols),
+        cells.count.reshape(rows, cols),
+        zlow.reshape(rows, cols),
+        cells.top.reshape(rows, cols),
+        _evidence_gradient(gx, gy, evidence).reshape(2, rows, cols),
+        np.zeros(0, dtype=np.bool_),
+        outlier_cell.reshape(rows, cols),
+        float(p.outlier_depth),
+    )
 
 
 def _evidence_gradient(
@@ -312,6 +567,10 @@ def estimate_terrain(
 ) -> Terrain:
     """Estimate the terrain under a z-up cloud; see the module docstring.
 
+    The three stages in one pass: ``terrain_cells`` (LOCAL, every point-reading step) on the
+    whole lattice → ``terrain_from_cells`` (GLOBAL, lattice only) → ``Terrain.outliers_of``
+    (CLASSIFY, per point). A stream runs the same stages tile by tile (``pipelines.terrain``).
+
     Args:
         xyz: (N, 3) points in a gravity-aligned frame (z up), m.
         params: the model's parameters (defaults: ``TerrainParams()``).
@@ -328,92 +587,8 @@ def estimate_terrain(
     pts = np.ascontiguousarray(np.asarray(xyz, dtype=np.float32))
     use = np.ones(len(pts), dtype=np.bool_) if keep is None else np.ascontiguousarray(keep, dtype=np.bool_)
     lattice, shape = _lattice(pts, use, p.cell_size, extent)
-    s = p.cell_size
-    cell, start, _order, sorted_xyz = bin_points(pts, use, lattice, shape)
-    zlow, zmax, occ, slot, nband, nabove, mom = cell_statistics(
-        sorted_xyz, start, lattice, shape, p.gap, p.band_height(), p.min_consistent, p.clearance
+    cells = terrain_cells(pts, p, lattice, shape, keep=use, sensor=sensor)
+    ter = terrain_from_cells(
+        cells, p, lattice, sensor=sensor, sensor_ground=sensor_ground, ego_radius=ego_radius
     )
-    grad = math.tan(math.radians(p.max_slope))
-    sens: tuple[float, float, float] | None = None
-    if sensor is not None:
-        sx, sy, sz = (float(v) for v in np.asarray(sensor, dtype=np.float64)[:3])
-        sens = (sx, sy, sz)
-    zc, gx, gy = patch_planes(
-        zlow,
-        occ,
-        slot,
-        nband,
-        nabove,
-        mom,
-        shape,
-        s,
-        p.ridge,
-        p.max_rms,
-        grad,
-        p.max_impurity,
-        p.own_count,
-        max(p.max_step / 2, 2 * p.max_rms),
-        lattice[:2],
-        sens,
-        p.range_noise,
-    )
-    face = max(p.max_step / 2, 1.5 * p.max_rms)  # off-plane distance that makes a face, m
-    if p.max_step > 0:
-        plane_outliers(
-            sorted_xyz,
-            start,
-            zc,
-            gx,
-            gy,
-            zlow,
-            lattice,
-            shape,
-            p.band_height(),
-            face,
-            p.ridge,
-            p.max_rms,
-            sens,
-            p.range_noise,
-        )
-    env = slope_envelope(remove_dips(zlow, occ, shape, p.outlier_depth), shape, grad * s)
-    with np.errstate(invalid="ignore"):
-        zc[~(zlow - env <= p.tolerance)] = np.nan  # other cells' lows say it stands on something
-    n_cells = shape[0] * shape[1]
-    nband_cell = np.zeros(n_cells, dtype=np.float32)
-    nband_cell[occ] = nband
-    outlier_cell = np.zeros(n_cells, dtype=np.bool_)
-    near = near_cells(occ, shape, p.reach)
-    if sens is not None:
-        seed = math.nan if sensor_ground is None else float(sensor_ground)
-        with np.errstate(invalid="ignore"):
-            grade = np.hypot(gx, gy).astype(np.float32, copy=False)
-        t, conf, evidence, outlier_cell = grow_from_sensor(
-            zc, grade, zlow, nband_cell, near, lattice, shape,
-            sens, seed, max(0, math.ceil(ego_radius / s)), grad * s,
-            math.tan(math.radians(p.gap_slope)), p.max_step, p.tolerance, p.full_count, p.fill_decay,
-            p.outlier_depth, ego_radius, math.ceil(p.bridge / s),
-        )  # fmt: skip
-    else:
-        t = zc.copy()
-        evidence = np.isfinite(t)
-        conf = np.where(evidence, np.minimum(1.0, nband_cell / p.full_count), 0.0).astype(np.float32)
-    fill_outward(t, conf, zlow, near, shape, p.fill_decay, p.tolerance, n_cells)
-    outliers = np.zeros(len(pts), dtype=np.bool_)
-    if outlier_cell.any():
-        sel = (cell >= 0) & outlier_cell[np.maximum(cell, 0)]
-        cand = np.flatnonzero(sel)
-        tz = t[cell[cand]]
-        outliers[cand[pts[cand, 2] < tz - np.float32(p.outlier_depth)]] = True
-    rows, cols = shape
-    count = np.diff(start).astype(np.int32, copy=False)
-    return Terrain(
-        lattice,
-        t.reshape(rows, cols),
-        conf.reshape(rows, cols),
-        evidence.reshape(rows, cols),
-        count.reshape(rows, cols),
-        zlow.reshape(rows, cols),
-        zmax.reshape(rows, cols),
-        _evidence_gradient(gx, gy, evidence).reshape(2, rows, cols),
-        outliers,
-    )
+    return replace(ter, outliers=ter.outliers_of(pts, use))

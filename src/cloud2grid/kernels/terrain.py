@@ -46,10 +46,12 @@ __all__ = [
     "classify_points",
     "fill_outward",
     "grow_from_sensor",
+    "lattice_cells",
     "lattice_to_grid",
     "near_cells",
     "patch_planes",
     "plane_outliers",
+    "point_outliers",
     "remove_dips",
     "slope_envelope",
     "step_cells",
@@ -72,10 +74,60 @@ _INVALID, _GROUND, _OBSTACLE, _IGNORED, _OVERHANG, _NEGATIVE = 0, 1, 2, 3, 5, 6
 # ---------------------------------------------------------------------------------- statistics
 
 
+@nb.njit(cache=True, inline="always")
+def _cell_of(
+    x: float, y: float, z: float, ox: float, oy: float, inv_s: float, i0: int, j0: int, width: int,
+    height: int,
+) -> int:  # fmt: skip
+    """The flat cell of (x, y) in the lattice window of ``width`` x ``height`` cells at (i0, j0) of
+    the lattice at (ox, oy) with step 1 / inv_s; −1 outside it or for a non-finite point. THE
+    point → lattice cell arithmetic: a window bins a point exactly as the whole lattice does."""
+    gx = (x - ox) * inv_s
+    gy = (y - oy) * inv_s
+    if not (gx >= 0.0 and gy >= 0.0 and math.isfinite(z)):
+        return -1
+    if not (gx < i0 + width and gy < j0 + height):
+        return -1
+    i = int(gx) - i0
+    j = int(gy) - j0
+    if i < 0 or j < 0:
+        return -1
+    return j * width + i
+
+
+@nb.njit(cache=True, nogil=True)
+def _lattice_cells(
+    xyz: F32, keep: B, ox: float, oy: float, inv_s: float, i0: int, j0: int, width: int, height: int
+) -> I32:  # fmt: skip
+    n = xyz.shape[0]
+    cell = np.empty(n, dtype=np.int32)
+    for k in range(n):
+        c = -1
+        if keep[k]:
+            c = _cell_of(xyz[k, 0], xyz[k, 1], xyz[k, 2], ox, oy, inv_s, i0, j0, width, height)
+        cell[k] = c
+    return cell
+
+
+def lattice_cells(
+    xyz: F32, keep: B, lattice: tuple[float, float, float], shape: tuple[int, int],
+    offset: tuple[int, int] = (0, 0),
+) -> I32:  # fmt: skip
+    """(N,) int32 flat cell of each kept finite point in the lattice window of ``shape`` (rows,
+    cols) at ``offset`` (i0, j0) of the lattice (−1: not kept, non-finite or outside) — the
+    binning of ``bin_points``."""
+    ox, oy, s = lattice
+    h, w = shape
+    return _lattice_cells(
+        np.ascontiguousarray(xyz, dtype=np.float32), np.ascontiguousarray(keep, dtype=np.bool_),
+        float(ox), float(oy), 1.0 / float(s), int(offset[0]), int(offset[1]), int(w), int(h),
+    )  # fmt: skip
+
+
 @nb.njit(cache=True, nogil=True)
 def _bin_points(
-    xyz: F32, keep: B, ox: float, oy: float, inv_s: float, width: int, height: int
-) -> tuple[I32, I32, I32, F32]:
+    xyz: F32, keep: B, ox: float, oy: float, inv_s: float, i0: int, j0: int, width: int, height: int
+) -> tuple[I32, I32, I32, F32]:  # fmt: skip
     n = xyz.shape[0]
     nc = width * height
     cell = np.empty(n, dtype=np.int32)
@@ -83,10 +135,8 @@ def _bin_points(
     for k in range(n):
         c = -1
         if keep[k]:
-            gx = (xyz[k, 0] - ox) * inv_s
-            gy = (xyz[k, 1] - oy) * inv_s
-            if gx >= 0.0 and gy >= 0.0 and gx < width and gy < height and math.isfinite(xyz[k, 2]):
-                c = int(gy) * width + int(gx)
+            c = _cell_of(xyz[k, 0], xyz[k, 1], xyz[k, 2], ox, oy, inv_s, i0, j0, width, height)
+            if c >= 0:
                 start[c + 1] += 1
         cell[k] = c
     for c in range(nc):
@@ -107,9 +157,11 @@ def _bin_points(
 
 
 def bin_points(
-    xyz: F32, keep: B, lattice: tuple[float, float, float], shape: tuple[int, int]
-) -> tuple[I32, I32, I32, F32]:
-    """Sort the kept finite points by lattice cell.
+    xyz: F32, keep: B, lattice: tuple[float, float, float], shape: tuple[int, int],
+    offset: tuple[int, int] = (0, 0),
+) -> tuple[I32, I32, I32, F32]:  # fmt: skip
+    """Sort the kept finite points by lattice cell (of the window of ``shape`` at ``offset`` (i0,
+    j0) of the lattice; the cells are the window's, points outside it are not used).
 
     Returns ``cell`` (N,) int32 flat cell per point (−1 unused), ``start`` (cells + 1,) int32,
     ``order`` (used points,) int32 — the points of cell c are ``order[start[c]:start[c+1]]`` —
@@ -119,13 +171,13 @@ def bin_points(
     h, w = shape
     return _bin_points(
         np.ascontiguousarray(xyz, dtype=np.float32), np.ascontiguousarray(keep, dtype=np.bool_),
-        float(ox), float(oy), 1.0 / float(s), int(w), int(h),
+        float(ox), float(oy), 1.0 / float(s), int(offset[0]), int(offset[1]), int(w), int(h),
     )  # fmt: skip
 
 
 @nb.njit(cache=True, nogil=True)
 def _cell_statistics(
-    pts: F32, start: I32, ox: float, oy: float, s: float, width: int, height: int,
+    pts: F32, start: I32, ox: float, oy: float, s: float, i0: int, j0: int, width: int, height: int,
     gap: float, band: float, min_consistent: int, clear: float,
 ) -> tuple[F32, F32, I32, I32, I32, I32, F64]:  # fmt: skip
     nc = width * height
@@ -173,8 +225,8 @@ def _cell_statistics(
                 break
         zlow[c] = z0
         zmax[c] = top
-        cx = ox + ((c % width) + 0.5) * s
-        cy = oy + ((c // width) + 0.5) * s
+        cx = ox + ((c % width + i0) + 0.5) * s
+        cy = oy + ((c // width + j0) + 0.5) * s
         for p in range(a, b):
             d = pts[p, 2] - z0
             if d < 0.0:
@@ -200,9 +252,10 @@ def _cell_statistics(
 
 def cell_statistics(
     sorted_xyz: F32, start: I32, lattice: tuple[float, float, float], shape: tuple[int, int],
-    gap: float, band: float, min_consistent: int, clear: float,
+    gap: float, band: float, min_consistent: int, clear: float, offset: tuple[int, int] = (0, 0),
 ) -> tuple[F32, F32, I32, I32, I32, I32, F64]:  # fmt: skip
-    """Summarize every occupied cell from the points sorted by cell (``bin_points`` output).
+    """Summarize every occupied cell from the points sorted by cell (``bin_points`` output, of the
+    lattice window of ``shape`` at ``offset``).
 
     Returns ``zlow`` (cells,) robust low per cell and ``zmax`` (cells,) highest point (NaN where
     empty); ``occ`` (M,) the occupied
@@ -214,8 +267,8 @@ def cell_statistics(
     ox, oy, s = lattice
     h, w = shape
     return _cell_statistics(
-        sorted_xyz, start, float(ox), float(oy), float(s), int(w), int(h), float(gap), float(band),
-        int(min_consistent), float(clear),
+        sorted_xyz, start, float(ox), float(oy), float(s), int(offset[0]), int(offset[1]), int(w), int(h),
+        float(gap), float(band), int(min_consistent), float(clear),
     )  # fmt: skip
 
 
@@ -266,7 +319,7 @@ def _fit(acc: F64, use: B, k: int, ridge: float) -> tuple[float, float, float, f
 def _patch_planes(
     zlow: F32, occ: I32, slot: I32, nband: I32, nabove: I32, mom: F64, width: int, height: int,
     s: float, ridge: float, max_rms0: float, max_grad: float, max_impurity: float, own_count: int,
-    max_dev0: float, ox: float, oy: float, sensor: F64, range_noise: float,
+    max_dev0: float, ox: float, oy: float, i0: int, j0: int, sensor: F64, range_noise: float,
 ) -> tuple[F32, F32, F32]:  # fmt: skip
     nc = width * height
     zc = np.full(nc, np.nan, dtype=np.float32)
@@ -284,8 +337,8 @@ def _patch_planes(
         noise = 0.0
         if sensor.shape[0] == 3:  # range noise grows with the square of the range (depth cameras)
             noise = range_noise * (
-                (ox + (i + 0.5) * s - sensor[0]) ** 2
-                + (oy + (j + 0.5) * s - sensor[1]) ** 2
+                (ox + ((i + i0) + 0.5) * s - sensor[0]) ** 2
+                + (oy + ((j + j0) + 0.5) * s - sensor[1]) ** 2
                 + (z0 - sensor[2]) ** 2
             )
         max_rms = max_rms0 + noise
@@ -348,6 +401,7 @@ def patch_planes(
     cell_size: float, ridge: float, max_rms: float, max_grad: float, max_impurity: float,
     own_count: int, max_dev: float = np.inf, origin: tuple[float, float] = (0.0, 0.0),
     sensor: tuple[float, float, float] | None = None, range_noise: float = 0.0,
+    offset: tuple[int, int] = (0, 0),
 ) -> tuple[F32, F32, F32]:  # fmt: skip
     """(cells,) ground candidate height per cell, NaN where the cell is not bare ground, and the
     candidate plane's gradient (∂z/∂x, ∂z/∂y; NaN likewise).
@@ -359,12 +413,15 @@ def patch_planes(
     not fit, it is fitted once more without the neighbours whose band points lie more than
     ``max_dev`` m off the plane on average (a rock or a wall foot beside bare ground). ``ridge`` (m², per point)
     regularizes the gradient so that points on one line (one scan ring) still give a height.
+    The cells are those of the lattice window of ``shape`` at ``offset`` (i0, j0), ``origin`` the
+    whole lattice's corner: a cell's patch needs the statistics of its 8 neighbours (a window's
+    border cells lack them).
     """
     h, w = shape
     return _patch_planes(
         zlow, occ, slot, nband, nabove, mom, int(w), int(h), float(cell_size), float(ridge),
         float(max_rms), float(max_grad), float(max_impurity), int(own_count), float(max_dev),
-        float(origin[0]), float(origin[1]),
+        float(origin[0]), float(origin[1]), int(offset[0]), int(offset[1]),
         np.empty(0) if sensor is None else np.asarray(sensor, dtype=np.float64), float(range_noise),
     )  # fmt: skip
 
@@ -372,8 +429,8 @@ def patch_planes(
 @nb.njit(cache=True, nogil=True)
 def _plane_outliers(
     pts: F32, start: I32, zc: F32, gx: F32, gy: F32, zlow: F32, ox: float, oy: float, s: float,
-    width: int, height: int, band: float, max_dev0: float, ridge: float, max_rms0: float, sensor: F64,
-    range_noise: float,
+    i0: int, j0: int, width: int, height: int, band: float, max_dev0: float, ridge: float,
+    max_rms0: float, sensor: F64, range_noise: float,
 ) -> int:  # fmt: skip
     rejected = 0
     acc = np.zeros((1, 10), dtype=np.float64)
@@ -382,8 +439,8 @@ def _plane_outliers(
         z = zc[c]
         if not math.isfinite(z):
             continue
-        cx = ox + ((c % width) + 0.5) * s
-        cy = oy + ((c // width) + 0.5) * s
+        cx = ox + ((c % width + i0) + 0.5) * s
+        cy = oy + ((c // width + j0) + 0.5) * s
         z0 = zlow[c]
         noise = 0.0
         if sensor.shape[0] == 3:
@@ -453,19 +510,20 @@ def plane_outliers(
     sorted_xyz: F32, start: I32, zc: F32, gx: F32, gy: F32, zlow: F32, lattice: tuple[float, float, float],
     shape: tuple[int, int], band: float, max_dev: float, ridge: float, max_rms: float,
     sensor: tuple[float, float, float] | None = None, range_noise: float = 0.0,
+    offset: tuple[int, int] = (0, 0),
 ) -> int:  # fmt: skip
     """In place: check each candidate cell's own ground-band points against its plane (``zc`` at
     the centre, gradient ``gx``, ``gy``). Points more than ``max_dev`` m below it (at least
     max(2, 10 %)) mean the surface goes down a face inside the cell — a curb, a pit's rim — and the
     candidate is dropped; points only above it stand on the ground (a rock's edge): the plane is
     refitted without them when the rest are at least half (and three) and fit within ``max_rms``.
-    Returns the number of cells dropped."""
+    Cells of the lattice window of ``shape`` at ``offset``. Returns the number of cells dropped."""
     ox, oy, s = lattice
     h, w = shape
     where = np.empty(0) if sensor is None else np.asarray(sensor, dtype=np.float64)
     n: int = _plane_outliers(
-        sorted_xyz, start, zc, gx, gy, zlow, float(ox), float(oy), float(s), int(w), int(h), float(band),
-        float(max_dev), float(ridge), float(max_rms), where, float(range_noise),
+        sorted_xyz, start, zc, gx, gy, zlow, float(ox), float(oy), float(s), int(offset[0]), int(offset[1]),
+        int(w), int(h), float(band), float(max_dev), float(ridge), float(max_rms), where, float(range_noise),
     )  # fmt: skip
     return n
 
@@ -1130,6 +1188,42 @@ def terrain_drops(
         np.ascontiguousarray(low, dtype=np.float32).ravel(), int(w), int(h), float(ox), float(oy),
         float(s), has, float(sx), float(sy), float(sz), float(max_drop), float(slope_step),
         float(scan_res), float(skip), float(max_hole),
+    )  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------- per point
+
+
+@nb.njit(cache=True, nogil=True)
+def _point_outliers(
+    xyz: F32, keep: B, t: F32, outlier_cell: B, ox: float, oy: float, inv_s: float, width: int,
+    height: int, depth: float,
+) -> B:  # fmt: skip
+    n = xyz.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    d = np.float32(depth)
+    for k in range(n):
+        if not keep[k]:
+            continue
+        c = _cell_of(xyz[k, 0], xyz[k, 1], xyz[k, 2], ox, oy, inv_s, 0, 0, width, height)
+        if c >= 0 and outlier_cell[c] and xyz[k, 2] < t[c] - d:
+            out[k] = True
+    return out
+
+
+def point_outliers(
+    xyz: F32, keep: B, t: F32, outlier_cell: B, lattice: tuple[float, float, float],
+    shape: tuple[int, int], depth: float,
+) -> B:  # fmt: skip
+    """(N,) the kept points that are impossible returns: in a cell flagged by the line-of-sight
+    test (``outlier_cell``, ``grow_from_sensor``) and more than ``depth`` m below its terrain
+    height ``t`` (float32 arithmetic: ``z < t - float32(depth)``)."""
+    ox, oy, s = lattice
+    h, w = shape
+    return _point_outliers(
+        np.ascontiguousarray(xyz, dtype=np.float32), np.ascontiguousarray(keep, dtype=np.bool_),
+        np.ascontiguousarray(t, dtype=np.float32).ravel(), np.ascontiguousarray(outlier_cell, np.bool_).ravel(),
+        float(ox), float(oy), 1.0 / float(s), int(w), int(h), float(depth),
     )  # fmt: skip
 
 
