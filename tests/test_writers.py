@@ -348,3 +348,11 @@ def test_point_fields_and_extras_round_trip_and_clusters_json(tmp_path: Path) ->
     with pytest.raises(ConfigError, match="reports no clusters"):
         write_outputs(OccupancyGrid(spec, np.zeros((2, 2), np.int8)), {"clusters": tmp_path / "x.json"})
     assert not (tmp_path / "x.json").exists()
+
+
+def test_npz_format_tag_is_stable() -> None:
+    """The archive's format tag is a name, not a module path: moving modules must not change it
+    (archives written by 0.1 must still load)."""
+    from cloud2grid.io.npz import FORMAT
+
+    assert FORMAT == "cloud2grid.grid"

@@ -28,7 +28,7 @@ from cloud2grid.io.readers.npy import NpzArchive
 
 __all__ = ["FORMAT", "VERSION", "grid_to_npz_bytes", "read_npz", "write_npz"]
 
-FORMAT = "cloud2grid.core.grid"
+FORMAT = "cloud2grid.grid"  # the archive's format tag (not a module path: it never changes)
 VERSION = 1
 
 
