@@ -402,3 +402,111 @@ def test_failed_tiled_write_leaves_nothing(tmp_path: Path) -> None:
 
 def test_shared_dir_is_where_conftest_says() -> None:
     assert SHARED.name == "data"
+
+
+# --------------------------------------------------------------------------- the terrain streamed
+
+
+def _same_maps(res, one, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    _grids_equal(res.grid, one.grid)
+    timeless = {k: v for k, v in res.stats.items() if not k.startswith("time_")}
+    assert timeless == {k: v for k, v in one.grid.stats.items() if not k.startswith("time_")}
+    assert res.grid.extras.get("ground") == one.grid.extras.get("ground")
+    text = (tmp_path / "s.yaml").read_text().replace("image: s.pgm", "image: one.pgm")
+    assert text == (tmp_path / "one.yaml").read_text()
+
+
+def _strips(res) -> int:  # type: ignore[no-untyped-def]
+    note = next(n for n in res.notes if n.startswith("terrain:"))
+    return int(note.split(" from ")[1].split(" strip")[0])
+
+
+@pytest.mark.parametrize(
+    ("sensor", "source", "params"),
+    [
+        ("lidar", {"preset": "ouster_os1"}, {}),  # floor alignment found on the stream, terrain preset
+        (
+            "lidar",
+            {"preset": "ouster_os1", "align_ground": False, "sensor_pose": "0,0,1.2,0,0,0"},
+            {"min_range": 2.0},
+        ),
+        ("camera", {"preset": "tum_fr3", "align_ground": False}, {"ground_model": "terrain"}),  # range noise
+    ],
+)
+def test_streamed_terrain_height_is_the_one_pass_grid(
+    tmp_path: Path, sensor: str, source: dict, params: dict
+) -> None:
+    """The rough-terrain scene (hill, rocks, crater, curb, box, ramp, overhang) streamed in small
+    chunks with the terrain estimated strip by strip: the one-pass map cell for cell, layers, stats."""
+    from cloud2grid.synthetic.terrain import camera_pose, terrain_scene
+
+    cloud, _ = terrain_scene(sensor)
+    if sensor == "camera":
+        source = {**source, "sensor_pose": camera_pose().tolist()}
+    path = write_pcd(tmp_path / "t.pcd", cloud.xyz[cloud.finite_mask()], intensity=False)
+    one = convert_file(path, tmp_path / "one.yaml", method="height", params=params, source=source, png=False)
+    st = one.grid.stats
+    assert one.grid.extras.get("ground") == "terrain"
+    assert st["step_cells"] > 50 and st["negative_cells"] > 50 and st["overhang_points"] > 100
+    conv = Converter.from_options("height", params=params, source=source)
+    res = stream_convert(
+        path, tmp_path / "s.yaml", conv, options=StreamOptions(chunk_points=7_777, tile_cells=40), png=False
+    )
+    assert res.mode == "terrain" and res.passes == (4 if source.get("align_ground", True) else 3)
+    assert _strips(res) >= 5
+    _same_maps(res, one, tmp_path)
+    if sensor == "lidar" and not params:
+        assert st["outlier_points"] > 0 and res.preparation.aligned
+
+
+def test_streamed_terrain_needs_its_halo(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Strips run without the halo ring (their border cells' patches lack neighbours) give another
+    terrain: the halo is what makes the stream exact."""
+    import cloud2grid.pipelines.terrain as streamed
+    from cloud2grid.synthetic.terrain import terrain_scene
+
+    cloud, _ = terrain_scene("lidar")
+    path = write_pcd(tmp_path / "t.pcd", cloud.xyz, intensity=False)
+    source = {"preset": "ouster_os1", "align_ground": False, "sensor_pose": "0,0,1.2,0,0,0"}
+    one = convert_file(path, tmp_path / "one.yaml", method="height", source=source, png=False).grid
+    conv = Converter.from_options("height", source=source)
+    opts = StreamOptions(chunk_points=5_000, tile_cells=40)
+    monkeypatch.setattr(streamed, "terrain_halo", lambda params: 0)
+    res = stream_convert(path, tmp_path / "s.yaml", conv, options=opts, png=False)
+    assert res.grid is not None and _strips(res) >= 5
+    assert not np.array_equal(res.grid.layers["terrain_height"], one.layers["terrain_height"], equal_nan=True)
+
+
+def test_streamed_terrain_auto_takes_the_floor_plane_like_one_pass(tmp_path: Path) -> None:
+    pts = yard()
+    pts[:, 2] -= 1.2  # seen from 1.2 m above the floor
+    path = write_pcd(tmp_path / "y.pcd", pts)
+    params = {"resolution": 0.05, "ground_model": "auto"}
+    source = {"align_ground": True}
+    one = convert_file(path, tmp_path / "one.yaml", method="height", params=params, source=source, png=False)
+    assert "ground" not in one.grid.extras  # the flat yard: the plane fits the terrain found
+    conv = Converter.from_options("height", params=params, source=source)
+    res = stream_convert(
+        path, tmp_path / "s.yaml", conv, options=StreamOptions(chunk_points=9_999), png=False
+    )
+    assert any("auto" in n for n in res.notes)
+    _same_maps(res, one, tmp_path)
+
+
+def test_cli_stream_terrain(tmp_path: Path) -> None:
+    from cloud2grid.synthetic.terrain import terrain_scene
+
+    cloud, _ = terrain_scene("lidar")
+    path = write_pcd(tmp_path / "t.pcd", cloud.xyz, intensity=False)
+    runner = CliRunner()
+    base = ["convert", str(path), "--preset", "ouster_os1", "--ground-model", "terrain"]
+    r = runner.invoke(app, [*base, "-o", str(tmp_path / "s.yaml"), "--stream", "--chunk-points", "4000"])
+    assert r.exit_code == 0, r.output
+    assert "terrain:" in r.output
+    r = runner.invoke(app, [*base, "-o", str(tmp_path / "o.yaml"), "--no-stream"])
+    assert r.exit_code == 0, r.output
+    assert np.array_equal(read_map(tmp_path / "s.yaml").data, read_map(tmp_path / "o.yaml").data)
+    for method in ("slope", "fogg"):  # not streamed on the terrain yet: refused, nothing written
+        r = runner.invoke(app, [*base, "-m", method, "-o", str(tmp_path / f"{method}.yaml"), "--stream"])
+        assert r.exit_code == 2 and "--no-stream" in r.output, r.output
+        assert not (tmp_path / f"{method}.yaml").exists()

@@ -40,6 +40,7 @@ import numpy.typing as npt
 
 __all__ = [
     "K_LOW",
+    "accumulate_ground_cells",
     "bilinear",
     "bin_points",
     "cell_statistics",
@@ -1224,6 +1225,75 @@ def point_outliers(
         np.ascontiguousarray(xyz, dtype=np.float32), np.ascontiguousarray(keep, dtype=np.bool_),
         np.ascontiguousarray(t, dtype=np.float32).ravel(), np.ascontiguousarray(outlier_cell, np.bool_).ravel(),
         float(ox), float(oy), 1.0 / float(s), int(w), int(h), float(depth),
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, inline="always")
+def _lower(out: F32, c: int, v: float) -> None:
+    cur = out[c]
+    if math.isnan(cur) or v < cur:
+        out[c] = v
+
+
+@nb.njit(cache=True, inline="always")
+def _higher(out: F32, c: int, v: float) -> None:
+    cur = out[c]
+    if math.isnan(cur) or v > cur:
+        out[c] = v
+
+
+@nb.njit(cache=True, nogil=True)
+def _accumulate_ground_cells(
+    idx: npt.NDArray[np.int64], xyz: F32, labels: npt.NDArray[np.uint8], h: F32, sensor: F32,
+    hmax_labels: B, obstacle_labels: B, with_points: B, zmin: F32, zmax: F32, gmin: F32, hmax: F32,
+    r2max: F32, n_obstacle: I32, n_ground: I32,
+) -> None:  # fmt: skip
+    ranges = r2max.shape[0] > 0 and sensor.shape[0] == 3
+    counts = n_obstacle.shape[0] > 0
+    for k in range(idx.shape[0]):
+        c = idx[k]
+        if c < 0:
+            continue
+        with_points[c] = True
+        lab = labels[k]
+        if lab in (_GROUND, _OBSTACLE):  # the points the step test looks at
+            z = xyz[k, 2]
+            _lower(zmin, c, z)
+            _higher(zmax, c, z)
+            if lab == _GROUND:
+                _lower(gmin, c, z)
+            if ranges:
+                dx = xyz[k, 0] - sensor[0]
+                dy = xyz[k, 1] - sensor[1]
+                dz = xyz[k, 2] - sensor[2]
+                _higher(r2max, c, dx * dx + dy * dy + dz * dz)
+        if hmax_labels[lab] and math.isfinite(h[k]):
+            _higher(hmax, c, h[k])
+        if counts:
+            if obstacle_labels[lab]:
+                n_obstacle[c] += 1
+            elif lab == _GROUND:
+                n_ground[c] += 1
+
+
+def accumulate_ground_cells(
+    idx: npt.NDArray[np.int64], xyz: F32, labels: npt.NDArray[np.uint8], h: F32,
+    sensor: tuple[float, float, float] | None, hmax_labels: B, obstacle_labels: B, with_points: B,
+    zmin: F32, zmax: F32, gmin: F32, hmax: F32, r2max: F32, n_obstacle: I32, n_ground: I32,
+) -> None:  # fmt: skip
+    """In place, per map cell ``idx`` (−1 skipped) of labelled points: ``with_points`` (any point),
+    ``zmin`` / ``zmax`` (lowest / highest z of ground and obstacle points), ``gmin`` (lowest
+    ground point), ``hmax`` (highest finite ``h`` of the points whose label ``hmax_labels``
+    flags), ``r2max`` (largest float32 squared distance of a ground / obstacle point from
+    ``sensor``; skipped when empty or no sensor) and, when not empty, ``n_obstacle`` (points
+    whose label ``obstacle_labels`` flags) and ``n_ground`` (ground points). Extremes are NaN
+    until a value arrives. Counts add and extremes keep the first of equal values: chunks
+    accumulated in input order give exactly the whole cloud's statistics."""
+    _accumulate_ground_cells(
+        idx, np.ascontiguousarray(xyz, dtype=np.float32), np.ascontiguousarray(labels, dtype=np.uint8),
+        np.ascontiguousarray(h, dtype=np.float32),
+        np.empty(0, np.float32) if sensor is None else np.asarray(sensor, dtype=np.float32),
+        hmax_labels, obstacle_labels, with_points, zmin, zmax, gmin, hmax, r2max, n_obstacle, n_ground,
     )  # fmt: skip
 
 

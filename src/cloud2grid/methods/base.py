@@ -29,6 +29,7 @@ __all__ = [
     "Extent",
     "Method",
     "MethodParams",
+    "TerrainReduction",
     "Tiling",
     "check_far_outliers",
     "fit_grid",
@@ -108,6 +109,8 @@ class Method(Generic[P]):
     reduction: CellReduction[P, Any] | None = None
     #: how a stream runs the method tile by tile with an overlap (neighbourhood methods), if it can
     tiling: Tiling[P] | None = None
+    #: how a stream reduces the method on the terrain (``ground_model`` terrain / auto), if it can
+    terrain: TerrainReduction[P, Any] | None = None
 
     def make_params(self, values: Mapping[str, Any] | None = None) -> P:
         """Validate ``values`` into this method's parameter model (ConfigError on failure)."""
@@ -161,6 +164,33 @@ class CellReduction(Generic[P, S]):
     add: Callable[[S, PointCloud, P, GridSpec], None]
     merge: Callable[[S, S], S]
     finish: Callable[[S, P, GridSpec], OccupancyGrid]
+    bytes_per_cell: int
+    ranged: Callable[[P], bool] = lambda p: p.min_range > 0 or p.max_range is not None
+
+
+@dataclass(frozen=True)
+class TerrainReduction(Generic[P, S]):
+    """A pointwise method on the terrain (``ground_model`` terrain or auto) as per-cell statistics
+    given the ground model: once a stream has estimated the terrain (``pipelines.terrain``),
+    the chunks, accumulated in input order, give the grid of the whole cloud.
+
+    Attributes:
+        keep: ``keep(chunk, params)`` → (N,) the points the terrain is estimated from (what the
+            one-pass method hands ``fit_ground``).
+        extent: ``extent(chunk, params)`` → the chunk's (min, max, count) the fitted grid holds.
+        start: ``start(spec, params, model)`` → empty statistics (``model``: the
+            ``methods.ground.GroundModel``, a terrain).
+        add: ``add(stats, chunk, params, spec, model)``: accumulate a chunk.
+        finish: ``finish(stats, params, spec, model)`` → the grid.
+        bytes_per_cell: memory the statistics take per grid cell.
+        ranged: as ``CellReduction.ranged``.
+    """
+
+    keep: Callable[[PointCloud, P], npt.NDArray[np.bool_]]
+    extent: Callable[[PointCloud, P], Extent]
+    start: Callable[[GridSpec, P, Any], S]
+    add: Callable[[S, PointCloud, P, GridSpec, Any], None]
+    finish: Callable[[S, P, GridSpec, Any], OccupancyGrid]
     bytes_per_cell: int
     ranged: Callable[[P], bool] = lambda p: p.min_range > 0 or p.max_range is not None
 

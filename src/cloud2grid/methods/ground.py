@@ -35,19 +35,31 @@ from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.grid import GridSpec
 from cloud2grid.frames.prepare import GROUND_FRAME
 from cloud2grid.frames.terrain import Terrain, TerrainParams, estimate_terrain
-from cloud2grid.kernels.binning import scatter_max, scatter_min
-from cloud2grid.kernels.terrain import classify_points, lattice_to_grid, step_cells, terrain_drops
+from cloud2grid.kernels.binning import scatter_max
+from cloud2grid.kernels.terrain import (
+    accumulate_ground_cells,
+    classify_points,
+    lattice_to_grid,
+    step_cells,
+    terrain_drops,
+)
 from cloud2grid.methods.base import MethodParams
 
 __all__ = [
+    "GroundCells",
     "GroundModel",
     "GroundedParams",
+    "TerrainSettings",
     "fit_ground",
     "ground_layers",
+    "ground_layers_from",
+    "ground_model_of",
     "negative_cells",
     "plane_fits",
+    "steps_from_cells",
     "steps_on_grid",
     "terrain_labels",
+    "terrain_settings",
 ]
 
 F32 = npt.NDArray[np.float32]
@@ -128,23 +140,51 @@ def _on_grid(terrain: Terrain, values: npt.NDArray[np.generic], spec: GridSpec, 
     return lattice_to_grid(v, terrain.lattice, terrain.shape, *spec.raster(), mode).reshape(spec.shape)
 
 
-def fit_ground(cloud: PointCloud, params: GroundedParams, keep: npt.NDArray[np.bool_]) -> GroundModel:
-    """The ground model of ``params`` for ``cloud``; ``keep`` selects the points it may use."""
-    sensor = cloud.sensor_origin
-    ground_z = float(getattr(params, "ground_z", 0.0))
-    if params.ground_model == "plane":
-        return GroundModel("plane", ground_z, None, sensor)
+@dataclass(frozen=True)
+class TerrainSettings:
+    """How a method's parameters and a cloud's frame set up the terrain estimate (one pass and
+    stream alike): the terrain parameters, the sensor position, the ground under the sensor
+    (0 in a floor-aligned frame), the ego radius and whether the frame is floor-aligned."""
+
+    params: TerrainParams
+    sensor: npt.NDArray[np.float64] | None
+    sensor_ground: float | None
+    ego_radius: float
+    aligned: bool
+
+
+def terrain_settings(
+    params: GroundedParams, frame_id: str, sensor: npt.NDArray[np.float64] | None
+) -> TerrainSettings:
+    """The terrain estimate's settings for a cloud in ``frame_id`` seen from ``sensor``."""
     tp = params.terrain
     if tp.max_step != params.max_step:
         tp = tp.model_copy(update={"max_step": params.max_step})
-    aligned = cloud.frame_id == GROUND_FRAME  # REP-105: z = 0 on the ground under the robot
-    terrain = estimate_terrain(
-        cloud.xyz, tp, keep=keep, sensor=sensor, sensor_ground=0.0 if aligned else None,
-        ego_radius=params.min_range,
-    )  # fmt: skip
-    if params.ground_model == "auto" and aligned and plane_fits(terrain, 0.0, params):
+    aligned = frame_id == GROUND_FRAME  # REP-105: z = 0 on the ground under the robot
+    return TerrainSettings(tp, sensor, 0.0 if aligned else None, params.min_range, aligned)
+
+
+def ground_model_of(terrain: Terrain, params: GroundedParams, settings: TerrainSettings) -> GroundModel:
+    """The ground model once the terrain is estimated: ``auto`` takes the floor plane when the frame
+    is floor-aligned and the plane fits the terrain."""
+    sensor = settings.sensor
+    if params.ground_model == "auto" and settings.aligned and plane_fits(terrain, 0.0, params):
         return GroundModel("plane", 0.0, None, sensor)
-    return GroundModel("terrain", ground_z, terrain, sensor, tp.range_noise)
+    ground_z = float(getattr(params, "ground_z", 0.0))
+    return GroundModel("terrain", ground_z, terrain, sensor, settings.params.range_noise)
+
+
+def fit_ground(cloud: PointCloud, params: GroundedParams, keep: npt.NDArray[np.bool_]) -> GroundModel:
+    """The ground model of ``params`` for ``cloud``; ``keep`` selects the points it may use."""
+    sensor = cloud.sensor_origin
+    if params.ground_model == "plane":
+        return GroundModel("plane", float(getattr(params, "ground_z", 0.0)), None, sensor)
+    st = terrain_settings(params, cloud.frame_id, sensor)
+    terrain = estimate_terrain(
+        cloud.xyz, st.params, keep=keep, sensor=sensor, sensor_ground=st.sensor_ground,
+        ego_radius=st.ego_radius,
+    )  # fmt: skip
+    return ground_model_of(terrain, params, st)
 
 
 def plane_fits(terrain: Terrain, z: float, params: GroundedParams) -> bool:
@@ -165,16 +205,19 @@ def terrain_labels(
     obstacle: float,
     top: float,
     params: GroundedParams,
+    outliers: npt.NDArray[np.bool_] | None = None,
 ) -> tuple[npt.NDArray[np.uint8], F32]:
     """Per-point labels and heights above the terrain (``ground_model: terrain``): ground, obstacle
     (above ``obstacle`` m, or over unseen ground), overhang (above ``top`` m), negative (more
     than ``max_drop`` below; ignored when negative obstacles are off), ignored (outliers,
-    out of range, over unknown terrain)."""
+    out of range, over unknown terrain). ``outliers``: the cloud's impossible returns (default
+    the terrain's own, for the cloud it was estimated from)."""
     ter = model.terrain
     assert ter is not None
     drop = params.max_drop
+    out = ter.outliers if outliers is None else outliers
     labels, h = classify_points(
-        cloud.xyz, keep & ~ter.outliers, ter.height, ter.evidence, ter.lattice, ter.shape,
+        cloud.xyz, keep & ~out, ter.height, ter.evidence, ter.lattice, ter.shape,
         obstacle, drop, top, params.require_ground_evidence, ter.gradient,
         None if model.sensor is None else (float(model.sensor[0]), float(model.sensor[1]), float(model.sensor[2])),
         params.terrain.range_noise,
@@ -215,6 +258,82 @@ def negative_cells(
     return out
 
 
+_NO_LABELS = np.zeros(8, dtype=np.bool_)
+
+
+@dataclass
+class GroundCells:
+    """Per map cell statistics of points labelled on the terrain, flat (``spec.n_cells``): what
+    the terrain rules need from the points once each point has its label (see
+    ``kernels.terrain.accumulate_ground_cells``). ``add`` accumulates a cloud or a chunk; chunks
+    in input order give the whole cloud's statistics exactly.
+
+    ``r2max`` is empty unless range noise needs it; ``n_obstacle`` / ``n_ground`` are empty
+    unless the method counts with them (``counts``).
+    """
+
+    with_points: npt.NDArray[np.bool_]
+    zmin: F32
+    zmax: F32
+    gmin: F32
+    hmax: F32
+    r2max: F32
+    n_obstacle: npt.NDArray[np.int32]
+    n_ground: npt.NDArray[np.int32]
+    hmax_labels: npt.NDArray[np.bool_]
+    obstacle_labels: npt.NDArray[np.bool_]
+
+    #: bytes per map cell with counts and ranges
+    BYTES_PER_CELL = 29
+
+    @classmethod
+    def start(
+        cls,
+        n_cells: int,
+        model: GroundModel,
+        hmax_labels: tuple[int, ...] = (),
+        obstacle_labels: tuple[int, ...] | None = None,
+    ) -> GroundCells:
+        """Empty statistics; ``hmax`` over the points labelled ``hmax_labels``, counts of points
+        labelled ``obstacle_labels`` (and ground points) when given."""
+
+        def nan() -> F32:
+            return np.full(n_cells, np.nan, dtype=np.float32)
+
+        def flags(labels: tuple[int, ...]) -> npt.NDArray[np.bool_]:
+            out = np.zeros(len(_NO_LABELS), dtype=np.bool_)
+            out[list(labels)] = True
+            return out
+
+        ranges = model.range_noise > 0 and model.sensor is not None
+        counts = obstacle_labels is not None
+        zeros = np.zeros(n_cells if counts else 0, dtype=np.int32)
+        return cls(
+            np.zeros(n_cells, dtype=np.bool_), nan(), nan(), nan(), nan(),
+            nan() if ranges else np.empty(0, np.float32), zeros, zeros.copy(), flags(hmax_labels),
+            flags(obstacle_labels or ()),
+        )  # fmt: skip
+
+    def add(
+        self,
+        model: GroundModel,
+        xyz: F32,
+        idx: npt.NDArray[np.int64],
+        labels: npt.NDArray[np.uint8],
+        h: F32 | None = None,
+    ) -> None:
+        """Accumulate points: their map cells ``idx`` (−1 = none), labels and heights above the
+        terrain ``h`` (needed when ``hmax`` is wanted)."""
+        s = model.sensor
+        accumulate_ground_cells(
+            np.ascontiguousarray(idx, dtype=np.int64), xyz, labels,
+            np.empty(len(idx), np.float32) if h is None else h,
+            None if s is None else (float(s[0]), float(s[1]), float(s[2])),
+            self.hmax_labels if h is not None else _NO_LABELS, self.obstacle_labels, self.with_points,
+            self.zmin, self.zmax, self.gmin, self.hmax, self.r2max, self.n_obstacle, self.n_ground,
+        )  # fmt: skip
+
+
 def steps_on_grid(
     model: GroundModel, spec: GridSpec, xyz: F32, idx: npt.NDArray[np.int64], labels: npt.NDArray[np.uint8],
     max_step: float,
@@ -222,15 +341,21 @@ def steps_on_grid(
     """(height, width) map cells standing at least ``max_step`` above the ground-labelled cells
     beside them, beyond the terrain's slope (``kernels.terrain.step_cells``); all False for the
     plane model."""
+    if model.terrain is None:
+        return np.zeros(spec.shape, dtype=np.bool_)
+    cells = GroundCells.start(spec.n_cells, model)
+    cells.add(model, xyz, idx, labels)
+    return steps_from_cells(model, spec, cells, max_step)
+
+
+def steps_from_cells(
+    model: GroundModel, spec: GridSpec, cells: GroundCells, max_step: float
+) -> npt.NDArray[np.bool_]:
+    """``steps_on_grid`` from the accumulated per-cell statistics (a whole cloud's or a stream's)."""
     ter = model.terrain
     if ter is None:
         return np.zeros(spec.shape, dtype=np.bool_)
-    n = spec.n_cells
-    counted = (idx >= 0) & ((labels == 1) | (labels == 2))  # ground or obstacle: in the band
-    zmin = scatter_min(np.where(counted, idx, -1), xyz[:, 2], n)
-    zmax = scatter_max(np.where(counted, idx, -1), xyz[:, 2], n)
-    g = counted & (labels == 1)
-    gmin = scatter_min(np.where(g, idx, -1), xyz[:, 2], n)
+    zmin, zmax, gmin = cells.zmin, cells.zmax, cells.gmin
     with np.errstate(invalid="ignore"):
         lowest_is_ground = np.isfinite(gmin) & (gmin <= zmin + np.float32(1e-6))
     # the grade of observed ground is its own plane's (a step inside the lattice cell does not
@@ -241,9 +366,7 @@ def steps_on_grid(
     out = step_cells(zmin, zmax, lowest_is_ground, grade, spec.width, spec.height, spec.resolution, max_step)
     noise = model.range_noise
     if noise > 0 and model.sensor is not None:  # where 3 sigma of range noise reach a step, none can be told
-        d = xyz - model.sensor.astype(np.float32)
-        r2 = scatter_max(np.where(counted, idx, -1), np.einsum("ij,ij->i", d, d), n)
-        out &= ~(3.0 * noise * np.nan_to_num(r2, nan=0.0) >= max_step)
+        out &= ~(3.0 * noise * np.nan_to_num(cells.r2max, nan=0.0) >= max_step)
     return out.reshape(spec.shape)
 
 
@@ -269,10 +392,18 @@ def ground_layers(
     ``height_above_terrain`` (highest counted point per cell above the ground, m),
     ``step`` (1 where a counted point stands at least ``max_step`` above the ground) and
     ``drop`` (depth of a terrain drop into the cell, m)."""
+    sel = counted & (idx >= 0) & np.isfinite(h)
+    hmax = scatter_max(np.where(sel, idx, -1), h, spec.n_cells)
+    return ground_layers_from(model, spec, hmax, max_step, drop)
+
+
+def ground_layers_from(
+    model: GroundModel, spec: GridSpec, hmax: F32, max_step: float, drop: F32 | None = None
+) -> dict[str, F32]:
+    """``ground_layers`` from ``hmax`` (the highest counted point per cell above the ground, m:
+    ``GroundCells.hmax`` of a whole cloud or a stream)."""
     shape = spec.shape
     n = spec.n_cells
-    sel = counted & (idx >= 0) & np.isfinite(h)
-    hmax = scatter_max(np.where(sel, idx, -1), h, n)
     step = np.zeros(n, dtype=np.float32)
     with np.errstate(invalid="ignore"):
         step[hmax >= max_step] = 1.0

@@ -16,8 +16,9 @@ and unknown (−1) otherwise — including cells no point falls in.
 With ``ground_model: terrain`` the rules of ``cloud2grid.methods.ground`` apply on top: points
 over cells where no bare ground was seen are obstacles, points above the band are
 overhangs, points more than ``max_drop`` below the terrain, terrain drops and step cells are
-obstacles; the map gets the terrain layers. The terrain needs the whole cloud: the pointwise
-streaming reduction refuses it.
+obstacles; the map gets the terrain layers. On a stream the terrain is estimated first
+(``pipelines.terrain``), then the chunks are labelled on it and reduced per cell
+(``HEIGHT_TERRAIN``): the one-pass grid.
 """
 
 from __future__ import annotations
@@ -36,14 +37,23 @@ from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGri
 from cloud2grid.core.labels import PointLabel
 from cloud2grid.kernels.binning import cell_indices
 from cloud2grid.kernels.height import HEIGHT_LABELS, accumulate_height
-from cloud2grid.methods.base import CellReduction, Extent, Method, fit_grid, range_extent, range_mask
+from cloud2grid.methods.base import (
+    CellReduction,
+    Extent,
+    Method,
+    TerrainReduction,
+    fit_grid,
+    range_extent,
+    range_mask,
+)
 from cloud2grid.methods.ground import (
+    GroundCells,
     GroundedParams,
     GroundModel,
     fit_ground,
-    ground_layers,
+    ground_layers_from,
     negative_cells,
-    steps_on_grid,
+    steps_from_cells,
     terrain_labels,
 )
 
@@ -196,11 +206,8 @@ def run_height(cloud: PointCloud, params: HeightParams, spec: GridSpec | None = 
 
 
 def _stream_start(spec: GridSpec, params: HeightParams) -> HeightStats:
-    if params.ground_model != "plane":
-        raise ConfigError(
-            "ground_model terrain needs the whole cloud (a chunk does not show the ground around it): "
-            "convert in one pass (--no-stream), or use ground_model plane to stream"
-        )
+    if params.ground_model != "plane":  # the stream estimates the terrain first (HEIGHT_TERRAIN)
+        raise ConfigError("the plane reduction cannot run on the terrain: stream with HEIGHT_TERRAIN")
     return start_height(spec, params)
 
 
@@ -214,54 +221,128 @@ def _run_terrain(
     terrain_s: float,
 ) -> OccupancyGrid:
     t1 = time.perf_counter()
+    stats = start_terrain_height(spec, params, model)
+    assert model.terrain is not None
+    labels = _add_terrain(stats, cloud, params, spec, model, in_range, idx, model.terrain.outliers)
+    grid = finish_terrain_height(stats, params, spec, model)
+    grid.point_labels = labels
+    grid.stats["time_terrain_ms"] = terrain_s * 1e3
+    grid.stats["time_labels_ms"] = (time.perf_counter() - t1) * 1e3
+    return grid
+
+
+@dataclass
+class TerrainHeightStats:
+    """Per map cell statistics of the height method on the terrain (``GroundCells`` with the
+    obstacle and ground counts) and per-label point counts: a cloud accumulated chunk by chunk
+    in input order gives exactly the whole cloud's (``finish_terrain_height``)."""
+
+    cells: GroundCells
+    per_label: npt.NDArray[np.int64]
+    points: int = 0
+    outliers: int = 0
+    out_of_range: int = 0
+
+
+#: labels whose points count as obstacles in a cell (NEGATIVE: below the terrain, a hole)
+_OBSTACLE_LABELS = (int(PointLabel.OBSTACLE), int(PointLabel.NEGATIVE))
+
+
+def start_terrain_height(spec: GridSpec, params: HeightParams, model: GroundModel) -> TerrainHeightStats:
+    """Empty statistics for ``spec`` on ``model`` (a terrain)."""
+    del params
+    counted = (*_OBSTACLE_LABELS, int(PointLabel.GROUND))
+    cells = GroundCells.start(spec.n_cells, model, hmax_labels=counted, obstacle_labels=_OBSTACLE_LABELS)
+    return TerrainHeightStats(cells, np.zeros(len(PointLabel), np.int64))
+
+
+def add_terrain_height(
+    stats: TerrainHeightStats, cloud: PointCloud, params: HeightParams, spec: GridSpec, model: GroundModel
+) -> None:
+    """Accumulate ``cloud`` (the whole cloud or a chunk of it) labelled on ``model``'s terrain."""
+    in_range = range_mask(cloud, params)
+    assert model.terrain is not None
+    _add_terrain(
+        stats, cloud, params, spec, model, in_range, None, model.terrain.outliers_of(cloud.xyz, in_range)
+    )
+
+
+def _add_terrain(
+    stats: TerrainHeightStats,
+    cloud: PointCloud,
+    params: HeightParams,
+    spec: GridSpec,
+    model: GroundModel,
+    in_range: npt.NDArray[np.bool_],
+    idx: npt.NDArray[np.int64] | None,
+    outliers: npt.NDArray[np.bool_],
+) -> npt.NDArray[np.uint8]:
+    if idx is None:
+        idx = cell_indices(cloud.xyz, *spec.raster())
     labels, h = terrain_labels(
-        cloud, model, in_range, params.min_obstacle_height, params.max_obstacle_height, params
+        cloud, model, in_range, params.min_obstacle_height, params.max_obstacle_height, params, outliers
     )
     labels[(idx < 0) & (labels != PointLabel.INVALID)] = PointLabel.IGNORED
+    stats.cells.add(model, cloud.xyz, idx, labels, h)
+    stats.per_label += np.bincount(labels, minlength=len(PointLabel))[: len(PointLabel)]
+    stats.points += len(cloud)
+    stats.outliers += int(np.count_nonzero(outliers))
+    stats.out_of_range += int(np.count_nonzero(cloud.finite_mask() & ~in_range))
+    return labels
+
+
+def finish_terrain_height(
+    stats: TerrainHeightStats, params: HeightParams, spec: GridSpec, model: GroundModel
+) -> OccupancyGrid:
+    """The grid from the statistics (see the module docstring for the rules on the terrain)."""
+    ter = model.terrain
+    assert ter is not None
+    cells = stats.cells
     n = spec.n_cells
-    inside = idx >= 0
-    obstacle = inside & ((labels == PointLabel.OBSTACLE) | (labels == PointLabel.NEGATIVE))
-    ground = inside & (labels == PointLabel.GROUND)
-    n_obstacle = np.bincount(idx[obstacle], minlength=n)
-    n_ground = np.bincount(idx[ground], minlength=n)
-    drop = negative_cells(model, spec, params, np.bincount(idx[inside], minlength=n) > 0)
-    steps = steps_on_grid(model, spec, cloud.xyz, idx, labels, params.max_step).ravel()
-    t2 = time.perf_counter()
+    n_obstacle, n_ground = cells.n_obstacle, cells.n_ground
+    drop = negative_cells(model, spec, params, cells.with_points)
+    steps = steps_from_cells(model, spec, cells, params.max_step).ravel()
     data = np.full(n, UNKNOWN, dtype=np.int8)
     data[n_ground > 0] = FREE
     data[(n_obstacle >= params.min_obstacle_points) | (drop.ravel() > 0) | steps] = OCCUPIED
     shape = spec.shape
-    counted = obstacle | ground
     layers = {
         "points": (n_obstacle + n_ground).astype(np.float32).reshape(shape),
         "obstacle_points": n_obstacle.astype(np.float32).reshape(shape),
         "ground_points": n_ground.astype(np.float32).reshape(shape),
-        **ground_layers(model, spec, idx, h, counted, params.max_step, drop),
+        **ground_layers_from(model, spec, cells.hmax, params.max_step, drop),
     }
     layers["step"] = np.maximum(layers["step"], steps.reshape(shape).astype(np.float32))
-    per_label = np.bincount(labels, minlength=len(PointLabel))
-    assert model.terrain is not None
-    stats = {
-        "points": float(len(cloud)),
-        "valid_points": float(len(cloud) - per_label[PointLabel.INVALID]),
+    per_label = stats.per_label
+    n_points = stats.points
+    result = {
+        "points": float(n_points),
+        "valid_points": float(n_points - per_label[PointLabel.INVALID]),
         "ground_points": float(per_label[PointLabel.GROUND]),
         "obstacle_points": float(per_label[PointLabel.OBSTACLE]),
         "negative_points": float(per_label[PointLabel.NEGATIVE]),
         "overhang_points": float(per_label[PointLabel.OVERHANG]),
         "ignored_points": float(per_label[PointLabel.IGNORED]),
-        "outlier_points": float(np.count_nonzero(model.terrain.outliers)),
-        "out_of_range_points": float(np.count_nonzero(cloud.finite_mask() & ~in_range)),
+        "outlier_points": float(stats.outliers),
+        "out_of_range_points": float(stats.out_of_range),
         "negative_cells": float(np.count_nonzero(drop > 0)),
         "step_cells": float(np.count_nonzero(steps)),
-        "time_terrain_ms": terrain_s * 1e3,
-        "time_labels_ms": (t2 - t1) * 1e3,
     }
-    extras = {"ground": "terrain", "terrain_cell_size": model.terrain.cell_size}
-    return OccupancyGrid(spec, data.reshape(shape), layers, labels, "height", stats, extras=extras)
+    extras = {"ground": "terrain", "terrain_cell_size": ter.cell_size}
+    return OccupancyGrid(spec, data.reshape(shape), layers, None, "height", result, extras=extras)
 
 
 HEIGHT_REDUCTION: CellReduction[HeightParams, HeightStats] = CellReduction(
     _extent, _stream_start, add_height, merge_height, finish_height, bytes_per_cell=16
+)
+
+HEIGHT_TERRAIN: TerrainReduction[HeightParams, TerrainHeightStats] = TerrainReduction(
+    range_mask,
+    _extent,
+    start_terrain_height,
+    add_terrain_height,
+    finish_terrain_height,
+    bytes_per_cell=GroundCells.BYTES_PER_CELL + 8,
 )
 
 HEIGHT = Method(
@@ -270,4 +351,5 @@ HEIGHT = Method(
     run_height,
     "height band above the ground: a flat plane or the local terrain",
     reduction=HEIGHT_REDUCTION,
+    terrain=HEIGHT_TERRAIN,
 )

@@ -493,7 +493,11 @@ def stream_convert(
         assert inp.prep is not None
         t1 = time.perf_counter()
         with atomic_group() as group:
-            if method.reduction is not None:
+            if method.terrain is not None and getattr(converter.params, "ground_model", "plane") != "plane":
+                from cloud2grid.pipelines.terrain import terrain_streamed
+
+                res = terrain_streamed(inp, yaml_path, group, png, npz)
+            elif method.reduction is not None:
                 res = _reduce(inp, yaml_path, group, png, npz)
             elif method.tiling is not None:
                 from cloud2grid.pipelines.tiles import tiled
@@ -542,20 +546,7 @@ def _reduce(inp: _Input, yaml_path: Path, group: Any, png: bool, npz: bool) -> S
             red.add(stats, chunk, params, spec)
         grid = red.finish(stats, params, spec)
         del stats
-        if emit.grid is not None:
-            emit.grid = grid
-            emit.add_stats(grid.stats)
-            emit.count = 1
-        else:
-            for row, col, window in _tiles(spec, opts.tile_cells, top_first=True):
-                i0, j0 = window.offset
-                h, w = window.shape
-                emit.add(
-                    OccupancyGrid(window, grid.data[j0 : j0 + h, i0 : i0 + w], method=method.name, stats={}),
-                    row,
-                    col,
-                )
-            emit.stats = dict(grid.stats)
+        emit_whole(emit, grid, opts.tile_cells)
     else:
         mode = "tiles"
         _reduce_tiles(inp, spec, emit)
@@ -572,6 +563,24 @@ def _reduce(inp: _Input, yaml_path: Path, group: Any, png: bool, npz: bool) -> S
         points=inp.points,
         notes=notes,
     )
+
+
+def emit_whole(emit: _Emitter, grid: OccupancyGrid, tile_cells: int) -> None:
+    """Hand a grid made whole in memory to the emitter (as it is, or cut into its map tiles)."""
+    if emit.grid is not None:
+        emit.grid = grid
+        emit.add_stats(grid.stats)
+        emit.count = 1
+        return
+    for row, col, window in _tiles(grid.spec, tile_cells, top_first=True):
+        i0, j0 = window.offset
+        h, w = window.shape
+        emit.add(
+            OccupancyGrid(window, grid.data[j0 : j0 + h, i0 : i0 + w], method=grid.method, stats={}),
+            row,
+            col,
+        )
+    emit.stats = dict(grid.stats)
 
 
 def _tiles(spec: GridSpec, tc: int, *, top_first: bool) -> Iterator[tuple[int, int, GridSpec]]:
