@@ -98,7 +98,7 @@ def _select(
 
 
 @nb.njit(cache=True, nogil=True)
-def _vote(
+def _vote_labels(
     xyz: npt.NDArray[np.float32],
     mode: int,
     perm: Perm,
@@ -118,52 +118,37 @@ def _vote(
     above: npt.NDArray[np.float32],
     max_step: float,
     fallback: npt.NDArray[np.float32],
-) -> tuple[
-    npt.NDArray[np.uint8],
-    npt.NDArray[np.float32],
-    npt.NDArray[np.int32],
-    npt.NDArray[np.int32],
-    npt.NDArray[np.int32],
-    npt.NDArray[np.float64],
-    npt.NDArray[np.int64],
-]:
+) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float32], npt.NDArray[np.int32]]:
+    """Per point: its label, its slope (NaN when it casts no slope vote) and the cell it votes
+    in, or −(1 + label) when it votes nowhere (no per-cell work here: ``_vote_cells`` does that)."""
     n = xyz.shape[0]
     n_cells = width * height
-    n_invalid = n_ground = n_obstacle = n_ignored = 0
     labels = np.empty(n, dtype=np.uint8)
     slope = np.empty(n, dtype=np.float32)
-    votes = np.zeros(n_cells, dtype=np.int32)
-    n_obst = np.zeros(n_cells, dtype=np.int32)
-    n_pts = np.zeros(n_cells, dtype=np.int32)
-    slope_sum = np.zeros(n_cells, dtype=np.float64)
+    cells = np.empty(n, dtype=np.int32)
     step = tolerance > 0.0
     use_above = above.shape[0] == n
     use_fallback = fallback.shape[0] == n
-    low = np.full(n_cells if step else 0, np.inf, dtype=np.float32)
+    low = np.empty(n_cells if step else 0, dtype=np.float32)
     if step:  # local ground: the lowest eligible point of each cell
+        for c in range(n_cells):
+            low[c] = np.inf
         for k in range(n):
             if use[k]:
                 x, y, z = _point(xyz, k, mode, perm, signs, rot)
                 c = cell_of(x, y, geom, width, height)
                 if c >= 0 and z < low[c]:
                     low[c] = z
+    nan = np.float32(np.nan)
     by_block = block > 0  # organized: representative = pixel block (row-major), else rep_index
     wb = (cols + block - 1) // block if by_block else 0
     for v in range(rows):
         row = (v // block) * wb if by_block else 0
-        bu = 0
-        left = block
         for u in range(cols):
             k = v * cols + u
-            if by_block:
-                rep = row + bu
-                left -= 1
-                if left == 0:
-                    left = block
-                    bu += 1
-            else:
-                rep = rep_index[k]
-            s = np.float32(np.nan)
+            rep = row + u // block if by_block else rep_index[k]
+            s = nan
+            c = -1
             if not use[k]:
                 finite = math.isfinite(xyz[k, 0]) and math.isfinite(xyz[k, 1]) and math.isfinite(xyz[k, 2])
                 label = _IGNORED if finite else _INVALID
@@ -176,36 +161,118 @@ def _vote(
                     s = fallback[k]
                 if c < 0:
                     label = _IGNORED
-                    s = np.float32(np.nan)
+                    s = nan
                 elif use_above and above[k] >= max_step:  # standing on the ground: a step
                     label = _OBSTACLE
-                    votes[c] += 1
-                    n_obst[c] += 1
-                    n_pts[c] += 1
-                    if not math.isnan(s):
-                        slope_sum[c] += s
                 elif math.isnan(s):
                     label = _NO_NORMAL
+                    c = -1
+                elif s > deviation and not (step and z - low[c] < tolerance):
+                    label = _OBSTACLE
                 else:
-                    n_pts[c] += 1
-                    slope_sum[c] += s
-                    if s > deviation and not (step and z - low[c] < tolerance):
-                        label = _OBSTACLE
-                        votes[c] += 1
-                        n_obst[c] += 1
-                    else:
-                        label = _GROUND
-                        votes[c] -= 1
+                    label = _GROUND
             labels[k] = label
             slope[k] = s
-            n_invalid += label == _INVALID
-            n_ground += label == _GROUND
-            n_obstacle += label == _OBSTACLE
-            n_ignored += label == _IGNORED
-    per_label = np.array(
-        [n_invalid, n_ground, n_obstacle, n_ignored, n - n_invalid - n_ground - n_obstacle - n_ignored]
-    )
-    return labels, slope, votes, n_obst, n_pts, slope_sum, per_label
+            cells[k] = c if c >= 0 else -1 - label
+    return labels, slope, cells
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _vote_labels_image(
+    flat: npt.NDArray[np.float32],
+    use: npt.NDArray[np.bool_],
+    geom: npt.NDArray[np.float64],
+    width: int,
+    height: int,
+    rows: int,
+    cols: int,
+    block: int,
+    rep_slope: npt.NDArray[np.float32],
+    deviation: float,
+) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float32], npt.NDArray[np.int32]]:
+    """``_vote_labels`` for the common case — a z-up organized cloud, no step test, no fallback
+    slope — branch-free over each image row so that it vectorizes."""
+    n = flat.shape[0] // 3
+    labels = np.empty(n, dtype=np.uint8)
+    slope = np.empty(n, dtype=np.float32)
+    cells = np.empty(n, dtype=np.int32)
+    gx0, gy0, gc, gs, ginv, gi0, gj0 = geom[0], geom[1], geom[2], geom[3], geom[4], geom[5], geom[6]
+    wmax = float(width - 1)
+    hmax = float(height - 1)
+    w32 = np.int32(width)
+    dev = np.float32(deviation)
+    nan = np.float32(np.nan)
+    wb = (cols + block - 1) // block
+    srow = np.empty(cols, dtype=np.float32)  # the slope of every pixel of a block row, contiguous
+    for v in range(rows):
+        if v % block == 0:  # a gather in the pixel loop would keep it from vectorizing
+            row = (v // block) * wb
+            for u in range(cols):
+                srow[u] = rep_slope[row + u // block]
+        for u in range(cols):
+            k = v * cols + u
+            x = flat[3 * k]
+            y = flat[3 * k + 1]
+            z = flat[3 * k + 2]
+            finite = math.isfinite(x) & math.isfinite(y) & math.isfinite(z)
+            ok = use[k]
+            ddx = x - gx0
+            ddy = y - gy0
+            fx = (gc * ddx + gs * ddy) * ginv - gi0
+            fy = (-gs * ddx + gc * ddy) * ginv - gj0
+            inside = ok & (fx >= 0.0) & (fy >= 0.0) & (fx < width) & (fy < height)
+            sv = srow[u]
+            has = ~np.isnan(sv)
+            voting = inside & has
+            obstacle = voting & (sv > dev)
+            # INVALID 0, GROUND 1, OBSTACLE 2, IGNORED 3, NO_NORMAL 4
+            label = np.uint8(finite) * (
+                np.uint8(3)
+                + np.uint8(inside) * (np.uint8(1) - np.uint8(3) * np.uint8(voting) + np.uint8(obstacle))
+            )
+            labels[k] = label
+            slope[k] = sv if inside else nan
+            c = np.int32(min(max(fy, 0.0), hmax)) * w32 + np.int32(min(max(fx, 0.0), wmax))
+            cells[k] = c if voting else np.int32(-1) - np.int32(label)
+    return labels, slope, cells
+
+
+@nb.njit(cache=True, nogil=True)
+def _vote_cells(
+    labels: npt.NDArray[np.uint8], slope: npt.NDArray[np.float32], cells: npt.NDArray[np.int32], n_cells: int
+) -> tuple[
+    npt.NDArray[np.int32],
+    npt.NDArray[np.int32],
+    npt.NDArray[np.int32],
+    npt.NDArray[np.float64],
+    npt.NDArray[np.int64],
+]:
+    """Vote sums, obstacle votes, votes and slope sums per cell; points per label."""
+    votes = np.zeros(n_cells, dtype=np.int32)
+    n_obst = np.zeros(n_cells, dtype=np.int32)
+    n_pts = np.zeros(n_cells, dtype=np.int32)
+    slope_sum = np.zeros(n_cells, dtype=np.float64)
+    per_label = np.zeros(5, dtype=np.int64)
+    for k in range(cells.shape[0]):
+        c = cells[k]
+        if c < 0:
+            per_label[-1 - c] += 1
+            continue
+        obstacle = labels[k] == _OBSTACLE
+        votes[c] += 1 if obstacle else -1
+        n_obst[c] += obstacle
+        n_pts[c] += 1
+        s = slope[k]
+        if not math.isnan(s):  # a step obstacle may have no slope
+            slope_sum[c] += s
+    total = 0
+    obst = 0
+    for c in range(n_cells):
+        total += n_pts[c]
+        obst += n_obst[c]
+    per_label[_GROUND] += total - obst
+    per_label[_OBSTACLE] += obst
+    return votes, n_obst, n_pts, slope_sum, per_label
 
 
 class Votes(NamedTuple):
@@ -263,26 +330,81 @@ def vote_slopes(
         index = np.ascontiguousarray(rep_index, dtype=np.int32)  # one compiled signature
     else:
         raise KernelLimitError("vote_slopes needs rep_index (unorganized) or layout (organized)")
-    return Votes(
-        *_vote(
-            np.ascontiguousarray(xyz, dtype=np.float32),
-            *_level(rot),
-            use,
-            geom,
-            width,
-            height,
-            index,
-            rows,
-            cols,
-            block,
-            np.ascontiguousarray(rep_slope, dtype=np.float32),
-            float(deviation),
-            float(tolerance),
-            np.empty(0, np.float32) if above is None else np.ascontiguousarray(above, dtype=np.float32),
-            float(max_step),
-            np.empty(0, np.float32) if fallback is None else np.ascontiguousarray(fallback, dtype=np.float32),
+    plain = layout is not None and rot is None and tolerance <= 0.0 and above is None and fallback is None
+    if plain:  # the common case: branch-free
+        labels, slope, cells = _vote_labels_image(
+            np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1), np.ascontiguousarray(use, dtype=np.bool_),
+            geom, int(width), int(height), int(rows), int(cols), int(block),
+            np.ascontiguousarray(rep_slope, dtype=np.float32), float(deviation),
+        )  # fmt: skip
+        votes, n_obst, n_pts, slope_sum, per_label = _vote_cells(
+            labels, slope, cells, int(width) * int(height)
         )
+        return Votes(labels, slope, votes, n_obst, n_pts, slope_sum, per_label)
+    labels, slope, cells = _vote_labels(
+        np.ascontiguousarray(xyz, dtype=np.float32),
+        *_level(rot),
+        use,
+        geom,
+        width,
+        height,
+        index,
+        rows,
+        cols,
+        block,
+        np.ascontiguousarray(rep_slope, dtype=np.float32),
+        float(deviation),
+        float(tolerance),
+        np.empty(0, np.float32) if above is None else np.ascontiguousarray(above, dtype=np.float32),
+        float(max_step),
+        np.empty(0, np.float32) if fallback is None else np.ascontiguousarray(fallback, dtype=np.float32),
     )
+    votes, n_obst, n_pts, slope_sum, per_label = _vote_cells(labels, slope, cells, int(width) * int(height))
+    return Votes(labels, slope, votes, n_obst, n_pts, slope_sum, per_label)
+
+
+_EXP = np.int32(0x7F800000)  # float32 exponent bits: all set = inf or NaN
+_LOW31 = np.int32(0x7FFFFFFF)
+
+
+@nb.njit(cache=True, nogil=True)
+def _select_plain(
+    flat: npt.NDArray[np.float32],
+    bits: npt.NDArray[np.int32],
+    keep: npt.NDArray[np.bool_],
+    use_keep: bool,
+    zmax: float,
+) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.int32], int]:
+    """``_select`` for a cloud already levelled (g = +z), branch-free: the bounds are reduced on
+    the float bit patterns as ordered integers (``kernels.points``), which vectorizes."""
+    n = flat.shape[0] // 3
+    use = np.empty(n, dtype=np.bool_)
+    lo0 = lo1 = _LOW31
+    hi0 = hi1 = -_LOW31
+    count = 0
+    for k in range(n):
+        bx = bits[3 * k]
+        by = bits[3 * k + 1]
+        bz = bits[3 * k + 2]
+        ok = (
+            ((bx & _EXP) != _EXP)
+            & ((by & _EXP) != _EXP)
+            & ((bz & _EXP) != _EXP)
+            & (np.float64(flat[3 * k + 2]) <= zmax)
+        )
+        if use_keep:
+            ok = ok & keep[k]
+        use[k] = ok
+        count += np.int64(ok)
+        sx = bx ^ ((bx >> 31) & _LOW31)
+        sy = by ^ ((by >> 31) & _LOW31)
+        lo0 = min(lo0, sx if ok else _LOW31)
+        lo1 = min(lo1, sy if ok else _LOW31)
+        hi0 = max(hi0, sx if ok else -_LOW31)
+        hi1 = max(hi1, sy if ok else -_LOW31)
+    box = np.empty(4, dtype=np.int32)
+    box[0], box[1], box[2], box[3] = lo0, lo1, hi0, hi1
+    return use, box, count
 
 
 def select_levelled(
@@ -295,4 +417,16 @@ def select_levelled(
     as (2, 3) [min, max] (z = 0), and their count — one pass."""
     use_keep = keep is not None
     k = keep if keep is not None else np.empty(0, dtype=np.bool_)
+    if rot is None:  # already levelled: the branch-free pass
+        flat = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1)
+        use, ordered, count = _select_plain(flat, flat.view(np.int32), k, use_keep, float(zmax))
+        box = np.zeros((2, 3), dtype=np.float32)
+        if count:
+            xy = (ordered ^ ((ordered >> 31) & _LOW31)).view(np.float32)
+            box[0, :2] = xy[:2]
+            box[1, :2] = xy[2:]
+        else:
+            box[0, :2] = np.inf
+            box[1, :2] = -np.inf
+        return use, box, int(count)
     return _select(np.ascontiguousarray(xyz, dtype=np.float32), *_level(rot), k, use_keep, float(zmax))

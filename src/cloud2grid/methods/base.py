@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass
 from typing import Any, ClassVar, Generic, TypeVar
 
@@ -123,15 +124,19 @@ class Method(Generic[P]):
         would set is refused first (``check_far_outliers``), whatever the method.
         """
         p = params if params is not None else self.params()
+        extent: Extent | None = None
         if spec is None and p.extent is None:
-            from cloud2grid.kernels.points import finite_bounds
-
-            keep = range_mask(cloud, p) if (p.min_range > 0 or p.max_range is not None) else None
-            lo, hi, count = finite_bounds(cloud.xyz, keep)
-            if count:
+            extent = range_extent(cloud, p)  # one pass, no mask; a method fitting to it reuses it
+            lo, hi, count = extent
+            if count and _grid_cells(lo, hi, p.resolution) > OUTLIER_CHECK_CELLS:
+                keep = range_mask(cloud, p) if is_ranged(p) else None
                 check_far_outliers(cloud, keep, lo, hi, p, count)
-        with kernel_limits(f"method {self.name!r}"):
-            return self.function(cloud, p, spec)
+        token = _known_extent.set((cloud.xyz, p, extent))
+        try:
+            with kernel_limits(f"method {self.name!r}"):
+                return self.function(cloud, p, spec)
+        finally:
+            _known_extent.reset(token)
 
     __call__ = run
 
@@ -287,13 +292,28 @@ def is_ranged(params: MethodParams) -> bool:
     return params.min_range > 0 or params.max_range is not None
 
 
+#: the extent ``Method.run`` computed for the cloud it is running on (xyz, params, extent), so that
+#: a method fitting its grid to the same points (``fit_grid(..., in_range=True)``) does not scan again
+_known_extent: ContextVar[tuple[Any, Any, Extent | None] | None] = ContextVar("_known_extent", default=None)
+
+
 def range_extent(cloud: PointCloud, params: MethodParams) -> Extent:
     """(min, max, count) of the finite points within ``params``' range limits of the sensor origin
     — the bounds of ``range_mask``'s points in one pass, without the mask."""
+    known = _known_extent.get()
+    if known is not None and known[0] is cloud.xyz and known[1] is params and known[2] is not None:
+        return known[2]
     from cloud2grid.kernels.points import range_bounds
 
     rmax = math.inf if params.max_range is None else params.max_range
     return range_bounds(cloud.xyz, cloud.sensor_origin, params.min_range, rmax)
+
+
+def _grid_cells(lo: npt.ArrayLike, hi: npt.ArrayLike, resolution: float) -> float:
+    """Cells of a grid fitted over the x, y box [lo, hi]."""
+    lo2 = np.asarray(lo, dtype=np.float64)[:2]
+    hi2 = np.asarray(hi, dtype=np.float64)[:2]
+    return float(np.prod(np.floor((hi2 - lo2) / resolution) + 1))
 
 
 Extent = tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], int]
