@@ -15,7 +15,7 @@ ROS2_BASE_PYTHON ?= $(shell command -v python3.11 || echo python3)
 ROS2_VENV ?= .venv-ros2
 ROS2_STAMP := $(ROS2_VENV)/.installed
 
-.PHONY: demo test lint pytest bench clean
+.PHONY: demo test lint pytest bench bench-readme clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV_FLAGS) $(VENV)
@@ -48,8 +48,14 @@ pytest: $(STAMP) $(ROS2_STAMP)
 # (Debian: apt-get install libusb-1.0-0). Each script says which peers it could not import.
 bench: $(STAMP) $(ROS2_STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[dev,bench]' || echo "bench peers could not be installed; timing cloud2grid alone"
-	$(BIN)/python bench/run_all.py --runs 20
-	for b in bench/bench_*.py; do echo "## $$b"; $(BIN)/python $$b --markdown bench/results/$$(basename $$b .py).md || exit 1; done
+	$(BIN)/python bench/run_all.py --runs 40
+	mkdir -p bench/out
+	for b in bench/bench_*.py; do case $$b in *coldstart*) continue;; esac; echo "## $$b"; $(BIN)/python $$b --markdown bench/out/$$(basename $$b .py).md || exit 1; done
+
+# The README's benchmark tables, regenerated on purpose (make bench writes bench/out/ only, untracked).
+bench-readme: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[dev,bench]' || echo "bench peers could not be installed; timing cloud2grid alone"
+	$(BIN)/python bench/run_all.py --runs 40 --readme
 
 clean:
 	rm -rf $(VENV) $(ROS2_VENV) out build *.egg-info src/*.egg-info .pytest_cache .mypy_cache .ruff_cache

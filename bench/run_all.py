@@ -1,18 +1,23 @@
-"""The one benchmark command: every method end to end, the floor search, and the peers, on a
-synthetic 640×480 Kinect frame, a real RGB-D frame and a real LiDAR scan (not a test).
+"""The one benchmark command: the speed targets with their peers, every method end to end, the
+floor search, and the first-run (cold numba cache) times of single commands (not a test).
 
-Single thread; median and 10–90 % spread of ``--runs`` repetitions after warm-up (numba
-compilation excluded), the peers timed in the same run on the same points:
+* **Targets** (issue 14 §5, ``targets.py``): frame preparation, height, fogg with the reference's
+  depth filter and a floor cut, organized slope and whole-frame fogg on the synthetic 640×480
+  Kinect frame, each against its target, with PCL 1.13 (the ../shared/tools/pcl_harness C++
+  harness, built into bench/out/pcl), Open3D and numpy peers timed in the same run.
+* **All methods**: height, slope, fogg and the floor search on the synthetic frame, a real RGB-D
+  frame and a real LiDAR scan, with Open3D (``voxel_down_sample`` + ``estimate_normals`` beside
+  slope, ground cut + ``voxel_down_sample`` + ``cluster_dbscan`` beside fogg) and Patchwork++
+  (beside the floor search on the LiDAR scan) in the same run.
+* **First run** (``bench_coldstart.py``): each command as a fresh process on an empty numba cache
+  and again on the cache it left.
 
-* Open3D — ``voxel_down_sample`` + ``estimate_normals`` (radius search) beside ``slope``, and
-  ``voxel_down_sample`` + ``cluster_dbscan`` beside ``fogg``;
-* Patchwork++ (``pypatchworkpp``) ground segmentation beside our floor search and the slope
-  method on the LiDAR scan.
+Single thread; medians and spread of ``--runs`` repetitions after warm-up (numba compilation
+excluded). Peers are the optional ``bench`` extra; missing ones are listed, not fatal.
+Writes ``bench/out/bench_all.md`` and ``.json`` (untracked); ``--readme`` also rewrites the
+README's benchmark tables (between the ``<!-- bench:... -->`` markers) — on purpose only.
 
-Peers are the optional ``bench`` extra; missing ones are listed, not fatal. Writes
-``bench/results/bench_all.md`` (embedded in the README) and ``bench_all.json``.
-
-    python bench/run_all.py [--runs 20] [--out bench/results]
+    python bench/run_all.py [--runs 40] [--out bench/out] [--readme] [--no-coldstart]
 """
 
 from __future__ import annotations
@@ -157,19 +162,73 @@ def markdown(rows: list[dict[str, Any]], missing: list[str], runs: int) -> str:
     return "\n".join(lines) + "\n"
 
 
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def _load() -> str:
+    path = Path("/proc/loadavg")
+    return " ".join(path.read_text().split()[:3]) if path.exists() else "?"
+
+
+def replace_section(text: str, name: str, body: str) -> str:
+    """``text`` with the part between ``<!-- bench:NAME -->`` and ``<!-- /bench:NAME -->`` replaced."""
+    begin, end = f"<!-- bench:{name} -->", f"<!-- /bench:{name} -->"
+    if begin not in text or end not in text:
+        raise SystemExit(f"README.md has no {begin} … {end} section")
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    return f"{head}{begin}\n{body.rstrip()}\n{end}{tail}"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=20)
-    ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results")
+    ap.add_argument("--runs", type=int, default=40)
+    ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "out")
+    ap.add_argument("--readme", action="store_true", help="also rewrite the README's benchmark tables")
+    ap.add_argument("--no-coldstart", action="store_true", help="skip the first-run (cold cache) timings")
+    ap.add_argument("--coldstart-runs", type=int, default=3)
     args = ap.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    import targets
+
+    o3d, _pw, _missing = peers()
+    load0 = _load()
+    target_rows, target_notes = targets.bench(args.runs, args.out, o3d)
+    target_text = targets.markdown(target_rows, target_notes, args.runs, (load0, _load()))
+    print(target_text, flush=True)
     rows, missing = bench(args.runs)
     text = markdown(rows, missing, args.runs)
-    print(text)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "bench_all.md").write_text(text)
+    print(text, flush=True)
+    cold_text, cold_rows = "", []
+    if not args.no_coldstart:
+        import bench_coldstart
+
+        load1 = _load()
+        cold_rows = bench_coldstart.bench(args.coldstart_runs, [])
+        cold_text = bench_coldstart.markdown(cold_rows, args.coldstart_runs, load1)
+        print(cold_text, flush=True)
+    (args.out / "bench_all.md").write_text("\n".join(t for t in (target_text, text, cold_text) if t))
     (args.out / "bench_all.json").write_text(
-        json.dumps({"runs": args.runs, "rows": rows, "missing_peers": missing}, indent=2)
+        json.dumps(
+            {
+                "runs": args.runs,
+                "targets": target_rows,
+                "target_notes": target_notes,
+                "rows": rows,
+                "missing_peers": missing,
+                "coldstart": cold_rows,
+            },
+            indent=2,
+        )
     )
+    if args.readme:
+        readme = README.read_text()
+        readme = replace_section(readme, "targets", target_text)
+        readme = replace_section(readme, "all", text)
+        if cold_text:
+            readme = replace_section(readme, "coldstart", cold_text)
+        README.write_text(readme)
+        print(f"rewrote the benchmark tables of {README}")
     return 0
 
 
