@@ -787,8 +787,9 @@ def classify_voxelize(
         )
     else:  # mostly obstacle: all keys in one vectorized pass first
         keys = _band_keys(labels, flat, f, inv)
+        # a camera frame's obstacle points fill about one voxel in 2.5: no table growth on the way
         pv, cent, counts, keep, bounds, listed = _accumulate(
-            keys, flat, n_obstacle // 4, n_obstacle, min_points
+            keys, flat, n_obstacle // 2, n_obstacle, min_points
         )
     n_finite = len(labels) - int(np.count_nonzero(labels == _INVALID))
     n_obstacle = int(counts.sum()) if min_points == 1 else int(np.count_nonzero(labels == _OBSTACLE))
