@@ -92,7 +92,7 @@ def _jacobi_smallest(
     return v02, v12, v22
 
 
-@nb.njit(cache=True, nogil=True, inline="always")
+@nb.njit(cache=True, nogil=True)
 def smallest_eigenvector(
     a: float, b: float, c: float, d: float, e: float, f: float
 ) -> tuple[float, float, float]:
@@ -154,7 +154,7 @@ def smallest_eigenvector(
     return x * inv, y * inv, z * inv
 
 
-@nb.njit(cache=True, nogil=True, inline="always")
+@nb.njit(cache=True, nogil=True)
 def normal_from_moments(
     n: float,
     sx: float,
