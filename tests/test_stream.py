@@ -459,6 +459,27 @@ def test_streamed_terrain_height_is_the_one_pass_grid(
         assert st["outlier_points"] > 0 and res.preparation.aligned
 
 
+def test_streamed_airborne_terrain_is_the_one_pass_grid(tmp_path: Path) -> None:
+    """The als preset (lowest-surface filter: a GLOBAL step on the lattice) streamed strip by
+    strip: a 25° hillside with a flat roof on it, 1 point per m², the one-pass map cell for cell."""
+    rng = np.random.default_rng(5)
+    xy = rng.uniform(0.0, 80.0, (6400, 2))
+    roof = (xy[:, 0] > 30) & (xy[:, 0] < 40) & (xy[:, 1] > 20) & (xy[:, 1] < 50)
+    z = np.tan(np.radians(25.0)) * np.where(roof, 40.0, xy[:, 0]) + np.where(roof, 4.0, 0.0)
+    pts = np.column_stack([xy, z + rng.normal(0, 0.03, len(xy))]).astype(np.float32)
+    path = write_pcd(tmp_path / "a.pcd", pts, intensity=False)
+    source = {"preset": "als"}
+    one = convert_file(path, tmp_path / "one.yaml", method="height", source=source, png=False)
+    i, j = one.grid.spec.world_to_cell([[35.0, 35.0]])[0]
+    assert one.grid.data[j, i] == 100  # the roof: no terrain on it
+    conv = Converter.from_options("height", source=source)
+    res = stream_convert(
+        path, tmp_path / "s.yaml", conv, options=StreamOptions(chunk_points=1_111, tile_cells=16), png=False
+    )
+    assert res.mode == "terrain" and _strips(res) >= 4
+    _same_maps(res, one, tmp_path)
+
+
 def test_streamed_terrain_needs_its_halo(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Strips run without the halo ring (their border cells' patches lack neighbours) give another
     terrain: the halo is what makes the stream exact."""

@@ -23,6 +23,7 @@ from cloud2grid.kernels.terrain import (
     bin_points,
     cell_statistics,
     lattice_cells,
+    lowest_surface,
     remove_dips,
     slope_envelope,
     step_cells,
@@ -88,6 +89,66 @@ def test_step_cells_mark_a_ledge_not_a_ramp() -> None:
     curb = np.array([0, 0, 0, 0, 0.15, 0.15, 0.15], np.float32)
     out = step_cells(curb, curb + 0.01, np.ones(7, bool), np.zeros(7, np.float32), 7, 1, 0.1, 0.12)
     np.testing.assert_array_equal(np.flatnonzero(out), [4, 5])  # the upper side, within 2 cells
+
+
+def test_lowest_surface_keeps_any_plane_and_cuts_a_roof() -> None:
+    # a 40° hillside sampled with gaps (every third cell empty): opening keeps a plane of any slope
+    rows, cols = 30, 40
+    j, i = np.mgrid[0:rows, 0:cols]
+    hill = (np.tan(np.radians(40.0)) * i + 0.1 * j).astype(np.float32)
+    z = hill.copy()
+    z[(i + 2 * j) % 3 == 0] = np.nan
+    objects, opened = lowest_surface(z.ravel(), (rows, cols), 0.15, 12)
+    assert not objects.any()
+    fin = np.isfinite(z.ravel())
+    np.testing.assert_allclose(opened[fin], z.ravel()[fin], atol=1e-5)
+    assert np.isnan(opened[~fin]).all()
+    # near the edge a window reaching past it cuts the rising plane by its grade per step: allowed
+    grade = np.full(rows * cols, np.tan(np.radians(40.0)) + 0.1, np.float32)
+    assert not lowest_surface(z.ravel(), (rows, cols), 0.15, 12, grade)[0].any()
+    # a flat roof cut by the lattice's edge is still a roof
+    edge = z.copy()
+    edge[20:, 30:] = float(np.nanmax(hill)) + 5.0
+    flat = np.where((j >= 20) & (i >= 30), 0.0, grade.reshape(rows, cols)).ravel()
+    cut = lowest_surface(edge.ravel(), (rows, cols), 0.15, 12, flat)[0].reshape(rows, cols)
+    assert cut[20:, 30:][np.isfinite(edge[20:, 30:])].all() and not cut[:20].any() and not cut[:, :30].any()
+    # a flat roof 16 cells long across the slope, 4 along it, 5 m above the ground at its uphill
+    # eaves: every roof cell is an object, no hillside cell is, and the opened surface lies far
+    # below the roof
+    roof = (j >= 8) & (j < 24) & (i >= 10) & (i < 14)
+    z[roof] = float(hill[23, 13]) + 5.0
+    objects, opened = lowest_surface(z.ravel(), (rows, cols), 0.15, 12)
+    on = roof.ravel() & fin
+    assert objects[on].all() and not objects[~roof.ravel()].any()
+    assert np.all(opened[on] < z[roof][0] - 3.0)
+    # with windows narrower than half the roof's width it is a plateau: not cut
+    assert not lowest_surface(z.ravel(), (rows, cols), 0.15, 1)[0][roof.ravel()].any()
+
+
+def test_lowest_surface_keeps_the_terrain_off_wide_roofs() -> None:
+    # airborne view (no sensor) of a 25° hillside with a flat roof 10 m along the slope and 30 m
+    # across, 4 m above the ground at its uphill eaves; 1 point per m²
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(0.0, 80.0, (6400, 2))
+    hill = np.tan(np.radians(25.0)) * xy[:, 0]
+    roof = (xy[:, 0] > 30) & (xy[:, 0] < 40) & (xy[:, 1] > 20) & (xy[:, 1] < 50)
+    z = np.where(roof, np.tan(np.radians(25.0)) * 40.0 + 4.0, hill) + rng.normal(0, 0.03, len(xy))
+    pts = np.column_stack([xy, z]).astype(np.float32)
+    base = {"cell_size": 1.0, "max_slope": 50.0, "tolerance": 0.3, "gap": 0.3, "max_rms": 0.15,
+            "full_count": 1.0, "own_count": 4, "clearance": 40.0, "max_step": 0.5}  # fmt: skip
+    centre = np.array([[35.0, 35.0], [31.5, 22.0], [38.5, 48.0]])
+    truth = np.tan(np.radians(25.0)) * centre[:, 0]
+    on = estimate_terrain(pts, TerrainParams(**base))
+    assert on.at(centre[:1])[0] > truth[0] + 3.0  # without the filter the terrain climbs onto the roof
+    ter = estimate_terrain(pts, TerrainParams(**base, object_window=18.0))
+    # under the roof the ground is carried in from the hillside around it (mean of the neighbours
+    # outward, so within a metre or so on this slope), several metres below the roof
+    roof_z = np.tan(np.radians(25.0)) * 40.0 + 4.0
+    np.testing.assert_allclose(ter.at(centre), truth, atol=1.5)
+    assert np.all(ter.at(centre) < roof_z - 3.0)
+    assert not ter.evidence.ravel()[ter.cells_of(centre)[0]].any()
+    off_roof = ~roof & (xy[:, 0] > 5) & (xy[:, 0] < 75) & (xy[:, 1] > 5) & (xy[:, 1] < 75)
+    assert np.sqrt(np.mean(ter.height_above(pts[off_roof]) ** 2)) < 0.1  # the hillside itself
 
 
 # ------------------------------------------------------------------ the model

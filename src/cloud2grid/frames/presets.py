@@ -162,7 +162,7 @@ def _lidar(name: str, description: str, lo: float, hi: float, scan_resolution: f
 #: standing on the ground (buildings, vegetation) an obstacle, no sensor pose and no range limit
 _ALS_TERRAIN = {
     "cell_size": 1.0, "max_slope": 50.0, "gap_slope": 45.0, "tolerance": 0.3, "gap": 0.3, "max_rms": 0.15,
-    "full_count": 1.0, "own_count": 4, "clearance": 40.0, "max_step": 0.5,
+    "full_count": 1.0, "own_count": 4, "clearance": 40.0, "max_step": 0.5, "object_window": 18.0,
 }  # fmt: skip
 _ALS_GROUND = {"ground_model": "terrain", "terrain": _ALS_TERRAIN, "max_step": 0.5, "max_drop": 1.0,
                "require_ground_evidence": False}  # fmt: skip

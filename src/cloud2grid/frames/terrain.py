@@ -21,6 +21,13 @@ How (``cloud2grid.kernels.terrain`` has one kernel per step):
   faster than ``max_slope`` (two raster passes; isolated dips removed first): candidates
   more than ``tolerance`` above it stand on something (box lids, desks, car roofs) and are
   dropped, while ramps and hills up to ``max_slope`` pass.
+* **Lowest surface** (``object_window`` > 0; the airborne preset). The lows are opened with
+  square windows growing to ``object_window`` (a progressive morphological filter, as the
+  airborne ground filters do: Zhang et al. 2003, SMRF): opening keeps a hillside of any slope but
+  cuts whatever stands above its surroundings and is narrower than the window, so a cell that one
+  window step lowers by more than ``object_slope`` × the radius is no candidate — roofs and
+  canopies too wide for the envelope — and no cell without ground evidence gets a ground below
+  the opened surface.
 * **Growth from the sensor.** With a sensor position, cells are visited in square rings
   outward from it. Each predicts its ground from the confidence-weighted mean of the cells
   grown around it (or the last grown cell on the line back to the sensor, within
@@ -44,8 +51,8 @@ Three stages (so that a stream can run the model on clouds bigger than memory, e
   count, low, top, nband, candidate, gx, gy). A cell needs its own points and the statistics
   of its 8 neighbours: halo ``terrain_halo(params)`` = 1 lattice cell. Tiles run on their
   points plus the halo ring and ``paste`` their interior cells into the whole lattice.
-* **GLOBAL** (``terrain_from_cells``): the lattice only — dips, slope envelope, growth from
-  the sensor (line-of-sight test: flags *cells*), fill. Bounded by the lattice.
+* **GLOBAL** (``terrain_from_cells``): the lattice only — dips, slope envelope, lowest
+  surface, growth from the sensor (line-of-sight test: flags *cells*), fill. Bounded by the lattice.
 * **CLASSIFY** (``Terrain.outliers_of``): per point, given the terrain — the impossible
   returns of the flagged cells.
 
@@ -75,6 +82,7 @@ from cloud2grid.kernels.terrain import (
     cell_statistics,
     fill_outward,
     grow_from_sensor,
+    lowest_surface,
     near_cells,
     patch_planes,
     plane_outliers,
@@ -205,6 +213,20 @@ class TerrainParams(BaseModel):
         gt=0,
         description="a cell whose low lies this far below the ground grown so far gets the line-of-sight "
         "test (sensor known), m",
+    )
+    object_window: float = Field(
+        0.0,
+        ge=0,
+        description="lowest-surface filter: the largest window radius, m — cells standing on something "
+        "narrower than twice this (roofs, canopies, hedges) are no ground candidates, and no cell's ground "
+        "lies below the surface that window leaves; 0 = off (airborne scans: more than half the widest "
+        "building)",
+    )
+    object_slope: float = Field(
+        0.15,
+        gt=0,
+        description="lowest-surface filter: a cell is an object when growing the window by one cell "
+        "lowers it by more than this × the window radius (m per m)",
     )
 
     def band_height(self) -> float:
@@ -491,8 +513,8 @@ def terrain_from_cells(
 ) -> Terrain:
     """GLOBAL stage: the terrain from the statistics of every lattice cell (``cells`` covers the
     whole lattice: ``terrain_cells`` on all points, or tiles merged with ``paste``). Lattice
-    only, no point: slope envelope, growth from the sensor (with the line-of-sight test, which
-    flags cells), fill. The result's ``outliers`` is empty: ``Terrain.outliers_of`` (CLASSIFY)
+    only, no point: slope envelope, lowest surface, growth from the sensor (with the line-of-sight
+    test, which flags cells), fill. The result's ``outliers`` is empty: ``Terrain.outliers_of`` (CLASSIFY)
     flags the points."""
     p = params
     if cells.offset != (0, 0):
@@ -505,10 +527,21 @@ def terrain_from_cells(
     occ = np.flatnonzero(cells.count > 0).astype(np.int32)
     grad = math.tan(math.radians(p.max_slope))
     sens = _sensor(sensor)
-    env = slope_envelope(remove_dips(zlow, occ, shape, p.outlier_depth), shape, grad * s)
+    lows = remove_dips(zlow, occ, shape, p.outlier_depth)
+    env = slope_envelope(lows, shape, grad * s)
     with np.errstate(invalid="ignore"):
         zc[~(zlow - env <= p.tolerance)] = np.nan  # other cells' lows say it stands on something
     del env
+    opened: F32 | None = None
+    if p.object_window > 0:  # roofs and canopies wider than the envelope's slope lets it see
+        with np.errstate(invalid="ignore"):
+            grade1 = (np.abs(gx) + np.abs(gy)).astype(np.float32)
+        objects, opened = lowest_surface(
+            lows, shape, p.object_slope * s, math.ceil(p.object_window / s), grade1, s
+        )
+        zc[objects] = np.nan
+        del objects, grade1
+    del lows
     n_cells = shape[0] * shape[1]
     nband_cell = cells.nband.astype(np.float32)
     outlier_cell = np.zeros(n_cells, dtype=np.bool_)
@@ -529,6 +562,10 @@ def terrain_from_cells(
         evidence = np.isfinite(t)
         conf = np.where(evidence, np.minimum(1.0, nband_cell / p.full_count), 0.0).astype(np.float32)
     fill_outward(t, conf, zlow, near, shape, p.fill_decay, p.tolerance, n_cells)
+    if opened is not None:  # no ground without evidence below the lowest surface
+        with np.errstate(invalid="ignore"):
+            below = ~evidence & (t < opened)
+        t[below] = opened[below]
     rows, cols = shape
     return Terrain(
         lattice,

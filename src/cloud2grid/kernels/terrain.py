@@ -49,6 +49,7 @@ __all__ = [
     "grow_from_sensor",
     "lattice_cells",
     "lattice_to_grid",
+    "lowest_surface",
     "near_cells",
     "patch_planes",
     "plane_outliers",
@@ -607,6 +608,107 @@ def slope_envelope(z: F32, shape: tuple[int, int], rise: float) -> F32:
     cell step (√2 · rise diagonally); +inf everywhere when no cell is finite."""
     h, w = shape
     return _slope_envelope(np.ascontiguousarray(z, dtype=np.float32), int(w), int(h), float(rise))
+
+
+@nb.njit(cache=True, inline="always")
+def _slide(src: F32, dst: F32, base: int, stride: int, n: int, r: int, sign: float, buf: I32) -> None:
+    """dst[k] = extreme (min for sign 1, max for sign −1) of src over the window k ± r of one lattice
+    line (element k at ``base + k * stride``), truncated at the ends: a monotonic queue, O(n)."""
+    head = 0
+    tail = 0
+    nxt = 0
+    for k in range(n):
+        hi = min(n - 1, k + r)
+        while nxt <= hi:
+            v = sign * src[base + nxt * stride]
+            while tail > head and sign * src[base + buf[tail - 1] * stride] >= v:
+                tail -= 1
+            buf[tail] = nxt
+            tail += 1
+            nxt += 1
+        while buf[head] < k - r:
+            head += 1
+        dst[base + k * stride] = src[base + buf[head] * stride]
+
+
+@nb.njit(cache=True, nogil=True)
+def _lowest_surface(
+    z: F32, grade: F32, width: int, height: int, s: float, slope_step: float, max_radius: int
+) -> tuple[B, F32]:
+    nc = width * height
+    cur = np.empty(nc, dtype=np.float32)  # the surface opened with the previous window (the lows first)
+    a = np.empty(nc, dtype=np.float32)
+    b = np.empty(nc, dtype=np.float32)
+    buf = np.empty(max(width, height), dtype=np.int32)
+    obj = np.zeros(nc, dtype=np.bool_)
+    inf = np.float32(np.inf)
+    for c in range(nc):
+        cur[c] = z[c]
+    for r in range(1, max_radius + 1):
+        for c in range(nc):  # erosion: the lowest cell in the (2r+1)² window; empty cells do not count
+            v = z[c]
+            a[c] = v if math.isfinite(v) else inf
+        for j in range(height):
+            _slide(a, b, j * width, 1, width, r, 1.0, buf)
+        for i in range(width):
+            _slide(b, a, i, width, height, r, 1.0, buf)
+        for c in range(nc):  # dilation of the eroded surface: the highest of it in the window
+            if a[c] == inf:
+                a[c] = -inf
+        for j in range(height):
+            _slide(a, b, j * width, 1, width, r, -1.0, buf)
+        for i in range(width):
+            _slide(b, a, i, width, height, r, -1.0, buf)
+        limit = slope_step * r
+        for c in range(nc):
+            if not math.isfinite(z[c]):
+                continue
+            i = c % width
+            j = c // width
+            fit = min(i, j, width - 1 - i, height - 1 - j)  # the largest window inside the lattice
+            if fit >= r:
+                if cur[c] - a[c] > limit:
+                    obj[c] = True
+                cur[c] = a[c]
+                continue
+            # the window reaches past the lattice: cut there, a plane rising towards the edge drops
+            # by its grade per step beyond the fitting window (one cell in x and one in y at most);
+            # ``cur`` stays the surface opened with the fitting window
+            g = grade[c]
+            if math.isfinite(g) and cur[c] - a[c] > limit + g * s * (r - fit):
+                obj[c] = True
+    for c in range(nc):
+        if not math.isfinite(z[c]):
+            cur[c] = np.nan
+    return obj, cur
+
+
+def lowest_surface(
+    z: F32, shape: tuple[int, int], slope_step: float, max_radius: int, grade: F32 | None = None,
+    cell_size: float = 1.0,
+) -> tuple[B, F32]:  # fmt: skip
+    """Progressive morphological filter of the lattice lows ``z`` (NaN = empty cell), as in the
+    airborne-LiDAR ground filters (Zhang et al. 2003; Pingel et al. 2013, SMRF).
+
+    ``z`` is opened (erosion, then dilation; empty cells ignored) with square windows of radius
+    r = 1 … ``max_radius`` cells. Opening keeps a plane of any slope, so hillsides pass; it cuts
+    anything narrower than the window that stands above its surroundings. A cell is an *object*
+    (a roof, a canopy, a hedge — no ground) when one step of the window lowers it by more than
+    ``slope_step`` × r (m): narrow rises that steep are no terrain. A cell is tested only with the
+    windows that fit inside the lattice — a truncated window cuts a plane rising towards the edge by
+    its grade per step, so beyond the fitting window the drop since that window may exceed the
+    limit by ``grade`` (cells,; |∂z/∂x| + |∂z/∂y| of the cell's own plane, NaN = none: no test
+    there) per step (``cell_size`` m).
+    Returns the object mask (cells,) and the surface opened with the largest window that fits at
+    each cell inside the lattice (cells,; NaN at empty cells): the lows themselves on a plane, below
+    the top of anything the window cuts.
+    """
+    h, w = shape
+    g = np.full(h * w, np.nan, np.float32) if grade is None else np.ascontiguousarray(grade, np.float32)
+    return _lowest_surface(
+        np.ascontiguousarray(z, dtype=np.float32), g, int(w), int(h), float(cell_size), float(slope_step),
+        int(max_radius),
+    )  # fmt: skip
 
 
 @nb.njit(cache=True, nogil=True)
