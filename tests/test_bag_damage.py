@@ -133,3 +133,18 @@ def test_window_must_be_sensible(tmp_path: Path) -> None:
     res = runner.invoke(app, ["bag", str(bag), "-t", "/points", "--start", "100", "-o", str(tmp_path / "o")])
     assert res.exit_code == 3 and "no message of /points in 100 s to the end" in res.stderr
     assert not (tmp_path / "o" / "map.yaml").exists()
+
+
+def test_output_bag_never_replaces_a_special_file(tmp_path: Path) -> None:
+    import os
+    import stat
+
+    bag = _good(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    os.mkfifo(out / "good_grid.bag")  # where the output bag goes
+    res = runner.invoke(app, ["bag", str(bag), "-t", "/points", "-o", str(out), "-r", "0.1"])
+    assert res.exit_code == 4, res.output
+    assert "the target is a FIFO" in res.stderr
+    assert stat.S_ISFIFO(os.lstat(out / "good_grid.bag").st_mode)
+    assert not (out / "map.yaml").exists()  # nothing written

@@ -14,6 +14,7 @@ import contextlib
 import math
 import os
 import shutil
+import stat
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -354,6 +355,30 @@ def read_frames(
         src.close()
 
 
+def _check_bag_target(path: Path, ros1: bool) -> None:
+    """OutputError unless ``path`` is absent, a regular file (ROS 1 bag) or a rosbag2 directory
+    (``metadata.yaml``, ``.mcap``/``.db3`` files, or empty): a device, FIFO or socket — or a
+    directory of other files — is never deleted to make room for the output bag."""
+    if not (path.exists() or path.is_symlink()):
+        return
+    mode = path.stat().st_mode if path.exists() else path.lstat().st_mode
+    if ros1 or not stat.S_ISDIR(mode):
+        if stat.S_ISREG(mode) and (ros1 or path.suffix == ".mcap"):
+            return
+        kinds = ((stat.S_ISDIR, "a directory"), (stat.S_ISCHR, "a character device"),
+                 (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+                 (stat.S_ISSOCK, "a socket"))  # fmt: skip
+        kind = next((name for test, name in kinds if test(mode)), "not a bag file")
+        raise OutputError(f"cannot write the output bag: the target is {kind}; only bags are replaced", path)
+    names = {p.name for p in path.iterdir()}
+    if not names or "metadata.yaml" in names or all(n.endswith((".mcap", ".db3", ".yaml")) for n in names):
+        return
+    raise OutputError(
+        f"cannot write the output bag: the target directory holds other files ({', '.join(sorted(names)[:5])})",
+        path,
+    )
+
+
 class GridBagWriter:
     """Writes /grid (nav_msgs/OccupancyGrid) and /labelled_points (PointCloud2) into a new bag.
 
@@ -371,6 +396,8 @@ class GridBagWriter:
         self.tmp = self.path.with_name(f".{self.path.name}.tmp")
         self.ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
         self.make = typestore_factory(self.ts)
+        _check_bag_target(self.path, ros1)
+        _check_bag_target(self.tmp, ros1)
         if self.tmp.exists():
             shutil.rmtree(self.tmp) if self.tmp.is_dir() else self.tmp.unlink()
         try:
