@@ -8,6 +8,9 @@ keys (``target_frame``, ``tf_timeout`` …) are passed in ``reserved``.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import time
 from collections.abc import Collection, Mapping
 from typing import Any
 
@@ -16,7 +19,7 @@ from cloud2grid.methods import available, get_method
 from cloud2grid.pipelines.config import SOURCE_KEYS, did_you_mean
 from cloud2grid.pipelines.convert import Converter
 
-__all__ = ["NODE_INPUT_KEYS", "converter_from_params"]
+__all__ = ["NODE_INPUT_KEYS", "HeapTrimmer", "converter_from_params"]
 
 #: input keys a node takes (depth-image keys do not apply to PointCloud2 input)
 NODE_INPUT_KEYS = ("preset", "frame", "sensor_pose", "align_ground", "ground")
@@ -58,3 +61,42 @@ def converter_from_params(
         )
     config = params.get("config") or None
     return Converter.from_options(method.name, config, values, (), source), warnings
+
+
+class HeapTrimmer:
+    """Hands the heap's free pages back to the OS at most every *every_s* seconds (glibc only).
+
+    A node frees every frame's arrays, but glibc keeps what it freed: each time frames overlap
+    (a slow frame while the next arrives) the heap's high-water mark rises, and resident memory
+    creeps up over hours with nothing leaking. ``malloc_trim(0)`` releases the free pages in the
+    middle of every arena as well as at the top (a few ms for a few hundred MiB). Elsewhere
+    (musl, macOS, Windows) this is a no-op.
+    """
+
+    def __init__(self, every_s: float = 1.0) -> None:
+        self.every_s = every_s
+        self._last = time.monotonic()
+        self._trim: Any = None
+        name = ctypes.util.find_library("c")
+        try:
+            libc = ctypes.CDLL(name) if name else None
+        except OSError:  # pragma: no cover - no loadable C library
+            libc = None
+        trim = getattr(libc, "malloc_trim", None)
+        if trim is not None:
+            trim.argtypes = [ctypes.c_size_t]
+            trim.restype = ctypes.c_int
+            self._trim = trim
+
+    @property
+    def available(self) -> bool:
+        return self._trim is not None
+
+    def __call__(self) -> bool:
+        """Trim if *every_s* passed since the last trim; True when it trimmed."""
+        now = time.monotonic()
+        if self._trim is None or now - self._last < self.every_s:
+            return False
+        self._last = now
+        self._trim(0)
+        return True

@@ -39,7 +39,7 @@ import numpy as np
 from cloud2grid.core.errors import Cloud2GridError, ConfigError
 from cloud2grid.frames.transforms import quaternion_to_matrix, transform_cloud
 from cloud2grid.fusion import Fuser, fusion_params
-from cloud2grid.nodes.common import converter_from_params
+from cloud2grid.nodes.common import HeapTrimmer, converter_from_params
 from cloud2grid.ros.laserscan import decode_scan
 from cloud2grid.ros.messages import GRID_TYPE, grid_message, labelled_cloud_message
 from cloud2grid.ros.pointcloud2 import decode
@@ -63,6 +63,7 @@ class Node:
         nested = {k.split("/", 1)[1]: private.pop(k) for k in list(private) if k.startswith("fusion/")}
         if nested:  # ~fusion given as a dictionary arrives as fusion/NAME parameters
             private["fusion"] = {**(private.get("fusion") or {}), **nested}
+        self._trim_heap = HeapTrimmer()
         self.converter, warnings = converter_from_params(private, _RESERVED)
         for w in warnings:
             rospy.logwarn("cloud2grid: %s", w)
@@ -118,6 +119,8 @@ class Node:
             self.rospy.logwarn("cloud2grid: skipped a scan: %s", exc)
         except Exception as exc:  # a live node must survive whatever arrives
             self.rospy.logerr("cloud2grid: skipped a scan (%s: %s)", type(exc).__name__, exc)
+        finally:
+            self._trim_heap()
 
     def _fuse(self, cloud: Any, header: Any, no_return: Any = None, range_max: float | None = None) -> None:
         assert self.fuser is not None
@@ -144,6 +147,12 @@ class Node:
 
     def callback(self, msg: Any) -> None:
         """Convert one cloud (fused mode: fuse it); log and survive anything wrong with it."""
+        try:
+            self._handle(msg)
+        finally:
+            self._trim_heap()
+
+    def _handle(self, msg: Any) -> None:
         t0 = time.perf_counter()
         if self.fuser is not None:
             try:

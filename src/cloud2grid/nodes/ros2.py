@@ -56,7 +56,7 @@ from cloud2grid.core.errors import Cloud2GridError, ConfigError
 from cloud2grid.frames.floor import GroundParams
 from cloud2grid.frames.transforms import FRAMES, transform_cloud
 from cloud2grid.fusion import Fuser, FusionParams, fusion_params
-from cloud2grid.nodes.common import converter_from_params
+from cloud2grid.nodes.common import HeapTrimmer, converter_from_params
 from cloud2grid.nodes.params import ParamSpec, model_specs, nested_values, to_model_value
 from cloud2grid.pipelines.config import ResolvedConfig
 from cloud2grid.pipelines.convert import Converter
@@ -154,6 +154,7 @@ class Cloud2GridNode:
         self.specs: dict[str, ParamSpec] = {}
         self.tf: TransformBuffer | None = None
         self._started = False
+        self._trim_heap = HeapTrimmer()
         self._refused: str | None = None  # the last reason the models gave for refusing a value
         self.node.validator = self._validate  # start-up values too get the models' message
         fixed = {name: self._declare_fixed(name) for name in _FIXED}
@@ -492,6 +493,8 @@ class Cloud2GridNode:
         except Exception as exc:  # a live node must survive whatever arrives
             self.log.error(f"skipped a cloud ({type(exc).__name__}: {exc})")
             return
+        finally:
+            self._trim_heap()  # the frame before this one is freed by now
         self._accept(cloud, msg.header, t0, {})
 
     def _on_scan(self, msg: Any) -> None:
