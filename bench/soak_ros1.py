@@ -1,0 +1,234 @@
+"""Soak of the live ROS 1 node: good and malformed PointCloud2 at 30 Hz for 10 minutes (not a test).
+
+Starts roscore on loopback, the node (``python -m cloud2grid.nodes.ros1``, height method) and,
+in another process, a driver that publishes a synthetic 640×480 frame at ``--rate`` Hz for
+``--minutes`` minutes; every ``--bad-every``-th message is malformed, cycling through the kinds
+in ``BAD`` (all points NaN, zero width, no x field, a data size that does not match, a stray
+point 1000 km away, an unknown field datatype, a 1-point cloud). The driver counts the grids
+that come back for good messages; this script samples the node's resident memory
+(``/proc/<pid>/status`` VmRSS) every few seconds. The first ``--warmup-s`` seconds of the run
+(kernels loaded for each code path a message takes, allocator arenas filling) are not measured;
+growth = median RSS of the last minute over the median of the first measured minute.
+
+    python bench/soak_ros1.py [--minutes 10] [--warmup-s 60] [--rate 30] [--bad-every 10] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+import xmlrpc.client
+from pathlib import Path
+
+BAD = ("nan", "zero_width", "no_x", "short_data", "stray_point", "bad_datatype", "one_point")
+
+DRIVER = textwrap.dedent(
+    """
+    import json, sys, time
+    import numpy as np
+    import rospy
+    from nav_msgs.msg import OccupancyGrid
+    from sensor_msgs.msg import PointCloud2, PointField
+    from cloud2grid.core.cloud import PointCloud
+    from cloud2grid.ros.pointcloud2 import encode
+    from cloud2grid.synthetic import kinect_frame
+
+    seconds, rate, bad_every = float(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
+    kinds = sys.argv[4].split(",")
+    rospy.init_node("soak_driver")
+    answered = set()
+    arrivals = []
+    def on_grid(m):
+        answered.add(m.header.stamp.to_nsec())
+        arrivals.append(time.time())
+    rospy.Subscriber("/grid", OccupancyGrid, on_grid, queue_size=100)
+    pub = rospy.Publisher("/cloud", PointCloud2, queue_size=1)
+    deadline = time.time() + 60
+    while pub.get_num_connections() == 0 and time.time() < deadline:
+        time.sleep(0.05)
+
+    def message(cloud):
+        p = encode(cloud)
+        msg = PointCloud2()
+        msg.header.frame_id = "base_link"
+        msg.height, msg.width = p.height, p.width
+        msg.fields = [PointField(name=f.name, offset=f.offset, datatype=f.datatype, count=f.count) for f in p.fields]
+        msg.is_bigendian, msg.point_step, msg.row_step, msg.data, msg.is_dense = (
+            p.is_bigendian, p.point_step, p.row_step, p.data, p.is_dense)
+        return msg
+
+    good = message(kinect_frame())
+    frame = kinect_frame()
+    bad = {}
+    bad["nan"] = message(PointCloud(np.full((5000, 3), np.nan, np.float32), frame_id="base_link"))
+    m = message(frame); m.width = 0; m.height = 0; m.row_step = 0; m.data = b""; bad["zero_width"] = m
+    m = message(frame); m.fields = [f for f in m.fields if f.name != "x"]; bad["no_x"] = m
+    m = message(frame); m.data = m.data[: len(m.data) // 2]; bad["short_data"] = m
+    stray = frame.xyz.copy(); stray[0] = [1e6, 0.0, 0.0]
+    bad["stray_point"] = message(PointCloud(stray, shape=frame.shape, frame_id="base_link"))
+    m = message(frame); m.fields[0].datatype = 42; bad["bad_datatype"] = m
+    bad["one_point"] = message(PointCloud(np.array([[1.0, 0.0, 0.0]], np.float32), frame_id="base_link"))
+
+    for _ in range(10):  # warm-up: kernels from the cache, connections
+        good.header.stamp = rospy.Time.now(); pub.publish(good); time.sleep(0.2)
+    time.sleep(1.0)
+    sent_good, sent_bad, k = [], {kd: 0 for kd in kinds}, 0
+    t0 = time.time()
+    print(json.dumps({"start": t0}), flush=True)
+    while time.time() - t0 < seconds:
+        k += 1
+        if k % bad_every == 0:
+            kind = kinds[(k // bad_every) % len(kinds)]
+            msg = bad[kind]
+            sent_bad[kind] += 1
+        else:
+            msg = good
+        msg.header.stamp = rospy.Time.now()
+        pub.publish(msg)
+        if msg is good:
+            sent_good.append(msg.header.stamp.to_nsec())
+        time.sleep(max(0.0, t0 + k / rate - time.time()))
+    t1 = time.time()
+    time.sleep(2.0)
+    got = [s for s in sent_good if s in answered]
+    gaps = [b - a for a, b in zip(arrivals, arrivals[1:]) if t0 <= a <= t1]
+    print(json.dumps({"seconds": t1 - t0, "sent_good": len(sent_good), "sent_bad": sent_bad,
+                      "answered_good": len(got), "grids": len([a for a in arrivals if t0 <= a <= t1 + 2]),
+                      "max_gap_s": max(gaps) if gaps else None,
+                      "last_answer_before_end_s": (t1 - max(arrivals)) if arrivals else None}), flush=True)
+    """
+)
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _stop(p: subprocess.Popen[bytes]) -> None:
+    if p.poll() is None:
+        p.send_signal(signal.SIGINT)
+        try:
+            p.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
+def _rss_mib(pid: int) -> float | None:
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        return None
+    return None
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=10.0)
+    ap.add_argument("--rate", type=float, default=30.0)
+    ap.add_argument("--bad-every", type=int, default=10)
+    ap.add_argument("--method", default="height")
+    ap.add_argument("--sample-s", type=float, default=5.0)
+    ap.add_argument("--warmup-s", type=float, default=60.0)
+    ap.add_argument("--markdown", type=Path)
+    ap.add_argument("--json", type=Path)
+    args = ap.parse_args()
+    if subprocess.run([sys.executable, "-c", "import rospy"], capture_output=True).returncode:
+        print("(skipped: rospy not importable by this Python; see the README's ROS section)")
+        return 0
+    port = _port()
+    tmp = Path(tempfile.mkdtemp())
+    env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_IP="127.0.0.1", ROS_HOME=str(tmp))
+    core = subprocess.Popen(
+        ["roscore", "-p", str(port)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    master = xmlrpc.client.ServerProxy(env["ROS_MASTER_URI"])
+    for _ in range(150):
+        try:
+            master.getSystemState("/soak")
+            break
+        except OSError:
+            time.sleep(0.2)
+    driver_py = tmp / "driver.py"
+    driver_py.write_text(DRIVER)
+    node_log = (tmp / "node.log").open("wb")
+    node = subprocess.Popen(
+        [sys.executable, "-m", "cloud2grid.nodes.ros1", "points:=/cloud", f"_method:={args.method}"],
+        env=env, stdout=node_log, stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    samples: list[tuple[float, float]] = []
+    try:
+        driver = subprocess.Popen(
+            [sys.executable, str(driver_py), str(args.minutes * 60 + args.warmup_s), str(args.rate),
+             str(args.bad_every), ",".join(BAD)],
+            env=env, stdout=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        assert driver.stdout is not None
+        start = json.loads(driver.stdout.readline())["start"]
+        while driver.poll() is None:
+            r = _rss_mib(node.pid)
+            if r is not None:
+                samples.append((time.time() - start, r))
+            time.sleep(args.sample_s)
+        result = json.loads(driver.stdout.read().strip().splitlines()[-1])
+        alive = node.poll() is None
+    finally:
+        _stop(node)
+        _stop(core)
+        node_log.close()
+    duration = result["seconds"]
+    w = args.warmup_s
+    first = [r for t, r in samples if w <= t <= w + 60]
+    last = [r for t, r in samples if t >= duration - 60]
+    rss0, rss1 = statistics.median(first), statistics.median(last)
+    growth = 100.0 * (rss1 - rss0) / rss0
+    log = (tmp / "node.log").read_text(errors="replace")
+    skipped_lines = sum(
+        1 for line in log.splitlines() if "skipp" in line.lower() or "[WARN]" in line or "[ERROR]" in line
+    )
+    row = {
+        **result,
+        "node_alive": alive,
+        "rss_first_min_mib": rss0,
+        "rss_last_min_mib": rss1,
+        "rss_max_mib": max(r for _, r in samples),
+        "rss_growth_pct": growth,
+        "samples": len(samples),
+        "node_log_warnings": skipped_lines,
+        "method": args.method,
+        "rate": args.rate,
+        "bad_every": args.bad_every,
+    }
+    answered = 100.0 * result["answered_good"] / max(result["sent_good"], 1)
+    text = (
+        f"| {(duration - w) / 60:.1f} min at {args.rate:g} Hz ({args.method}) after {w:g} s warm-up | "
+        f"{result['sent_good']:,} good, "
+        f"{sum(result['sent_bad'].values()):,} malformed ({', '.join(BAD)}) | {result['answered_good']:,} good "
+        f"answered ({answered:.1f} %), longest gap {result['max_gap_s']:.2f} s, node alive: {alive} | "
+        f"{rss0:.0f} → {rss1:.0f} MiB ({growth:+.2f} %), max {row['rss_max_mib']:.0f} MiB |"
+    )
+    head = "| soak | messages (whole run) | answers | node RSS first → last measured minute (growth) |\n|---|---|---|---|"
+    print(head + "\n" + text)
+    if args.markdown:
+        args.markdown.write_text(head + "\n" + text + "\n")
+    if args.json:
+        row["rss_samples"] = samples
+        args.json.write_text(json.dumps(row, indent=1))
+    return 0 if alive and growth < 5.0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
