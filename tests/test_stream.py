@@ -417,7 +417,7 @@ def _same_maps(res, one, tmp_path: Path) -> None:  # type: ignore[no-untyped-def
 
 
 def _strips(res) -> int:  # type: ignore[no-untyped-def]
-    note = next(n for n in res.notes if n.startswith("terrain:"))
+    note = next(n for n in res.info if n.startswith("terrain:"))
     return int(note.split(" from ")[1].split(" strip")[0])
 
 
@@ -510,7 +510,7 @@ def test_streamed_terrain_auto_takes_the_floor_plane_like_one_pass(tmp_path: Pat
     res = stream_convert(
         path, tmp_path / "s.yaml", conv, options=StreamOptions(chunk_points=9_999), png=False
     )
-    assert any("auto" in n for n in res.notes)
+    assert any("auto" in n for n in res.info)
     _same_maps(res, one, tmp_path)
 
 

@@ -285,6 +285,8 @@ def _streamed(
         warn(w)
     for n in res.notes:
         warn(n)
+    for line in res.info:
+        say(f"  {line}")
     s = res.spec
     seconds = sum(res.timings_ms.values()) / 1e3
     if res.grid is not None:

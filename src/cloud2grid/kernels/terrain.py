@@ -38,6 +38,8 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
+from cloud2grid.kernels.binning import cell_of
+
 __all__ = [
     "K_LOW",
     "accumulate_ground_cells",
@@ -54,6 +56,7 @@ __all__ = [
     "patch_planes",
     "plane_outliers",
     "point_outliers",
+    "reduce_on_terrain",
     "remove_dips",
     "slope_envelope",
     "step_cells",
@@ -1399,6 +1402,115 @@ def accumulate_ground_cells(
     )  # fmt: skip
 
 
+@nb.njit(cache=True, nogil=True)
+def _reduce_on_terrain(
+    xyz: F32, keep: B, t: F32, grad: F32, evidence: B, outlier_cell: B, outlier_depth: float,
+    width: int, height: int, ox: float, oy: float, inv_s: float, obstacle0: float, drop: float,
+    top: float, require_support: bool, sensor: F64, range_noise: float, negatives: bool,
+    geom: F64, gw: int, gh: int, hmax_labels: B, obstacle_labels: B, with_points: B, zmin: F32,
+    zmax: F32, gmin: F32, hmax: F32, r2max: F32, n_obstacle: I32, n_ground: I32,
+    per_label: npt.NDArray[np.int64], labels: npt.NDArray[np.uint8], heights: F32,
+) -> int:  # fmt: skip
+    n = xyz.shape[0]
+    s = 1.0 / inv_s
+    d = np.float32(outlier_depth)
+    flagged = outlier_cell.shape[0] > 0
+    ranges = r2max.shape[0] > 0 and sensor.shape[0] == 3
+    counts = n_obstacle.shape[0] > 0
+    out_labels = labels.shape[0] > 0
+    out_heights = heights.shape[0] > 0
+    sx = np.float32(sensor[0]) if sensor.shape[0] == 3 else np.float32(0.0)
+    sy = np.float32(sensor[1]) if sensor.shape[0] == 3 else np.float32(0.0)
+    sz = np.float32(sensor[2]) if sensor.shape[0] == 3 else np.float32(0.0)
+    outliers = 0
+    for k in range(n):
+        x = xyz[k, 0]
+        y = xyz[k, 1]
+        z = xyz[k, 2]
+        kept = keep[k]
+        if kept and flagged:  # Terrain.outliers_of: an impossible return of a flagged cell
+            q = _cell_of(x, y, z, ox, oy, inv_s, 0, 0, width, height)
+            if q >= 0 and outlier_cell[q] and z < t[q] - d:
+                kept = False
+                outliers += 1
+        lab, h = _label1(
+            x, y, z, kept, t, grad, evidence, width, height, ox, oy, inv_s, s, obstacle0, drop, top,
+            require_support, sensor, range_noise,
+        )  # fmt: skip
+        if lab == _NEGATIVE and not negatives:
+            lab = _IGNORED
+        c = -1
+        if math.isfinite(z):
+            c = cell_of(x, y, geom, gw, gh)
+        if c < 0 and lab != _INVALID:
+            lab = _IGNORED
+        per_label[lab] += 1
+        if out_labels:
+            labels[k] = lab
+        if out_heights:
+            heights[k] = h
+        if c < 0:
+            continue
+        # kernels.terrain.accumulate_ground_cells on this point
+        with_points[c] = True
+        if lab in (_GROUND, _OBSTACLE):
+            _lower(zmin, c, z)
+            _higher(zmax, c, z)
+            if lab == _GROUND:
+                _lower(gmin, c, z)
+            if ranges:
+                dx = x - sx
+                dy = y - sy
+                dz = z - sz
+                _higher(r2max, c, dx * dx + dy * dy + dz * dz)
+        if hmax_labels[lab] and math.isfinite(h):
+            _higher(hmax, c, h)
+        if counts:
+            if obstacle_labels[lab]:
+                n_obstacle[c] += 1
+            elif lab == _GROUND:
+                n_ground[c] += 1
+    return outliers
+
+
+def reduce_on_terrain(
+    xyz: F32, keep: B, t: F32, grad: F32, evidence: B, outlier_cell: B, outlier_depth: float,
+    lattice: tuple[float, float, float], shape: tuple[int, int], obstacle: float, drop: float, top: float,
+    require_support: bool, sensor: tuple[float, float, float] | None, range_noise: float, negatives: bool,
+    geom: F64, width: int, height: int, hmax_labels: B, obstacle_labels: B, with_points: B, zmin: F32,
+    zmax: F32, gmin: F32, hmax: F32, r2max: F32, n_obstacle: I32, n_ground: I32,
+    per_label: npt.NDArray[np.int64], labels: npt.NDArray[np.uint8] | None = None,
+    heights: F32 | None = None,
+) -> int:  # fmt: skip
+    """Label a cloud (or a chunk) on the terrain and accumulate it per map cell, in one pass:
+    ``point_outliers`` (the kept points of ``outlier_cell`` more than ``outlier_depth`` below the
+    terrain are dropped), ``classify_points`` on the rest, NEGATIVE → IGNORED unless
+    ``negatives``, IGNORED outside the map grid (``geom, width, height``), then
+    ``accumulate_ground_cells`` into the per-cell arrays and the per-label counts
+    (``per_label``). ``labels`` / ``heights`` (N,): the points' labels and heights above the
+    terrain, when given. Returns the number of outliers. Exactly those functions one after the
+    other; chunks in input order give the whole cloud's statistics."""
+    ox, oy, s = lattice
+    h, w = shape
+    g = np.ascontiguousarray(grad, np.float32).reshape(2, -1)
+    return int(
+        _reduce_on_terrain(
+            np.ascontiguousarray(xyz, dtype=np.float32), np.ascontiguousarray(keep, dtype=np.bool_),
+            np.ascontiguousarray(t, dtype=np.float32).ravel(), g,
+            np.ascontiguousarray(evidence, dtype=np.bool_).ravel(),
+            np.ascontiguousarray(outlier_cell, dtype=np.bool_).ravel()
+            if np.any(outlier_cell) else np.empty(0, np.bool_),
+            float(outlier_depth), int(w), int(h), float(ox), float(oy), 1.0 / float(s), float(obstacle),
+            float(drop), float(top), bool(require_support),
+            np.empty(0) if sensor is None else np.asarray(sensor, dtype=np.float64), float(range_noise),
+            bool(negatives), geom, int(width), int(height), hmax_labels, obstacle_labels, with_points,
+            zmin, zmax, gmin, hmax, r2max, n_obstacle, n_ground, per_label,
+            np.empty(0, np.uint8) if labels is None else labels,
+            np.empty(0, np.float32) if heights is None else heights,
+        )
+    )  # fmt: skip
+
+
 # ---------------------------------------------------------------------------------- sampling
 
 
@@ -1492,6 +1604,40 @@ def bilinear(
     )  # fmt: skip
 
 
+@nb.njit(cache=True, inline="always")
+def _label1(
+    x: float, y: float, z: float, kept: bool, t: F32, grad: F32, evidence: B, width: int, height: int,
+    ox: float, oy: float, inv_s: float, s: float, obstacle0: float, drop: float, top: float,
+    require_support: bool, sensor: F64, range_noise: float,
+) -> tuple[int, float]:  # fmt: skip
+    """(label, height above the terrain or NaN) of one point (``classify_points``' rule)."""
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        return _INVALID, np.nan
+    gx = (x - ox) * inv_s
+    gy = (y - oy) * inv_s
+    if not kept or not (gx >= 0.0 and gy >= 0.0 and gx < width and gy < height):
+        return _IGNORED, np.nan
+    g = _ground1(t, grad, width, height, gx, gy, s)
+    if not math.isfinite(g):
+        return _IGNORED, np.nan
+    h = z - g
+    obstacle = obstacle0
+    if sensor.shape[0] == 3:  # three standard deviations of a range-squared noise
+        obstacle = max(
+            obstacle0,
+            3.0 * range_noise * ((x - sensor[0]) ** 2 + (y - sensor[1]) ** 2 + (z - sensor[2]) ** 2),
+        )
+    if h > top:
+        return _OVERHANG, h
+    if h > obstacle:
+        return _OBSTACLE, h
+    if h < -drop:
+        return _NEGATIVE, h
+    if require_support and not evidence[int(gy) * width + int(gx)]:
+        return _OBSTACLE, h
+    return _GROUND, h
+
+
 @nb.njit(cache=True, nogil=True)
 def _classify_points(
     xyz: F32, keep: B, t: F32, grad: F32, evidence: B, width: int, height: int, ox: float, oy: float,
@@ -1503,39 +1649,13 @@ def _classify_points(
     labels = np.empty(n, dtype=np.uint8)
     hat = np.full(n, np.nan, dtype=np.float32)
     for k in range(n):
-        x = xyz[k, 0]
-        y = xyz[k, 1]
-        z = xyz[k, 2]
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-            labels[k] = _INVALID
-            continue
-        gx = (x - ox) * inv_s
-        gy = (y - oy) * inv_s
-        if not keep[k] or not (gx >= 0.0 and gy >= 0.0 and gx < width and gy < height):
-            labels[k] = _IGNORED
-            continue
-        g = _ground1(t, grad, width, height, gx, gy, s)
-        if not math.isfinite(g):
-            labels[k] = _IGNORED
-            continue
-        h = z - g
-        hat[k] = h
-        obstacle = obstacle0
-        if sensor.shape[0] == 3:  # three standard deviations of a range-squared noise
-            obstacle = max(
-                obstacle0,
-                3.0 * range_noise * ((x - sensor[0]) ** 2 + (y - sensor[1]) ** 2 + (z - sensor[2]) ** 2),
-            )
-        if h > top:
-            labels[k] = _OVERHANG
-        elif h > obstacle:
-            labels[k] = _OBSTACLE
-        elif h < -drop:
-            labels[k] = _NEGATIVE
-        elif require_support and not evidence[int(gy) * width + int(gx)]:
-            labels[k] = _OBSTACLE
-        else:
-            labels[k] = _GROUND
+        lab, h = _label1(
+            xyz[k, 0], xyz[k, 1], xyz[k, 2], keep[k], t, grad, evidence, width, height, ox, oy, inv_s, s,
+            obstacle0, drop, top, require_support, sensor, range_noise,
+        )  # fmt: skip
+        labels[k] = lab
+        if lab != _INVALID and lab != _IGNORED:
+            hat[k] = h
     return labels, hat
 
 

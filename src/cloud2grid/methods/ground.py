@@ -40,6 +40,7 @@ from cloud2grid.kernels.terrain import (
     accumulate_ground_cells,
     classify_points,
     lattice_to_grid,
+    reduce_on_terrain,
     step_cells,
     terrain_drops,
 )
@@ -56,6 +57,7 @@ __all__ = [
     "ground_model_of",
     "negative_cells",
     "plane_fits",
+    "reduce_labelled",
     "steps_from_cells",
     "steps_on_grid",
     "terrain_labels",
@@ -332,6 +334,36 @@ class GroundCells:
             self.hmax_labels if h is not None else _NO_LABELS, self.obstacle_labels, self.with_points,
             self.zmin, self.zmax, self.gmin, self.hmax, self.r2max, self.n_obstacle, self.n_ground,
         )  # fmt: skip
+
+
+def reduce_labelled(
+    cells: GroundCells,
+    model: GroundModel,
+    xyz: F32,
+    keep: npt.NDArray[np.bool_],
+    spec: GridSpec,
+    obstacle: float,
+    top: float,
+    params: GroundedParams,
+    per_label: npt.NDArray[np.int64],
+    labels: npt.NDArray[np.uint8] | None = None,
+    heights: F32 | None = None,
+) -> int:
+    """``terrain_labels`` (with the terrain's impossible returns among ``keep`` dropped first, and
+    IGNORED outside ``spec``) and ``GroundCells.add`` in one compiled pass over the points
+    (``kernels.terrain.reduce_on_terrain``); adds the label counts to ``per_label`` and fills
+    ``labels`` / ``heights`` when given. Returns the number of impossible returns."""
+    ter = model.terrain
+    assert ter is not None
+    s = model.sensor
+    return reduce_on_terrain(
+        xyz, keep, ter.height, ter.gradient, ter.evidence, ter.outlier_cells, ter.outlier_depth, ter.lattice,
+        ter.shape, obstacle, params.max_drop, top, params.require_ground_evidence,
+        None if s is None else (float(s[0]), float(s[1]), float(s[2])), params.terrain.range_noise,
+        params.negative_obstacles, *spec.raster(), cells.hmax_labels, cells.obstacle_labels, cells.with_points,
+        cells.zmin, cells.zmax, cells.gmin, cells.hmax, cells.r2max, cells.n_obstacle, cells.n_ground,
+        per_label, labels, heights,
+    )  # fmt: skip
 
 
 def steps_on_grid(

@@ -35,7 +35,6 @@ from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import ConfigError
 from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid
 from cloud2grid.core.labels import PointLabel
-from cloud2grid.kernels.binning import cell_indices
 from cloud2grid.kernels.height import HEIGHT_LABELS, accumulate_height
 from cloud2grid.methods.base import (
     CellReduction,
@@ -53,8 +52,8 @@ from cloud2grid.methods.ground import (
     fit_ground,
     ground_layers_from,
     negative_cells,
+    reduce_labelled,
     steps_from_cells,
-    terrain_labels,
 )
 
 __all__ = ["HEIGHT", "HeightParams", "HeightStats", "run_height"]
@@ -194,8 +193,7 @@ def run_height(cloud: PointCloud, params: HeightParams, spec: GridSpec | None = 
         in_range = range_mask(cloud, params)
         model = fit_ground(cloud, params, in_range)
         if model.kind == "terrain":
-            idx = cell_indices(cloud.xyz, *spec.raster())
-            return _run_terrain(cloud, params, spec, in_range, idx, model, time.perf_counter() - t0)
+            return _run_terrain(cloud, params, spec, in_range, model, time.perf_counter() - t0)
         ground_z = model.ground_z  # ground_model auto found that the floor plane fits
     stats = start_height(spec, params)
     labels = np.empty(len(cloud), dtype=np.uint8)
@@ -216,14 +214,13 @@ def _run_terrain(
     params: HeightParams,
     spec: GridSpec,
     in_range: npt.NDArray[np.bool_],
-    idx: npt.NDArray[np.int64],
     model: GroundModel,
     terrain_s: float,
 ) -> OccupancyGrid:
     t1 = time.perf_counter()
     stats = start_terrain_height(spec, params, model)
-    assert model.terrain is not None
-    labels = _add_terrain(stats, cloud, params, spec, model, in_range, idx, model.terrain.outliers)
+    labels = np.empty(len(cloud), dtype=np.uint8)
+    _add_terrain(stats, cloud, params, spec, model, in_range, labels)
     grid = finish_terrain_height(stats, params, spec, model)
     grid.point_labels = labels
     grid.stats["time_terrain_ms"] = terrain_s * 1e3
@@ -260,11 +257,7 @@ def add_terrain_height(
     stats: TerrainHeightStats, cloud: PointCloud, params: HeightParams, spec: GridSpec, model: GroundModel
 ) -> None:
     """Accumulate ``cloud`` (the whole cloud or a chunk of it) labelled on ``model``'s terrain."""
-    in_range = range_mask(cloud, params)
-    assert model.terrain is not None
-    _add_terrain(
-        stats, cloud, params, spec, model, in_range, None, model.terrain.outliers_of(cloud.xyz, in_range)
-    )
+    _add_terrain(stats, cloud, params, spec, model, range_mask(cloud, params), None)
 
 
 def _add_terrain(
@@ -274,21 +267,14 @@ def _add_terrain(
     spec: GridSpec,
     model: GroundModel,
     in_range: npt.NDArray[np.bool_],
-    idx: npt.NDArray[np.int64] | None,
-    outliers: npt.NDArray[np.bool_],
-) -> npt.NDArray[np.uint8]:
-    if idx is None:
-        idx = cell_indices(cloud.xyz, *spec.raster())
-    labels, h = terrain_labels(
-        cloud, model, in_range, params.min_obstacle_height, params.max_obstacle_height, params, outliers
-    )
-    labels[(idx < 0) & (labels != PointLabel.INVALID)] = PointLabel.IGNORED
-    stats.cells.add(model, cloud.xyz, idx, labels, h)
-    stats.per_label += np.bincount(labels, minlength=len(PointLabel))[: len(PointLabel)]
+    labels: npt.NDArray[np.uint8] | None,
+) -> None:
+    stats.outliers += reduce_labelled(
+        stats.cells, model, cloud.xyz, in_range, spec, params.min_obstacle_height, params.max_obstacle_height,
+        params, stats.per_label, labels,
+    )  # fmt: skip
     stats.points += len(cloud)
-    stats.outliers += int(np.count_nonzero(outliers))
     stats.out_of_range += int(np.count_nonzero(cloud.finite_mask() & ~in_range))
-    return labels
 
 
 def finish_terrain_height(

@@ -163,6 +163,8 @@ class StreamResult:
     mode: str = "memory"
     points: int = 0
     notes: list[str] = field(default_factory=list)
+    #: what the stream did, for the user (not a warning)
+    info: list[str] = field(default_factory=list)
 
 
 # --------------------------------------------------------------------------- the decision

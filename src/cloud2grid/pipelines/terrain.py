@@ -115,7 +115,9 @@ def terrain_streamed(inp: _Input, yaml_path: Path, group: Any, png: bool, npz: b
     # 2. partition the terrain's points by bands of lattice rows, in input order
     # strips of whole lattice rows, at most a map tile high (and as the budget allows)
     most = max(1, math.floor(opts.tile_cells * spec.resolution / tp.cell_size) // BAND_ROWS)
-    cells, strips = _local_stage(inp, params, tr.keep, lattice, lshape, tp, sensor, budget - fixed, most)
+    cells, strips, t_part = _local_stage(
+        inp, params, tr.keep, lattice, lshape, tp, sensor, budget - fixed, most
+    )
     t2 = time.perf_counter()
 
     # 4. global stage on the whole lattice
@@ -142,18 +144,16 @@ def terrain_streamed(inp: _Input, yaml_path: Path, group: Any, png: bool, npz: b
     emit_whole(emit, grid, opts.tile_cells)
     del grid
     files, grid_out, notes = emit.finish(inp.prep, png, npz, yaml_path)
-    notes.append(
+    info = [
         f"terrain: {cols} x {rows} lattice cells of {tp.cell_size:g} m from {strips} strip(s) "
-        f"(local {t2 - t1:.1f} s, global {t3 - t2:.1f} s)"
-        + (
-            "; ground_model auto: the floor plane fits, reduced on the plane"
-            if model.kind != "terrain"
-            else ""
-        )
-    )
+        f"(s: extent {t1 - t0:.1f}, partition {t_part:.1f}, local {t2 - t1 - t_part:.1f}, global {t3 - t2:.1f}, "
+        f"classify {t4 - t3:.1f})"
+    ]
+    if model.kind != "terrain":
+        info.append("ground_model auto: the floor plane fits the terrain found; reduced on the plane")
     return StreamResult(
         spec, grid_out, files, inp.prep, emit.stats, passes=inp.passes, tiles=emit.count, mode="terrain",
-        points=inp.points, notes=notes,
+        points=inp.points, notes=notes, info=info,
     )  # fmt: skip
 
 
@@ -167,7 +167,7 @@ def _local_stage(
     sensor: Any,
     budget: int,
     most: int,
-) -> tuple[TerrainCells, int]:
+) -> tuple[TerrainCells, int, float]:
     """Steps 2 and 3: partition the points the terrain uses into bands of lattice rows on disk,
     then ``terrain_cells`` strip by strip (a strip and its halo; at most ``most`` bands, as many
     as the budget holds), merged into the whole lattice."""
@@ -176,6 +176,7 @@ def _local_stage(
     rows, cols = lshape
     nb = math.ceil(rows / BAND_ROWS)
     dtype = _records_dtype()
+    t0 = time.perf_counter()
     store = PointStore(dtype, 1, nb, inp.options.scratch)
     try:
         for _seq, chunk in inp.prepared((), "partition"):
@@ -183,6 +184,7 @@ def _local_stage(
             bucket = np.where(cell >= 0, (cell // cols) // BAND_ROWS, -1).astype(np.int64)
             store.add(_records(chunk, (), None), bucket)
         store.finish()
+        t_part = time.perf_counter() - t0
         counts = store.counts.ravel()
         halo = terrain_halo(tp)
         hb = math.ceil(halo / BAND_ROWS)  # bands of halo on each side of a strip
@@ -219,7 +221,7 @@ def _local_stage(
             k = k1
     finally:
         store.close()
-    return cells, strips
+    return cells, strips, t_part
 
 
 def _records_dtype() -> np.dtype:
