@@ -1,9 +1,11 @@
-"""First-run (cold numba cache) and warm wall time of single CLI commands (not a test).
+"""First-run (cold numba cache), after-install and warm wall time of single CLI commands (not a test).
 
-Each command runs as a fresh process: "cold" with an empty ``NUMBA_CACHE_DIR`` (a fresh
-install, every kernel the command needs is compiled), "warm" with the cache the cold run left.
-Medians of ``--runs`` repetitions; the kernels a cold run compiled and their compile time come
-from the run's own report on stderr (``compiled N kernels in S s``).
+Each command runs as a fresh process: "cold" with an empty ``NUMBA_CACHE_DIR`` (no warmup: a
+fresh install that skipped ``make``'s ``cloud2grid warmup``, every kernel the command needs is
+compiled), "after install" on a cache filled only by ``cloud2grid warmup`` (what ``make`` leaves
+behind: the first run of a command after installing), "warm" with the cache the cold run left.
+Medians of ``--runs`` repetitions (wall and CPU); the kernels a run compiled and their compile
+time come from the run's own report on stderr (``compiled N kernels in S s``).
 
     python bench/bench_coldstart.py [--runs 3] [--out bench/out] [--only convert-height ...]
 """
@@ -76,16 +78,34 @@ def run(args: list[str], cache: Path) -> tuple[float, float, int, int, float]:
     return wall, cpu, p.returncode, int(m.group(1)) if m else 0, float(m.group(2)) if m else 0.0
 
 
-def bench(runs: int, only: list[str]) -> list[dict[str, Any]]:
+def warmup(cache: Path) -> tuple[float, float]:
+    """(wall, CPU) seconds of ``cloud2grid warmup`` filling the empty cache ``cache``."""
+    wall, cpu, code, _, _ = run(["warmup", "--quiet"], cache)
+    if code != 0:
+        raise SystemExit(f"cloud2grid warmup failed (exit {code})")
+    return wall, cpu
+
+
+def bench(runs: int, only: list[str]) -> tuple[list[dict[str, Any]], dict[str, float]]:
+    """Rows per command and the ``cloud2grid warmup`` wall/CPU seconds."""
     rows = []
     with tempfile.TemporaryDirectory(prefix="cloud2grid-coldstart-") as tmp:
         out = Path(tmp) / "maps"
         out.mkdir()
+        installed = Path(tmp) / "cache-installed"
+        w_wall, w_cpu = warmup(installed)
+        print(f"{'cloud2grid warmup (make, once)':40s} {w_wall:5.1f} s (CPU {w_cpu:5.1f} s)", flush=True)
         for name, args in commands(out).items():
             if only and not any(o in name for o in only):
                 continue
             cold, cold_cpu, warm, warm_cpu, compiled, compile_s, codes = [], [], [], [], [], [], set()
+            inst, inst_cpu, inst_compiled = [], [], []
             for r in range(runs):
+                wall, cpu, code, n, _ = run(args, installed)  # after install: the warmup's cache only
+                inst.append(wall)
+                inst_cpu.append(cpu)
+                inst_compiled.append(n)
+                codes.add(code)
                 cache = Path(tmp) / f"cache-{len(rows)}-{r}"
                 wall, cpu, code, n, s = run(args, cache)  # empty cache: a fresh install
                 cold.append(wall)
@@ -106,6 +126,9 @@ def bench(runs: int, only: list[str]) -> list[dict[str, Any]]:
                     "cold_cpu_s": statistics.median(cold_cpu),
                     "warm_s": statistics.median(warm),
                     "warm_cpu_s": statistics.median(warm_cpu),
+                    "installed_s": statistics.median(inst),
+                    "installed_cpu_s": statistics.median(inst_cpu),
+                    "installed_kernels": max(inst_compiled),
                     "kernels": int(statistics.median(compiled)),
                     "compile_s": statistics.median(compile_s),
                     "runs": runs,
@@ -115,26 +138,38 @@ def bench(runs: int, only: list[str]) -> list[dict[str, Any]]:
             r0 = rows[-1]
             print(
                 f"{name:40s} cold {r0['cold_s']:5.1f} s (CPU {r0['cold_cpu_s']:5.1f} s; compiling {r0['kernels']} "
-                f"kernels {r0['compile_s']:4.1f} s)  warm {r0['warm_s']:4.1f} s  exit {sorted(codes)}",
+                f"kernels {r0['compile_s']:4.1f} s)  after install {r0['installed_s']:4.1f} s (compiled "
+                f"{r0['installed_kernels']})  warm {r0['warm_s']:4.1f} s  exit {sorted(codes)}",
                 flush=True,
             )
-    return rows
+    return rows, {"warmup_s": w_wall, "warmup_cpu_s": w_cpu}
 
 
-def markdown(rows: list[dict[str, Any]], runs: int, load: str) -> str:
+def markdown(rows: list[dict[str, Any]], runs: int, load: str, warm: dict[str, float] | None = None) -> str:
     lines = [
-        f"**First run on an empty numba cache vs warm: one process per run, median of {runs}** "
-        f"(load average at the start: {load})",
+        f"**First run of a command: one fresh process per run, median of {runs}** (load average at the "
+        f"start: {load}). *After install* = on the cache `cloud2grid warmup` left (what `make` does after "
+        "installing; target ≤ 5 s); *no warmup* = on an empty numba cache (every kernel the command needs "
+        "is compiled); *warm* = on the cache that run left.",
         "",
-        "| command | cold wall | cold CPU | kernels compiled | compiling | warm wall | ≤ 5 s cold |",
-        "|---|---:|---:|---:|---:|---:|---|",
+        "| command | after install: wall, CPU | kernels compiled | ≤ 5 s | no warmup: wall, CPU | kernels compiled "
+        "| compiling | ≤ 5 s | warm wall |",
+        "|---|---:|---:|---|---:|---:|---:|---|---:|",
     ]
     for r in rows:
-        ok = "yes" if r["cold_s"] <= 5.0 else "**no**"
+        ok_inst = "✓" if r["installed_s"] <= 5.0 else "**✗**"
+        ok_cold = "✓" if r["cold_s"] <= 5.0 else "**✗**"
         lines.append(
-            f"| `{r['command']}` | {r['cold_s']:.1f} s | {r['cold_cpu_s']:.1f} s | {r['kernels']} | "
-            f"{r['compile_s']:.1f} s | {r['warm_s']:.1f} s | {ok} |"
+            f"| `{r['command']}` | {r['installed_s']:.1f} s, {r['installed_cpu_s']:.1f} s | {r['installed_kernels']} | "
+            f"{ok_inst} | {r['cold_s']:.1f} s, {r['cold_cpu_s']:.1f} s | {r['kernels']} | {r['compile_s']:.1f} s | "
+            f"{ok_cold} | {r['warm_s']:.1f} s |"
         )
+    if warm:
+        lines += [
+            "",
+            f"`cloud2grid warmup` itself (once, by `make` after `pip install`): {warm['warmup_s']:.1f} s wall, "
+            f"{warm['warmup_cpu_s']:.1f} s CPU.",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -148,12 +183,14 @@ def main() -> int:
         print(f"skipped: {OFFICE} not found", file=sys.stderr)
         return 0
     load = " ".join(Path("/proc/loadavg").read_text().split()[:3]) if Path("/proc/loadavg").exists() else "?"
-    rows = bench(args.runs, args.only)
-    text = markdown(rows, args.runs, load)
+    rows, warm = bench(args.runs, args.only)
+    text = markdown(rows, args.runs, load, warm)
     print(text)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench_coldstart.md").write_text(text)
-    (args.out / "bench_coldstart.json").write_text(json.dumps({"runs": args.runs, "rows": rows}, indent=2))
+    (args.out / "bench_coldstart.json").write_text(
+        json.dumps({"runs": args.runs, "warmup": warm, "rows": rows}, indent=2)
+    )
     return 0
 
 

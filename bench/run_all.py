@@ -199,13 +199,13 @@ def main() -> int:
     rows, missing = bench(args.runs)
     text = markdown(rows, missing, args.runs)
     print(text, flush=True)
-    cold_text, cold_rows = "", []
+    cold_text, cold_rows, cold_warmup = "", [], {}
     if not args.no_coldstart:
         import bench_coldstart
 
         load1 = _load()
-        cold_rows = bench_coldstart.bench(args.coldstart_runs, [])
-        cold_text = bench_coldstart.markdown(cold_rows, args.coldstart_runs, load1)
+        cold_rows, cold_warmup = bench_coldstart.bench(args.coldstart_runs, [])
+        cold_text = bench_coldstart.markdown(cold_rows, args.coldstart_runs, load1, cold_warmup)
         print(cold_text, flush=True)
     (args.out / "bench_all.md").write_text("\n".join(t for t in (target_text, text, cold_text) if t))
     (args.out / "bench_all.json").write_text(
@@ -217,6 +217,7 @@ def main() -> int:
                 "rows": rows,
                 "missing_peers": missing,
                 "coldstart": cold_rows,
+                "coldstart_warmup": cold_warmup,
             },
             indent=2,
         )

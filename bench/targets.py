@@ -248,7 +248,7 @@ def markdown(rows: list[dict[str, Any]], notes: list[str], runs: int, load: tupl
     for r in rows:
         o = r["ours"]
         ours = f"{o['median_ms']:.2f} ({o['p10_ms']:.2f}), CPU {o['cpu_median_ms']:.2f}"
-        met = "yes" if r["met"] else "**no**"
+        met = "✓" if r["met"] else "**✗**"
         office = f"{r['office']['median_ms']:.2f}" if "office" in r else ""
         peers = r["peers"] or [None]
         for i, p in enumerate(peers):
