@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 import _timing  # noqa: F401  (single thread before numpy / numba start)
+from cloud2grid.core.errors import NoFloorError
 from cloud2grid.core.grid import UNKNOWN
 from cloud2grid.kernels.binning import cell_indices
 from cloud2grid.pipelines.convert import Converter, load_cloud
@@ -54,10 +55,28 @@ def local_copy(path: Path, tmp: Path) -> Path:
     return out
 
 
-def coverage(preset: str, path: Path, method: str) -> dict[str, Any]:
+#: scans whose floor the sensor does not see: the preset alone refuses (exit 3, NoFloorError);
+#: mapped with the floor given as the user is told to (``--ground-z``), where it is known
+GROUND_Z = {
+    "nebula_velodyne_vlp16_1673400472138016708.pcd": -0.72,
+    "nebula_hesai_xt32_1673400678101968885.pcd": -0.6,
+}
+
+
+def coverage(preset: str, path: Path, method: str) -> dict[str, Any] | None:
+    params = None
     conv = Converter.from_options(method, source={"preset": preset})
     t0 = time.perf_counter()
-    _raw, cloud, prep = load_cloud(path, conv, strict=False)
+    try:
+        _raw, cloud, prep = load_cloud(path, conv)
+    except NoFloorError:
+        if path.name not in GROUND_Z:
+            print(f"{preset:16s} {path.name[:40]:40s} {method:6s} refused: no visible floor", flush=True)
+            return None
+        params = {"ground_z": GROUND_Z[path.name]}
+        conv = Converter.from_options(method, params=params, source={"preset": preset})
+        t0 = time.perf_counter()
+        _raw, cloud, prep = load_cloud(path, conv)
     t1 = time.perf_counter()
     grid = conv.method.run(cloud, conv.params, None)
     t2 = time.perf_counter()
@@ -72,9 +91,8 @@ def coverage(preset: str, path: Path, method: str) -> dict[str, Any]:
     n = spec.n_cells
     with_points = np.bincount(idx[use], minlength=n) > 0
     # cells holding a point in the clearance band above the ground of the preset's height method
-    ref = Converter.from_options("height", source={"preset": preset}).method.run(
-        cloud, Converter.from_options("height", source={"preset": preset}).params, spec
-    )
+    ref_conv = Converter.from_options("height", params=params, source={"preset": preset})
+    ref = ref_conv.method.run(cloud, ref_conv.params, spec)
     band = float(getattr(conv.params, "max_obstacle_height", None) or 2.0)
     ground = ref.layers.get("terrain_height")
     base = ground.ravel()[np.maximum(idx, 0)] if ground is not None else np.zeros(len(idx), np.float32)
@@ -89,6 +107,7 @@ def coverage(preset: str, path: Path, method: str) -> dict[str, Any]:
         "coverage": float(np.count_nonzero(known & with_points)) / max(1, int(np.count_nonzero(with_points))),
         "coverage_band": float(np.count_nonzero(known & in_band)) / max(1, int(np.count_nonzero(in_band))),
         "aligned": prep.aligned,
+        "given": "" if params is None else f"--ground-z {params['ground_z']}",
         "read_ms": (t1 - t0) * 1e3,
         "method_ms": (t2 - t1) * 1e3,
     }
@@ -110,17 +129,20 @@ def main() -> int:
             path = local_copy(path, tmp)
         for method in args.methods.split(","):
             r = coverage(preset, path, method)
+            if r is None:
+                continue
             rows.append(r)
             print(f"{preset:16s} {r['file'][:40]:40s} {method:6s} coverage {r['coverage']:.3f} "
-                  f"(in band {r['coverage_band']:.3f})  {r['method_ms']:8.1f} ms  aligned {r['aligned']}",
+                  f"(in band {r['coverage_band']:.3f})  {r['method_ms']:8.1f} ms  aligned {r['aligned']} {r['given']}",
                   flush=True)  # fmt: skip
     lines = [
-        "| preset | file | method | coverage: cells with points | cells with points in the band | method ms |",
-        "|---|---|---|---:|---:|---:|",
+        "| preset | file | method | coverage: cells with points | cells with points in the band | method ms |"
+        " floor given |",
+        "|---|---|---|---:|---:|---:|---|",
     ]
     lines += [
         f"| {r['preset']} | {r['file']} | {r['method']} | {r['coverage']:.3f} | {r['coverage_band']:.3f} | "
-        f"{r['method_ms']:.0f} |"
+        f"{r['method_ms']:.0f} | {r['given']} |"
         for r in rows
     ]
     text = "\n".join(lines) + "\n"

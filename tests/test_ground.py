@@ -267,3 +267,16 @@ def test_lidar_standing_on_a_surface_explains_itself() -> None:
     scan = _spinning_scan(0.03)
     est = estimate_ground(scan, LIDAR_GROUND, "body")
     assert not est.found and "the sensor stands on that surface" in est.reason
+
+
+def test_a_scan_already_in_a_ground_frame_is_named_as_such() -> None:
+    """An organized scan whose origin lies on the floor (a base frame at ground level, the
+    sensor 1.8 m above it): the floor passes through the origin out to the walls, which no
+    sensor at the origin could see; the refusal says the cloud is in a ground frame."""
+    scan = _spinning_scan(1.8, beams=64, fov=(-25.0, 5.0))
+    pts = scan.xyz + np.float32([0.0, 0.0, 1.8])
+    ground_frame = PointCloud(pts, frame_id="base_footprint", shape=(64, 1800))
+    est = estimate_ground(ground_frame, LIDAR_GROUND, "body")
+    assert not est.found and "already in a ground frame (its origin on the ground" in est.reason
+    on_desk = estimate_ground(PointCloud(_spinning_scan(0.03).xyz, shape=(16, 1800)), LIDAR_GROUND, "body")
+    assert not on_desk.found and "the sensor stands on that surface" in on_desk.reason

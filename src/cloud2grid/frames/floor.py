@@ -190,6 +190,25 @@ def _sample_step(cloud: PointCloud, target: int) -> tuple[int, int, int]:
     return 1, n, max(1, -(-n // target))
 
 
+#: m: a horizontal surface at the origin's height seen farther out than this is the ground of a
+#: cloud already in a ground frame, not a desk or roof the sensor stands on (those end within a
+#: few metres; a sensor at the origin meets a surface at its own height only at grazing incidence)
+_GROUND_FRAME_REACH = 8.0
+_REACH_NORMAL_COS = math.cos(math.radians(20.0))
+
+
+def _surface_reach(pts: F64, normals: F64, normal: F64, d_rel: float, distance: float) -> float:
+    """Horizontal distance from the origin (m) within which 90 % of the plane's inliers lie
+    (``pts`` relative to the sensor origin; inliers whose own normal is the plane's, so a wall
+    crossing the plane's height is not part of it)."""
+    with np.errstate(invalid="ignore"):
+        on = (np.abs(pts @ normal + d_rel) <= distance) & (np.abs(normals @ normal) >= _REACH_NORMAL_COS)
+    inliers = pts[on]
+    if len(inliers) == 0:
+        return 0.0
+    return float(np.percentile(np.hypot(inliers[:, 0], inliers[:, 1]), 90))
+
+
 def _alignment(normal: F64, offset: float, origin: F64, conv: FrameConvention) -> F64:
     """Cloud frame → aligned frame: body axes, floor normal onto +z by the smallest rotation
     (so the heading is kept), floor at z = 0, sensor origin at x = y = 0."""
@@ -278,9 +297,20 @@ def estimate_ground(
         where_plane = f"{d_rel:.2f} m below" if d_rel >= 0 else f"{-d_rel:.2f} m above"
         reason = (
             f"the largest horizontal surface lies {where_plane} the sensor origin (min_sensor_height "
-            f"{p.min_sensor_height:g} m) and no lower floor is visible: the sensor stands on that surface "
-            "(a desk, a vehicle roof), the floor is hidden below it, or the cloud is already in a ground frame"
+            f"{p.min_sensor_height:g} m) and no lower floor is visible: "
         )
+        reach = _surface_reach(pts, normals, n, d_rel, p.distance)
+        if reach > _GROUND_FRAME_REACH:
+            reason += (
+                f"that surface reaches {reach:.0f} m from the origin, and a sensor cannot see a surface "
+                "at its own height that far: the cloud is most likely already in a ground frame "
+                "(its origin on the ground, not at the sensor)"
+            )
+        else:
+            reason += (
+                "the sensor stands on that surface (a desk, a vehicle roof), the floor is hidden below it, "
+                "or the cloud is already in a ground frame"
+            )
         return result(reason)
     if inl < p.min_support:
         reason = (
