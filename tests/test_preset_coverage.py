@@ -88,7 +88,7 @@ def test_a_cloud_already_in_a_ground_frame_is_named_as_such() -> None:
     instead of guessing a sensor height; ``--no-align-ground`` then maps it."""
     path = SHARED / "lidar/patchwork_128beam_000002.pcd"
     conv = Converter.from_options("height", source={"preset": "ouster_os1"})
-    with pytest.raises(NoFloorError, match="already in a ground frame .its origin on the ground"):
+    with pytest.raises(NoFloorError, match=r"already in a ground frame \(its origin on the ground"):
         load_cloud(path, conv)
     level = Converter.from_options("height", source={"preset": "ouster_os1", "align_ground": False})
     _raw, cloud, prep = load_cloud(path, level)
