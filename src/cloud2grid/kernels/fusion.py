@@ -40,6 +40,8 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
+from cloud2grid.kernels.traversal import clip_segment, ray_start, ray_step
+
 __all__ = [
     "MARK_STAMPS",
     "classify",
@@ -77,28 +79,6 @@ def _miss_state(m: int, eligible: bool) -> tuple[bool, int, bool]:
     if m == _NEAR:
         return True, _MISS_NEAR, False
     return True, (_VOID if eligible else _MISS), eligible
-
-
-@nb.njit(cache=True, inline="always")
-def _clip(ox: float, oy: float, ex: float, ey: float, width: int, height: int) -> tuple[float, float]:
-    """[t0, t1] ⊂ [0, 1] of the segment o → e inside [0, W] × [0, H]; t0 > t1 when it misses."""
-    t0 = 0.0
-    t1 = 1.0
-    for axis in range(2):
-        o = ox if axis == 0 else oy
-        d = (ex - ox) if axis == 0 else (ey - oy)
-        hi = float(width) if axis == 0 else float(height)
-        if d == 0.0:
-            if o < 0.0 or o >= hi:
-                return 1.0, 0.0
-            continue
-        a = (0.0 - o) / d
-        b = (hi - o) / d
-        if a > b:
-            a, b = b, a
-        t0 = max(t0, a)
-        t1 = min(t1, b)
-    return t0, t1
 
 
 @nb.njit(cache=True, nogil=True)
@@ -212,7 +192,7 @@ def _integrate(
             continue
         thru = through[q]
         # u: 0 at the endpoint, 1 at the sensor; [u0, u1] inside the grid
-        u0, u1 = _clip(ex, ey, ox, oy, width, height)
+        u0, u1 = clip_segment(ex, ey, ox, oy, width, height)
         if u0 > u1:
             continue
         # the part of the ray inside the clearing band (3D), as u
@@ -239,24 +219,9 @@ def _integrate(
         dx = ox - ex
         dy = oy - ey
         length = math.sqrt(dx * dx + dy * dy)
-        i = min(max(math.floor(ex + u_start * dx), 0), width - 1)
-        j = min(max(math.floor(ey + u_start * dy), 0), height - 1)
+        i, j, step_i, step_j, u_max_x, u_max_y, u_dx, u_dy = ray_start(ex, ey, dx, dy, u_start, width, height)
         oi = math.floor(ox)
         oj = math.floor(oy)
-        step_i = 1 if dx > 0 else -1
-        step_j = 1 if dy > 0 else -1
-        if dx != 0.0:
-            u_max_x = ((i + 1.0 if dx > 0 else float(i)) - ex) / dx
-            u_dx = abs(1.0 / dx)
-        else:
-            u_max_x = np.inf
-            u_dx = np.inf
-        if dy != 0.0:
-            u_max_y = ((j + 1.0 if dy > 0 else float(j)) - ey) / dy
-            u_dy = abs(1.0 / dy)
-        else:
-            u_max_y = np.inf
-            u_dy = np.inf
         u_enter = u_start
         first = u_start == 0.0  # the walk starts in the endpoint's own cell
         run = 0  # consecutive cells already cleared by earlier rays of this frame
@@ -300,16 +265,11 @@ def _integrate(
             if at_origin or u_exit >= u1:
                 break
             u_enter = u_exit
-            if u_max_x < u_max_y:
-                i += step_i
-                u_max_x += u_dx
-                if i < 0 or i >= width:
-                    break
-            else:
-                j += step_j
-                u_max_y += u_dy
-                if j < 0 or j >= height:
-                    break
+            i, j, u_max_x, u_max_y, inside = ray_step(
+                i, j, step_i, step_j, u_max_x, u_max_y, u_dx, u_dy, width, height
+            )
+            if not inside:
+                break
     return steps, n_hit, n_miss
 
 
@@ -520,19 +480,12 @@ def _ray_consistency(
                     near = True
         if near:
             out[1] += 1
-        t0, t1 = _clip(ox, oy, ex, ey, width, height)
+        t0, t1 = clip_segment(ox, oy, ex, ey, width, height)
         if t0 > t1:
             continue
-        dx = ex - ox
-        dy = ey - oy
-        i = min(max(math.floor(ox + t0 * dx), 0), width - 1)
-        j = min(max(math.floor(oy + t0 * dy), 0), height - 1)
-        step_i = 1 if dx > 0 else -1
-        step_j = 1 if dy > 0 else -1
-        t_max_x = ((i + 1.0 if dx > 0 else float(i)) - ox) / dx if dx != 0.0 else np.inf
-        t_dx = abs(1.0 / dx) if dx != 0.0 else np.inf
-        t_max_y = ((j + 1.0 if dy > 0 else float(j)) - oy) / dy if dy != 0.0 else np.inf
-        t_dy = abs(1.0 / dy) if dy != 0.0 else np.inf
+        i, j, step_i, step_j, t_max_x, t_max_y, t_dx, t_dy = ray_start(
+            ox, oy, ex - ox, ey - oy, t0, width, height
+        )
         while not (i == ei and j == ej):
             v = data[j * width + i]
             out[2] += 1
@@ -542,16 +495,11 @@ def _ray_consistency(
                 out[4] += 1
             if min(t_max_x, t_max_y) >= t1:
                 break
-            if t_max_x < t_max_y:
-                i += step_i
-                t_max_x += t_dx
-                if i < 0 or i >= width:
-                    break
-            else:
-                j += step_j
-                t_max_y += t_dy
-                if j < 0 or j >= height:
-                    break
+            i, j, t_max_x, t_max_y, inside = ray_step(
+                i, j, step_i, step_j, t_max_x, t_max_y, t_dx, t_dy, width, height
+            )
+            if not inside:
+                break
 
 
 def ray_consistency(

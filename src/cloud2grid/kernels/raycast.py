@@ -10,39 +10,13 @@ ray to the grid first.
 
 from __future__ import annotations
 
-import math
-
 import numba as nb
 import numpy as np
 import numpy.typing as npt
 
+from cloud2grid.kernels.traversal import clip_segment, ray_start, ray_step
+
 __all__ = ["cast_free"]
-
-
-@nb.njit(cache=True, inline="always")
-def _clip(ox: float, oy: float, tx: float, ty: float, width: int, height: int) -> float:
-    """Smallest t in [0, 1] with o + t (t − o) inside [0, W] × [0, H]; 2.0 if the segment misses it."""
-    t0 = 0.0
-    t1 = 1.0
-    dx = tx - ox
-    dy = ty - oy
-    for axis in range(2):
-        d = dx if axis == 0 else dy
-        o = ox if axis == 0 else oy
-        hi = float(width) if axis == 0 else float(height)
-        if d == 0.0:
-            if o < 0.0 or o > hi:
-                return 2.0
-            continue
-        a = (0.0 - o) / d
-        b = (hi - o) / d
-        if a > b:
-            a, b = b, a
-        t0 = max(t0, a)
-        t1 = min(t1, b)
-        if t0 > t1:
-            return 2.0
-    return t0
 
 
 @nb.njit(cache=True, nogil=True)
@@ -61,32 +35,12 @@ def _cast(
         tj = t // width
         tx = ti + 0.5
         ty = tj + 0.5
-        t_in = _clip(ox, oy, tx, ty, width, height)
-        if t_in > 1.0:
+        t_in, t_out = clip_segment(ox, oy, tx, ty, width, height)
+        if t_in > t_out:
             continue
-        dx = tx - ox
-        dy = ty - oy
-        sx = ox + t_in * dx
-        sy = oy + t_in * dy
-        i = min(max(math.floor(sx), 0), width - 1)
-        j = min(max(math.floor(sy), 0), height - 1)
-        step_i = 1 if dx > 0 else -1
-        step_j = 1 if dy > 0 else -1
-        # parameter t (along o → target) at the next vertical / horizontal cell border
-        if dx != 0.0:
-            nx = i + 1.0 if dx > 0 else float(i)
-            t_max_x = (nx - ox) / dx
-            t_dx = abs(1.0 / dx)
-        else:
-            t_max_x = np.inf
-            t_dx = np.inf
-        if dy != 0.0:
-            ny = j + 1.0 if dy > 0 else float(j)
-            t_max_y = (ny - oy) / dy
-            t_dy = abs(1.0 / dy)
-        else:
-            t_max_y = np.inf
-            t_dy = np.inf
+        i, j, step_i, step_j, t_max_x, t_max_y, t_dx, t_dy = ray_start(
+            ox, oy, tx - ox, ty - oy, t_in, width, height
+        )
         while True:
             steps += 1
             if blocked[j, i]:
@@ -94,13 +48,10 @@ def _cast(
             free[j, i] = True
             if (i == ti and j == tj) or min(t_max_x, t_max_y) > 1.0:
                 break  # reached the target (or, by rounding, the segment's end)
-            if t_max_x < t_max_y:
-                i += step_i
-                t_max_x += t_dx
-            else:
-                j += step_j
-                t_max_y += t_dy
-            if i < 0 or j < 0 or i >= width or j >= height:
+            i, j, t_max_x, t_max_y, inside = ray_step(
+                i, j, step_i, step_j, t_max_x, t_max_y, t_dx, t_dy, width, height
+            )
+            if not inside:
                 break
     return steps
 
