@@ -16,19 +16,16 @@ ROS 1: roscore on loopback and this interpreter (needs rospy).
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import signal
-import socket
 import subprocess
 import sys
 import tempfile
 import textwrap
-import time
-import xmlrpc.client
 from pathlib import Path
 
 import numpy as np
+
+from _ros_live import latency_summary, run_ros1, save_cloud, start_roscore, stop
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data"
@@ -106,75 +103,6 @@ ROS2_PROBE = textwrap.dedent(
     """
 )
 
-ROS1_PROBE = textwrap.dedent(
-    """
-    import json, sys, time
-    import numpy as np
-    import rospy
-    from nav_msgs.msg import OccupancyGrid
-    from sensor_msgs.msg import PointCloud2, PointField
-    from cloud2grid import PointCloud
-    from cloud2grid.ros.pointcloud2 import encode
-
-    frames, rate = int(sys.argv[2]), float(sys.argv[3])
-    z = np.load(sys.argv[1])
-    shape = tuple(z["shape"]) if z["shape"].size else None
-    cloud = PointCloud(z["xyz"], shape=shape, frame_id="sensor")
-    rospy.init_node("bench_probe")
-    lat, arrivals = [], []
-    def on_grid(m):
-        now = rospy.Time.now()
-        lat.append((now - m.header.stamp).to_sec() * 1e3)
-        arrivals.append(time.perf_counter())
-    rospy.Subscriber("/grid", OccupancyGrid, on_grid, queue_size=100)
-    pub = rospy.Publisher("/points", PointCloud2, queue_size=1)
-    deadline = time.time() + 30
-    while pub.get_num_connections() == 0 and time.time() < deadline:
-        time.sleep(0.05)
-    p = encode(cloud)
-    msg = PointCloud2()
-    msg.header.frame_id = "sensor"
-    msg.height, msg.width = p.height, p.width
-    msg.fields = [PointField(name=f.name, offset=f.offset, datatype=f.datatype, count=f.count) for f in p.fields]
-    msg.is_bigendian, msg.point_step, msg.row_step, msg.data, msg.is_dense = (
-        p.is_bigendian, p.point_step, p.row_step, p.data, p.is_dense)
-    for _ in range(5):
-        msg.header.stamp = rospy.Time.now(); pub.publish(msg); time.sleep(0.4)
-    time.sleep(1.0)
-    lat.clear(); arrivals.clear()
-    t0 = time.perf_counter()
-    for k in range(frames):
-        msg.header.stamp = rospy.Time.now()
-        pub.publish(msg)
-        time.sleep(max(0.0, t0 + (k + 1) / rate - time.perf_counter()))
-    t1 = time.perf_counter()
-    time.sleep(1.5)
-    print(json.dumps({"latency_ms": sorted(lat), "received": len([a for a in arrivals if a <= t1 + 0.2]),
-                      "seconds": t1 - t0, "sent": frames}))
-    """
-)
-
-
-def _stop(p: subprocess.Popen[bytes]) -> None:
-    if p.poll() is None:
-        p.send_signal(signal.SIGINT)
-        try:
-            p.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-
-
-def _summary(out: str) -> dict[str, float]:
-    r = json.loads(out.strip().splitlines()[-1])
-    lat = r["latency_ms"]
-    return {
-        "median_ms": lat[len(lat) // 2] if lat else float("nan"),
-        "p90_ms": lat[int(len(lat) * 0.9)] if lat else float("nan"),
-        "rate_hz": r["received"] / r["seconds"],
-        "sent_hz": r["sent"] / r["seconds"],
-    }
-
 
 def _clouds(tmp: Path) -> dict[str, tuple[Path, str]]:
     from cloud2grid.io.readers import read_cloud
@@ -182,13 +110,17 @@ def _clouds(tmp: Path) -> dict[str, tuple[Path, str]]:
 
     out = {}
     vga = kinect_frame()
-    np.savez(tmp / "vga.npz", xyz=vga.xyz, shape=np.array(vga.shape or (), np.int64))
-    out["vga"] = (tmp / "vga.npz", f"synthetic 640×480 frame ({len(vga):,} points, organized)")
+    out["vga"] = (
+        save_cloud(tmp / "vga.npz", vga.xyz, vga.shape),
+        f"synthetic 640×480 frame ({len(vga):,} points, organized)",
+    )
     if SCAN.exists():
         scan = read_cloud(SCAN)
         xyz = scan.xyz[np.isfinite(scan.xyz).all(axis=1)][:120_000]
-        np.savez(tmp / "scan.npz", xyz=xyz, shape=np.array((), np.int64))
-        out["scan"] = (tmp / "scan.npz", f"VLS-128 street scan, first {len(xyz):,} points")
+        out["scan"] = (
+            save_cloud(tmp / "scan.npz", xyz, None),
+            f"VLS-128 street scan, first {len(xyz):,} points",
+        )
     return out
 
 
@@ -207,41 +139,8 @@ def run_ros2(py: Path, cloud: Path, method: str, params: dict[str, str], frames:
         out = subprocess.run([str(py), str(tmp / "probe2.py"), str(cloud), str(frames), str(rate)], env=env,
                              capture_output=True, text=True, timeout=600, check=True)  # fmt: skip
     finally:
-        _stop(node)
-    return _summary(out.stdout)
-
-
-def run_ros1(cloud: Path, method: str, params: dict[str, str], frames: int, rate: float, env: dict[str, str],
-             tmp: Path) -> dict[str, float]:  # fmt: skip
-    args = [f"_{k}:={v}" for k, v in {"method": method, **params}.items()]
-    node = subprocess.Popen([sys.executable, "-m", "cloud2grid.nodes.ros1", "points:=/points", *args], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-    try:
-        (tmp / "probe1.py").write_text(ROS1_PROBE)
-        out = subprocess.run([sys.executable, str(tmp / "probe1.py"), str(cloud), str(frames), str(rate)], env=env,
-                             capture_output=True, text=True, timeout=600, check=True)  # fmt: skip
-    finally:
-        _stop(node)
-    return _summary(out.stdout)
-
-
-def _roscore(tmp: Path) -> tuple[subprocess.Popen[bytes] | None, dict[str, str]]:
-    if subprocess.run([sys.executable, "-c", "import rospy"], capture_output=True).returncode:
-        return None, {}
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = int(s.getsockname()[1])
-    env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_IP="127.0.0.1", ROS_HOME=str(tmp))
-    core = subprocess.Popen(["roscore", "-p", str(port)], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)  # fmt: skip
-    master = xmlrpc.client.ServerProxy(env["ROS_MASTER_URI"])
-    for _ in range(150):
-        try:
-            master.getSystemState("/bench")
-            break
-        except OSError:
-            time.sleep(0.2)
-    return core, env
+        stop(node)
+    return latency_summary(out.stdout)
 
 
 def main() -> int:
@@ -255,7 +154,7 @@ def main() -> int:
     tmp = Path(tempfile.mkdtemp())
     clouds = _clouds(tmp)
     have2 = args.ros2_python.exists()
-    core, env1 = _roscore(tmp)
+    core, env1 = start_roscore(tmp)
     rows = []
     try:
         for key, (path, _desc) in clouds.items():
@@ -273,7 +172,7 @@ def main() -> int:
                     print(key, m, kind, r, flush=True)
     finally:
         if core is not None:
-            _stop(core)
+            stop(core)
     lines = [
         f"**Live nodes at {args.rate:g} Hz, {args.frames} frames per row, node and publisher/subscriber in two "
         "processes on loopback; latency = grid arrival − cloud stamp** (`python bench/bench_ros2.py`)",
