@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from cloud2grid.cli.app import app, err, handle_errors, say, warn
+from cloud2grid.cli.app import app, handle_errors, say, warn
 from cloud2grid.cli.fuse import (
     FUSION,
     ClearBandOpt,
@@ -176,21 +174,12 @@ def bag(
     chosen = check_topic(input, topic)
     selection = BagSelection(chosen, every=every, start=start, end=end, target_frame=frame)
     source = {"preset": preset, "sensor_pose": sensor_pose, "align_ground": align_ground}
-    t0 = time.perf_counter()
-    with Progress(
-        TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-        TextColumn("{task.fields[fps]:.1f} frames/s"), TimeElapsedColumn(), console=err, transient=False,
-    ) as progress:  # fmt: skip
-        task = progress.add_task(chosen, total=None, fps=0.0)
-
-        def on_frame(n: int) -> None:
-            progress.update(task, completed=n, fps=n / max(time.perf_counter() - t0, 1e-9))
-
+    with frame_progress(chosen) as (on_total, on_frame):
         res = convert_bag(
             input, out_dir, selection, method=value(method), config=config, params={"resolution": resolution},
             option_args=tuple(ctx.args), accumulate=accumulate, frame_pngs=frame_pngs,
             output_bag=default_output_bag(input, out_dir) if out_bag else None, compression=compression.value,
-            on_total=lambda n: progress.update(task, total=n), on_frame=on_frame, source=source,
+            on_total=on_total, on_frame=on_frame, source=source,
         )  # fmt: skip
     for skip in res.skipped[:MAX_SKIP_WARNINGS]:
         warn(f"skipped {skip.describe()}")
