@@ -307,18 +307,12 @@ def bag_frames(
                 f"frame {fixed!r} is not in the bag's transforms (frames: {', '.join(sorted(tf.frames)) or 'none'}); "
                 "pass the fixed frame of /tf with --frame, or an --odom-topic"
             )
-        t0 = src.start
-        lo = None if start is None else t0 + int(start * 1e9)
-        hi = None if end is None else t0 + int(end * 1e9)
         if on_total is not None:
             on_total((usable[topic][1] + every - 1) // every)
-        k = -1
         done = 0
         try:
-            for _t, t, msg in src.messages({topic}, lo, hi):
-                k += 1
-                if k % every:
-                    continue
+            for k, t, raw, raw_type in src.selected(topic, every, start, end):
+                msg = src.deserialize(raw, raw_type)
                 no_return = None
                 range_max = None
                 try:
@@ -348,10 +342,7 @@ def bag_frames(
             raise CorruptFileError(
                 f"bag is unreadable after {done} frames: {type(exc).__name__}: {exc}", p
             ) from None
-        if src.salvaged and src.stopped:
-            raise CorruptFileError(
-                f"bag index is damaged ({src.open_error}); recovered {done} frames, then a {src.stopped}", p
-            )
+        src.check_complete(f"{done} frames")
     finally:
         src.close()
 

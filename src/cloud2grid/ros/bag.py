@@ -219,6 +219,28 @@ class _Source:
         for topic, t, raw, msgtype in self.raw_messages(topics, start, stop):
             yield topic, t, self.deserialize(raw, msgtype)
 
+    def selected(
+        self, topic: str, every: int, start: float | None, end: float | None
+    ) -> Iterator[tuple[int, int, bytes, str]]:
+        """(index, time ns, serialized message, message type) of every ``every``-th message of
+        ``topic`` from ``start`` to ``end`` s after the bag's start (None: no bound); the index
+        counts the topic's messages in that window from 0."""
+        t0 = self.start
+        lo = None if start is None else t0 + int(start * 1e9)
+        hi = None if end is None else t0 + int(end * 1e9)
+        for k, (_topic, t, raw, msgtype) in enumerate(self.raw_messages({topic}, lo, hi)):
+            if k % every == 0:
+                yield k, t, raw, msgtype
+
+    def check_complete(self, recovered: str) -> None:
+        """After reading: CorruptFileError when the index was damaged and the record scan
+        stopped before the end (``recovered``: what was read, in words)."""
+        if self.salvaged and self.stopped:
+            raise CorruptFileError(
+                f"bag index is damaged ({self.open_error}); recovered {recovered}, then a {self.stopped}",
+                self.path,
+            )
+
     def check_readable(self) -> None:
         """CorruptFileError when the bag's index is damaged and scanning its records found no
         PointCloud2 at all (a bag cut in its first kilobytes, a corrupt first chunk header)."""
@@ -306,19 +328,14 @@ def read_frames(
             )
             raise InputError(f"no PointCloud2 topic {selection.topic!r}; PointCloud2 topics: {listing}", p)
         tf = _load_tf(src) if selection.target_frame else None
-        t0 = src.start
-        lo = None if selection.start is None else t0 + int(selection.start * 1e9)
-        hi = None if selection.end is None else t0 + int(selection.end * 1e9)
         total = topics[selection.topic][1]
         if on_total is not None:
             on_total((total + selection.every - 1) // selection.every)
-        k = -1
         done = 0
         try:
-            for _topic, t, raw, msgtype in src.raw_messages({selection.topic}, lo, hi):
-                k += 1
-                if k % selection.every:
-                    continue
+            for k, t, raw, msgtype in src.selected(
+                selection.topic, selection.every, selection.start, selection.end
+            ):
                 stamp = int(t)
                 try:
                     msg = src.deserialize(raw, msgtype)
@@ -345,12 +362,7 @@ def read_frames(
             raise CorruptFileError(
                 f"bag is unreadable after {done} converted messages: {type(exc).__name__}: {exc}", p
             ) from None
-        if src.salvaged and src.stopped:
-            raise CorruptFileError(
-                f"bag index is damaged ({src.open_error}); recovered {done} messages by scanning its records, "
-                f"then a {src.stopped}",
-                p,
-            )
+        src.check_complete(f"{done} messages by scanning its records")
     finally:
         src.close()
 
