@@ -12,9 +12,7 @@ import pytest
 from cloud2grid.core.errors import ConfigError, CorruptFileError, InputNotFoundError, UnsupportedDtypeError
 from cloud2grid.frames.camera import INTRINSICS_PRESETS, Intrinsics, load_camera_info, parse_intrinsics
 from cloud2grid.io.readers import format_for, read_cloud
-from tests.conftest import SHARED
-
-DATA = Path(__file__).parent / "data"
+from tests.conftest import DATA, SHARED
 
 # the crop is image rows 0-59, columns 80-159 of the PCL grabber frame (see data/make_depth_test_data.py)
 CROP_INTRINSICS = "525,525,240,240"

@@ -30,8 +30,8 @@ from cloud2grid.core.errors import ConfigError, CorruptFileError, InputNotFoundE
 from cloud2grid.io.atomic import atomic_write_bytes, check_output_target
 from cloud2grid.io.readers import read_cloud
 from cloud2grid.io.readers._isolate import IsolatedDecodeError, decode_isolated
+from tests.conftest import DATA
 
-DATA = Path(__file__).parent / "data"
 ROOT = Path(__file__).resolve().parents[1]
 
 _CHILD = r"""

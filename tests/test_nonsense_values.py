@@ -18,8 +18,8 @@ from cloud2grid.core.errors import ConfigError, FarOutliersError
 from cloud2grid.core.grid import GridSpec, OccupancyGrid
 from cloud2grid.io.preview import MAX_PREVIEW_SIDE, render_preview, write_png
 from cloud2grid.methods.registry import get_method
+from tests.conftest import DATA
 
-DATA = Path(__file__).parent / "data"
 ROOT = Path(__file__).resolve().parents[1]
 runner = CliRunner()
 

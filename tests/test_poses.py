@@ -17,8 +17,8 @@ from cloud2grid.frames.poses import (
     slerp,
     tum_text,
 )
+from tests.conftest import SHARED
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 SLAMBOOK = SHARED / "sequences" / "slambook2_rgbd" / "pose.txt"
 
 

@@ -16,10 +16,7 @@ from cloud2grid.io.readers import read_cloud
 from cloud2grid.io.readers._crs import UnitError, crs_units, wkt_tree
 from cloud2grid.io.readers.depth import decode_depth
 from cloud2grid.io.readers.kitti import column_score, detect_columns
-
-DATA = Path(__file__).parent / "data"
-SHARED = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
-
+from tests.conftest import DATA, SHARED
 
 # --------------------------------------------------------------------------- .bin layouts
 

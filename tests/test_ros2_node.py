@@ -25,9 +25,9 @@ import pytest
 from cloud2grid import PointCloud
 from cloud2grid.io.readers import read_cloud
 from cloud2grid.pipelines.convert import convert, prepare_cloud
+from tests.conftest import SHARED
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared" / "data"
 PROBE = Path(__file__).with_name("ros2_probe.py")
 ROS2_PYTHON = Path(os.environ.get("CLOUD2GRID_ROS2_PYTHON", ROOT / ".venv-ros2" / "bin" / "python"))
 CLI = ROS2_PYTHON.with_name("cloud2grid")  # the ROS 2 venv's console script: `cloud2grid ros2 ...`
