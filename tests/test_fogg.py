@@ -212,6 +212,23 @@ def test_two_boxes_on_a_floor() -> None:
     json.dumps(grid.extras)  # JSON-serializable
 
 
+def square_polygon_gap(poly: np.ndarray, height: int, width: int) -> np.ndarray:
+    """(height, width) separation of cell (i, j)'s square [i, i+1] x [j, j+1] from the convex polygon
+    ``poly`` (K, 2, grid units) by the separating axis theorem: > 0 apart, <= 0 touching or overlapping."""
+    edges = np.roll(poly, -1, axis=0) - poly
+    axes = np.vstack([[1.0, 0.0], [0.0, 1.0], np.stack([-edges[:, 1], edges[:, 0]], axis=1)])
+    axes = axes[np.hypot(axes[:, 0], axes[:, 1]) > 1e-12]
+    axes /= np.hypot(axes[:, 0], axes[:, 1])[:, None]
+    jj, ii = np.mgrid[0:height, 0:width]
+    gap = np.full((height, width), -np.inf)
+    for n in axes:
+        proj = poly @ n
+        centre = (ii + 0.5) * n[0] + (jj + 0.5) * n[1]
+        half = 0.5 * (abs(n[0]) + abs(n[1]))
+        gap = np.maximum(gap, np.maximum(centre - half - proj.max(), proj.min() - centre - half))
+    return gap
+
+
 @pytest.mark.parametrize("yaw", [0.0, 30.0, 45.0, 90.0])
 def test_rotated_box_rectangle_and_raster(yaw: float) -> None:
     box = OBox(2.1, 0.1, 0.7, 0.35, 0.4, yaw_deg=yaw)
@@ -227,27 +244,14 @@ def test_rotated_box_rectangle_and_raster(yaw: float) -> None:
     grown = ~cells_inside(grid, lambda x, y, m: ~in_box(box)(x, y, m), -1.5 * res)  # type: ignore[operator]
     occupied = grid.data == OCCUPIED
     assert not (occupied & ~grown).any()
-    # the footprint layer is the rasterized rectangle: every cell the polygon covers any part of is
-    # set (dense samples of the polygon's interior, in grid units), and nothing beyond its border cells
-    g = grid.spec.world_to_grid(np.array(rec["polygon"]))
-    lo, hi = g.min(axis=0), g.max(axis=0)
-    u, v = np.meshgrid(np.arange(lo[0], hi[0], 0.05), np.arange(lo[1], hi[1], 0.05))
-    pts = np.stack([u.ravel(), v.ravel()], axis=1)
-    edges = np.roll(g, -1, axis=0) - g
-    cross = edges[:, 0] * (pts[:, None, 1] - g[:, 1]) - edges[:, 1] * (pts[:, None, 0] - g[:, 0])
-    inside = pts[(cross >= 0).all(axis=1) | (cross <= 0).all(axis=1)]
-    assert len(inside) > 100
-    cells = np.unique(np.floor(inside).astype(int), axis=0)
+    # the footprint layer is the rasterized rectangle, checked cell by cell over the whole grid: a
+    # cell is set exactly when its closed square meets the polygon (conservative rasterization)
+    poly = grid.spec.world_to_grid(np.array(rec["polygon"]))
+    gap = square_polygon_gap(poly, *grid.spec.shape)
     fp = grid.layers["footprint"]
-    assert (fp[cells[:, 1], cells[:, 0]] == 1).all()
-    jj, ii = np.nonzero(fp)
-    near = (
-        (ii >= np.floor(lo[0]) - 1)
-        & (ii <= np.floor(hi[0]) + 1)
-        & (jj >= np.floor(lo[1]) - 1)
-        & (jj <= np.floor(hi[1]) + 1)
-    )
-    assert near.all() and len(ii) <= len(cells) + 2 * (hi - lo).sum() + 8
+    assert np.count_nonzero(gap < 0) > 10
+    sure = np.abs(gap) > 1e-4  # the record's polygon is rounded to 1e-6 m: leave exact touches alone
+    np.testing.assert_array_equal(fp[sure] == 1, gap[sure] < 0)
 
 
 def test_person_sized_cylinder_is_never_free() -> None:

@@ -10,8 +10,7 @@ from pathlib import Path
 import pytest
 
 from cloud2grid.core.extras import MissingDependencyError, require
-
-DATA = Path(__file__).parent / "data"
+from tests.conftest import DATA
 
 
 def _loaded(code: str) -> set[str]:
@@ -42,11 +41,33 @@ def test_import_cloud2grid_loads_nothing_heavy() -> None:
     assert _third_party(_modules_after("import cloud2grid")) == set()
 
 
+#: every module of the numpy-only core, imported and used: a lazy import inside a function counts too
+CORE_IN_USE = """
+import pkgutil, importlib, numpy as np
+import cloud2grid.core as core
+for m in pkgutil.iter_modules(core.__path__):
+    if m.name != "safeyaml":  # YAML limits: loads PyYAML when a YAML file is read (by io and pipelines)
+        importlib.import_module("cloud2grid.core." + m.name)
+from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.grid import GridSpec, OccupancyGrid, merge_grids
+xyz = np.array([[0.0, 0.0, 0.0], [1.0, 2.0, 0.5], [np.nan, 0.0, 0.0]], np.float32)
+cloud = PointCloud(xyz, fields={"i": np.arange(3.0)})
+lo, hi = cloud.valid().bounds()
+spec = GridSpec.fit(cloud.valid().xyz, 0.5)
+grid = OccupancyGrid.unknown(spec)
+merge_grids(merge_grids(None, grid), grid).counts()
+spec.world_to_cell(cloud.valid().xyz[:, :2])
+"""
+
+
 def test_core_is_numpy_only() -> None:
-    code = (
-        "import cloud2grid.core.cloud, cloud2grid.core.grid, cloud2grid.core.labels, cloud2grid.core.errors"
-    )
-    assert _third_party(_modules_after(code)) == {"numpy"}
+    assert _third_party(_modules_after(CORE_IN_USE)) == {"numpy"}
+
+
+def test_the_import_probe_sees_a_heavy_import() -> None:
+    """The probe above would fail if the core pulled in numba, scipy or OpenCV."""
+    for module, name in (("numba", "numba"), ("scipy.spatial", "scipy"), ("cv2", "cv2")):
+        assert name in _third_party(_modules_after(CORE_IN_USE + f"import {module}\n")), module
 
 
 def test_reading_npy_imports_no_other_format_library() -> None:
