@@ -8,7 +8,10 @@ point 1000 km away, an unknown field datatype, a 1-point cloud). The driver coun
 that come back for good messages; this script samples the node's resident memory
 (``/proc/<pid>/status`` VmRSS) every few seconds. The first ``--warmup-s`` seconds of the run
 (kernels loaded for each code path a message takes, allocator arenas filling) are not measured;
-growth = median RSS of the last minute over the median of the first measured minute.
+growth = median RSS of the last minute over the median of the first measured minute; the
+least-squares trend over the whole measured window is given beside it (one sample lands mid-frame,
+another between frames: single samples differ by a frame's arrays), and the load average, since
+the machine is shared.
 
     python bench/soak_ros1.py [--minutes 10] [--warmup-s 60] [--rate 30] [--bad-every 10] [--json FILE]
 """
@@ -170,6 +173,7 @@ def main() -> int:
         env=env, stdout=node_log, stderr=subprocess.STDOUT,
     )  # fmt: skip
     samples: list[tuple[float, float]] = []
+    load_before = os.getloadavg()
     try:
         driver = subprocess.Popen(
             [sys.executable, str(driver_py), str(args.minutes * 60 + args.warmup_s), str(args.rate),
@@ -195,6 +199,10 @@ def main() -> int:
     last = [r for t, r in samples if t >= duration - 60]
     rss0, rss1 = statistics.median(first), statistics.median(last)
     growth = 100.0 * (rss1 - rss0) / rss0
+    measured = [(t, r) for t, r in samples if t >= w]
+    trend = statistics.linear_regression([t for t, _ in measured], [r for _, r in measured]).slope * 60.0
+    trend_pct = 100.0 * trend * (duration - w) / 60.0 / statistics.median(r for _, r in measured)
+    load = (load_before[0], os.getloadavg()[0])
     log = (tmp / "node.log").read_text(errors="replace")
     skipped_lines = sum(
         1 for line in log.splitlines() if "skipp" in line.lower() or "[WARN]" in line or "[ERROR]" in line
@@ -206,6 +214,9 @@ def main() -> int:
         "rss_last_min_mib": rss1,
         "rss_max_mib": max(r for _, r in samples),
         "rss_growth_pct": growth,
+        "rss_trend_mib_per_min": trend,
+        "rss_trend_pct_over_run": trend_pct,
+        "load_avg_1min_start_end": load,
         "samples": len(samples),
         "node_log_warnings": skipped_lines,
         "method": args.method,
@@ -217,10 +228,14 @@ def main() -> int:
         f"| {(duration - w) / 60:.1f} min at {args.rate:g} Hz ({args.method}) after {w:g} s warm-up | "
         f"{result['sent_good']:,} good, "
         f"{sum(result['sent_bad'].values()):,} malformed ({', '.join(BAD)}) | {result['answered_good']:,} good "
-        f"answered ({answered:.1f} %), longest gap {result['max_gap_s']:.2f} s, node alive: {alive} | "
-        f"{rss0:.0f} → {rss1:.0f} MiB ({growth:+.2f} %), max {row['rss_max_mib']:.0f} MiB |"
+        f"answered ({answered:.1f} %), {skipped_lines:,} skipped with a warning by the node, longest gap {result['max_gap_s']:.2f} s, node alive: {alive} | "
+        f"{rss0:.0f} → {rss1:.0f} MiB ({growth:+.2f} %), max {row['rss_max_mib']:.0f} MiB; trend "
+        f"{trend:+.2f} MiB/min ({trend_pct:+.1f} % over the run) | {load[0]:.1f} / {load[1]:.1f} |"
     )
-    head = "| soak | messages (whole run) | answers | node RSS first → last measured minute (growth) |\n|---|---|---|---|"
+    head = (
+        "| soak | messages (whole run) | answers | node RSS first → last measured minute (growth) | load avg |\n"
+        "|---|---|---|---|---|"
+    )
     print(head + "\n" + text)
     if args.markdown:
         args.markdown.write_text(head + "\n" + text + "\n")
