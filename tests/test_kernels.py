@@ -211,3 +211,30 @@ def test_height_grid_matches_numpy() -> None:
     np.testing.assert_array_equal(cells.min_height, bottom)
     assert cells.per_label.tolist() == [np.count_nonzero(labels == v) for v in range(5)]
     assert cells.in_range == in_range.sum()
+
+
+def test_bucket_sort_is_a_stable_counting_sort() -> None:
+    from cloud2grid.io.pointstore import PointStore
+    from cloud2grid.kernels.binning import bucket_sort
+
+    rng = np.random.default_rng(4)
+    dt = np.dtype([("xyz", np.float32, (3,)), ("seq", np.int64)])
+    rec = np.empty(5000, dt)
+    rec["xyz"] = rng.normal(size=(5000, 3))
+    rec["seq"] = np.arange(5000)
+    ids = rng.integers(-1, 7, 5000)  # -1: dropped
+    out = np.empty((6000, dt.itemsize), np.uint8)
+    counts = bucket_sort(rec.view(np.uint8).reshape(5000, -1), ids, 7, out)
+    keep = ids >= 0
+    ref = rec[keep][np.argsort(ids[keep], kind="stable")]
+    assert np.array_equal(counts, np.bincount(ids[keep], minlength=7))
+    assert np.array_equal(out[: counts.sum()].reshape(-1).view(dt), ref)
+    with pytest.raises(ValueError, match="at least as many rows"):
+        bucket_sort(rec.view(np.uint8).reshape(5000, -1), ids, 7, out[:10])
+    # the store gathers runs of several adds (and chunks bigger than a run) in arrival order
+    with PointStore(dt, 1, 7, run_points=700) as store:
+        for a, b in [(0, 300), (300, 650), (650, 1900), (1900, 5000)]:
+            store.add(rec[a:b], ids[a:b])
+        store.finish()
+        for j in range(7):
+            assert np.array_equal(store.read(0, j, 1, j + 1)["seq"], rec["seq"][ids == j])

@@ -107,6 +107,11 @@ def _readers() -> None:
         with open_chunks(pcd) as chunked:  # streamed PCD
             for _ in read_chunks(chunked, 1000):
                 pass
+        from cloud2grid.io.pointstore import PointStore
+
+        with PointStore(np.dtype([("xyz", np.float32, (3,))]), 1, 2, Path(tmp)) as store:  # stream partitions
+            store.add(xyz[:10].copy().view(store.dtype).reshape(-1), np.arange(10, dtype=np.int64) % 2)
+            store.finish()
     from cloud2grid.kernels.lzf import LZF_HISTORY, LZF_MAX_INSTRUCTION, lzf_decode_step
 
     # the bounded-memory LZF decoder of large binary_compressed PCDs: one literal run of 4 bytes

@@ -1,12 +1,14 @@
 """A spatial partition of points on disk: the scratch store behind tiled streaming.
 
 Points arrive chunk after chunk with a bucket id each (the caller's spatial tiling, row-major
-``j * nx + i``); every ``add`` appends one *run* to a single data file, sorted by bucket with
-a stable sort, and records where each bucket's records start in it. ``read`` returns every
-record of a rectangle of buckets — one contiguous read per run and bucket row — in arrival
-order (``seq`` restores it exactly when records carry one), so a tile sees its points in the
-same order as a one-pass run does. Memory: the run index (``nx * ny`` offsets per run) and
-one run's worth of records while writing; the store deletes its file when closed.
+``j * nx + i``); ``add`` gathers them into *runs* of up to ``run_points`` records, each
+appended to a single data file grouped by bucket with a stable counting sort
+(``kernels.binning.bucket_sort``), and records where each bucket's records start in it.
+``read`` returns every record of a rectangle of buckets — one contiguous read per run and
+bucket row — in arrival order (``seq`` restores it exactly when records carry one), so a tile
+sees its points in the same order as a one-pass run does. Memory: the run index (``nx * ny``
+offsets per run) and, while writing, two runs' worth of records (the run gathered, its sorted
+copy; freed by ``finish``); the store deletes its file when closed.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cloud2grid.core.errors import OutputError
+from cloud2grid.kernels.binning import bucket_sort
 
 __all__ = ["PointStore"]
 
@@ -45,9 +48,13 @@ class PointStore:
         self._fh = os.fdopen(fd, "w+b")
         self._written = 0  # records in the file
         self._runs: list[npt.NDArray[np.int64]] = []  # per run: (nx*ny + 1,) record offsets
-        self._pending: list[tuple[np.ndarray, npt.NDArray[np.int64]]] = []
-        self._pending_n = 0
         self._counts = np.zeros(self.nx * self.ny, dtype=np.int64)
+        # the run being gathered (allocated once: pages are touched as records arrive) and the
+        # bucket-sorted copy written out
+        self._buf: npt.NDArray[np.uint8] | None = None
+        self._ids: npt.NDArray[np.int64] | None = None
+        self._out: npt.NDArray[np.uint8] | None = None
+        self._pending_n = 0
 
     # ------------------------------------------------------------------ writing
 
@@ -55,44 +62,57 @@ class PointStore:
         """Append ``records`` (structured, ``dtype``) with their bucket ids (−1 = drop)."""
         if len(records) != len(buckets):
             raise ValueError("one bucket id per record")
-        keep = buckets >= 0
-        if not keep.all():
-            records, buckets = records[keep], buckets[keep]
-        if len(records) == 0:
+        m = len(records)
+        if m == 0:
             return
         if int(buckets.max()) >= self.nx * self.ny:
             raise ValueError("bucket id out of range")
-        self._pending.append((np.asarray(records, dtype=self.dtype), buckets.astype(np.int64, copy=False)))
-        self._pending_n += len(records)
-        if self._pending_n >= self.run_points:
+        rows = np.ascontiguousarray(records, dtype=self.dtype).view(np.uint8).reshape(m, self.dtype.itemsize)
+        ids = np.ascontiguousarray(buckets, dtype=np.int64)
+        if self._pending_n + m > self.run_points:
             self._flush()
+        if m >= self.run_points:  # a run on its own
+            self._write_run(rows, ids)
+            return
+        if self._buf is None or self._ids is None:
+            self._buf = np.empty((self.run_points, self.dtype.itemsize), dtype=np.uint8)
+            self._ids = np.empty(self.run_points, dtype=np.int64)
+        n = self._pending_n
+        self._buf[n : n + m] = rows
+        self._ids[n : n + m] = ids
+        self._pending_n = n + m
 
     def _flush(self) -> None:
-        if not self._pending:
+        n = self._pending_n
+        if n == 0 or self._buf is None or self._ids is None:
             return
-        recs = np.concatenate([r for r, _ in self._pending])
-        ids = np.concatenate([b for _, b in self._pending])
-        self._pending.clear()
         self._pending_n = 0
-        order = np.argsort(ids, kind="stable")
-        counts = np.bincount(ids, minlength=self.nx * self.ny)
+        self._write_run(self._buf[:n], self._ids[:n])
+
+    def _write_run(self, rows: npt.NDArray[np.uint8], ids: npt.NDArray[np.int64]) -> None:
+        """Sort one run by bucket (stable: arrival order kept) and append it to the file."""
+        if self._out is None or len(self._out) < len(rows):
+            self._out = np.empty((max(len(rows), self.run_points), self.dtype.itemsize), dtype=np.uint8)
+        counts = bucket_sort(rows, ids, self.nx * self.ny, self._out)
+        total = int(counts.sum())
         offsets = np.zeros(self.nx * self.ny + 1, dtype=np.int64)
         np.cumsum(counts, out=offsets[1:])
         offsets += self._written
         try:
             self._fh.seek(self._written * self.dtype.itemsize)
-            self._fh.write(recs[order].tobytes())
+            self._fh.write(self._out[:total].data)
         except OSError as exc:
             raise OutputError(
                 f"cannot write the streaming scratch file: {exc.strerror or exc}", self.path
             ) from exc
-        self._written += len(recs)
+        self._written += total
         self._runs.append(offsets)
         self._counts += counts
 
     def finish(self) -> None:
         """Write what is buffered; reads see every record added so far."""
         self._flush()
+        self._buf = self._ids = self._out = None  # the buffers are not needed for reading
         self._fh.flush()
 
     # ------------------------------------------------------------------ reading

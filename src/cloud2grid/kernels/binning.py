@@ -18,7 +18,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["cell_indices", "cell_of", "scatter_max", "scatter_min"]
+__all__ = ["bucket_sort", "cell_indices", "cell_of", "scatter_max", "scatter_min"]
 
 
 @nb.njit(cache=True, inline="always")
@@ -88,3 +88,46 @@ def scatter_min(
 ) -> npt.NDArray[np.float32]:
     """(n_cells,) minimum of ``values`` per cell, NaN where no index (idx < 0 skipped)."""
     return _scatter_extreme(idx, np.ascontiguousarray(values, dtype=np.float32), n_cells, -1.0)
+
+
+@nb.njit(cache=True, nogil=True)
+def _bucket_sort(
+    rows: npt.NDArray[np.uint8], ids: npt.NDArray[np.int64], n_buckets: int, out: npt.NDArray[np.uint8]
+) -> npt.NDArray[np.int64]:
+    n = ids.shape[0]
+    width = rows.shape[1]
+    counts = np.zeros(n_buckets, dtype=np.int64)
+    for k in range(n):
+        if ids[k] >= 0:
+            counts[ids[k]] += 1
+    pos = np.empty(n_buckets, dtype=np.int64)
+    acc = 0
+    for b in range(n_buckets):
+        pos[b] = acc
+        acc += counts[b]
+    for k in range(n):
+        b = ids[k]
+        if b < 0:
+            continue
+        p = pos[b]
+        pos[b] = p + 1
+        for c in range(width):
+            out[p, c] = rows[k, c]
+    return counts
+
+
+def bucket_sort(
+    rows: npt.NDArray[np.uint8], ids: npt.NDArray[np.int64], n_buckets: int, out: npt.NDArray[np.uint8]
+) -> npt.NDArray[np.int64]:
+    """Rows (N, width) of bytes (records) grouped by bucket ``ids`` (N,) in [0, n_buckets) into
+    ``out`` (at least as many rows, same width), stable (a counting sort: within a bucket the rows
+    keep their order); rows of id −1 are dropped. Returns the (n_buckets,) rows per bucket: the
+    first ``counts.sum()`` rows of ``out`` are written."""
+    if out.shape[0] < rows.shape[0] or out.shape[1] != rows.shape[1] or out.dtype != np.uint8:
+        raise ValueError("bucket_sort needs an output of at least as many rows of the same width")
+    return _bucket_sort(
+        np.ascontiguousarray(rows, dtype=np.uint8),
+        np.ascontiguousarray(ids, dtype=np.int64),
+        int(n_buckets),
+        out,
+    )

@@ -67,6 +67,8 @@ BAND_ROWS = 8
 LOCAL_BYTES_PER_POINT = 64
 #: memory per lattice cell: the merged statistics, the global stage's arrays, the terrain
 _LATTICE_BYTES_PER_CELL = 110
+#: the least memory the local stage is left for its strips
+_LEAST_STRIP_BYTES = 64 << 20
 
 
 def terrain_streamed(inp: _Input, yaml_path: Path, group: Any, png: bool, npz: bool) -> StreamResult:
@@ -101,10 +103,11 @@ def terrain_streamed(inp: _Input, yaml_path: Path, group: Any, png: bool, npz: b
     lattice, lshape = terrain_lattice(box, tp.cell_size)
     rows, cols = lshape
     budget = opts.budget() - opts.chunk_points * _CHUNK_BYTES_PER_POINT * 3
-    fixed = rows * cols * _LATTICE_BYTES_PER_CELL + spec.n_cells * (
-        tr.bytes_per_cell + _FINISH_BYTES_PER_CELL
-    )
-    if fixed > budget:
+    # the lattice lives through every stage; the grid's statistics and the finished map only
+    # from the classify pass on, after the local stage's strips are gone
+    lattice_bytes = rows * cols * _LATTICE_BYTES_PER_CELL
+    fixed = lattice_bytes + spec.n_cells * (tr.bytes_per_cell + _FINISH_BYTES_PER_CELL)
+    if fixed > budget or lattice_bytes + _LEAST_STRIP_BYTES > budget:
         raise ConfigError(
             f"the terrain lattice ({cols} x {rows} cells of {tp.cell_size:g} m) and the grid's statistics "
             f"({spec.width} x {spec.height} cells) need about {fixed / 2**30:.1f} GiB, more than the memory "
@@ -116,7 +119,7 @@ def terrain_streamed(inp: _Input, yaml_path: Path, group: Any, png: bool, npz: b
     # strips of whole lattice rows, at most a map tile high (and as the budget allows)
     most = max(1, math.floor(opts.tile_cells * spec.resolution / tp.cell_size) // BAND_ROWS)
     cells, strips, t_part = _local_stage(
-        inp, params, tr.keep, lattice, lshape, tp, sensor, budget - fixed, most
+        inp, params, tr.keep, lattice, lshape, tp, sensor, budget - lattice_bytes, most
     )
     t2 = time.perf_counter()
 
@@ -176,13 +179,14 @@ def _local_stage(
     rows, cols = lshape
     nb = math.ceil(rows / BAND_ROWS)
     dtype = _records_dtype()
+    assert dtype.itemsize == 12  # x y z float32: a chunk's coordinates are its records
     t0 = time.perf_counter()
     store = PointStore(dtype, 1, nb, inp.options.scratch)
     try:
         for _seq, chunk in inp.prepared((), "partition"):
             cell = lattice_cells(chunk.xyz, keep(chunk, params), lattice, lshape)
             bucket = np.where(cell >= 0, (cell // cols) // BAND_ROWS, -1).astype(np.int64)
-            store.add(_records(chunk, (), None), bucket)
+            store.add(chunk.xyz.view(dtype).reshape(-1), bucket)  # the records are the coordinates
         store.finish()
         t_part = time.perf_counter() - t0
         counts = store.counts.ravel()
@@ -203,8 +207,8 @@ def _local_stage(
             n = int(counts[max(k - hb, 0) : k1 + hb].sum())
             if n * LOCAL_BYTES_PER_POINT > 2 * limit:
                 raise ConfigError(
-                    f"{n:,} points fall in {BAND_ROWS} rows of the terrain lattice and its halo, more than "
-                    f"the memory budget holds; raise --memory"
+                    f"{n:,} points fall in {BAND_ROWS} rows of the terrain lattice and its halo, more than the "
+                    f"{budget / 2**20:.0f} MiB the memory budget leaves for them beside the lattice; raise --memory"
                 )
             r0, r1 = k * BAND_ROWS, min(k1 * BAND_ROWS, rows)
             a0, a1 = max(r0 - halo, 0), min(r1 + halo, rows)
