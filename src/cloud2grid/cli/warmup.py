@@ -89,6 +89,8 @@ def _terrain() -> None:
         extra: dict[str, Any] = {"min_cluster_size": 5} if method == "fogg" else {}
         _run(method, frame, ground_model="auto", **extra)  # camera presets: the floor plane or the terrain
         _run(method, lidar, ground_model="terrain", **extra)  # LiDAR presets
+        als = {"object_window": 0.3, "cell_size": 0.05}  # the airborne preset's lowest-surface filter
+        _run(method, lidar, ground_model="terrain", terrain=als, require_ground_evidence=False, **extra)
 
 
 def _readers() -> None:

@@ -161,8 +161,9 @@ def _lidar(name: str, description: str, lo: float, hi: float, scan_resolution: f
 #: airborne scans in map coordinates (metres, z up): 1 m cells, a steep-terrain model, everything
 #: standing on the ground (buildings, vegetation) an obstacle, no sensor pose and no range limit
 _ALS_TERRAIN = {
-    "cell_size": 1.0, "max_slope": 50.0, "gap_slope": 45.0, "tolerance": 0.3, "gap": 0.3, "max_rms": 0.15,
+    "cell_size": 1.0, "max_slope": 50.0, "gap_slope": 45.0, "tolerance": 0.2, "gap": 0.3, "max_rms": 0.15,
     "full_count": 1.0, "own_count": 4, "clearance": 40.0, "max_step": 0.5, "object_window": 18.0,
+    "object_slope": 0.1,
 }  # fmt: skip
 _ALS_GROUND = {"ground_model": "terrain", "terrain": _ALS_TERRAIN, "max_step": 0.5, "max_drop": 1.0,
                "require_ground_evidence": False}  # fmt: skip
@@ -176,7 +177,7 @@ ALS = Preset(
     ground=LIDAR_GROUND,
     params={"resolution": 1.0},
     method_params={
-        "height": {"min_obstacle_height": 0.5, "max_obstacle_height": 200.0, **_ALS_GROUND},
+        "height": {"min_obstacle_height": 0.25, "max_obstacle_height": 200.0, **_ALS_GROUND},
         "slope": {
             "search_radius": 3.0,
             "deviation": 50.0,
