@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 import _pcl
+from bench_stages import numpy_height
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.frames.prepare import prepare_cloud
 from cloud2grid.frames.transforms import FRAMES, invert, transform_cloud
@@ -80,23 +81,6 @@ def _optical(cloud: PointCloud) -> PointCloud:
         shape=cloud.shape,
         frame_id="camera_optical_frame",
     )
-
-
-def _numpy_height(xyz: np.ndarray, res: float, ground_z: float, lo: float, hi: float) -> np.ndarray:
-    """The vectorized-numpy height projection (np.unique / np.bincount), the usual baseline."""
-    p = xyz[np.isfinite(xyz).all(axis=1)]
-    mn = np.floor(p[:, :2].min(axis=0) / res) * res
-    ij = np.floor((p[:, :2] - mn) / res).astype(np.int64)
-    w, h = ij.max(axis=0) + 1
-    flat = ij[:, 1] * w + ij[:, 0]
-    hh = p[:, 2] - ground_z
-    cells, inv = np.unique(flat, return_inverse=True)
-    obst = np.bincount(inv, weights=(hh >= lo) & (hh <= hi), minlength=len(cells))
-    grnd = np.bincount(inv, weights=hh < lo, minlength=len(cells))
-    grid = np.full(w * h, -1, np.int8)
-    grid[cells[grnd > 0]] = 0
-    grid[cells[obst > 0]] = 100
-    return grid.reshape(h, w)
 
 
 def _open3d_fogg(
@@ -154,7 +138,7 @@ def bench(runs: int, out: Path, o3d: Any = None) -> tuple[list[dict[str, Any]], 
             ("numpy `xyz @ R.T + t`", lambda: (opt64 @ rot[:3, :3].T + rot[:3, 3]).astype(np.float32)),
         ],
         "height": [
-            ("numpy np.unique / bincount projection", lambda: _numpy_height(frame.xyz, 0.05, 0.0, 0.1, 2.0))
+            ("numpy np.unique / bincount projection", lambda: numpy_height(frame.xyz, 0.05, 0.0, 0.1, 2.0))
         ],
     }
     if o3d is not None:
