@@ -80,6 +80,12 @@ def _header_order(fp: IO[bytes], what: str) -> tuple[tuple[int, ...], np.dtype, 
     return tuple(int(s) for s in shape), dtype, bool(fortran)
 
 
+def _field_dtype(dtype: np.dtype) -> bool:
+    """Whether an NPZ array of this dtype can be a per-point field beside the points (plain
+    numbers or booleans)."""
+    return not (dtype.hasobject or dtype.names is not None or dtype.kind not in _NUMERIC + "b")
+
+
 def _check_dtype(dtype: np.dtype, what: str) -> None:
     if dtype.hasobject:
         raise UnsupportedDtypeError(
@@ -172,6 +178,22 @@ class NpzArchive:
             _check_size(shape, dtype, info.file_size - header_len, what)
         return shape, dtype
 
+    def points_member(self) -> tuple[str, tuple[int, ...], np.dtype]:
+        """The member holding the points (``xyz``, else ``points``, else the only one), with its
+        shape and (checked) dtype."""
+        infos = self.infos
+        if not infos:
+            raise MissingFieldsError("NPZ archive holds no arrays")
+        named: list[str] = [k for k in ("xyz", "points") if k in infos] or list(infos)
+        if len(named) != 1 and "xyz" not in infos and "points" not in infos:
+            raise MissingFieldsError(
+                f"NPZ archive has no 'xyz' or 'points' array (arrays found: {', '.join(list(infos)[:20])})"
+            )
+        main: str = named[0]
+        shape, dtype = self.header(main)
+        _check_dtype(dtype, f"NPZ array {main!r}")
+        return main, shape, dtype
+
     def load(self, name: str) -> np.ndarray:
         """The member as an array (never unpickled), checked first."""
         _shape, dtype = self.header(name)
@@ -235,16 +257,7 @@ def _read_npy(path: Path, size: int) -> PointCloud:
 def _read_npz(path: Path) -> PointCloud:
     with NpzArchive(path) as archive:
         infos = archive.infos
-        if not infos:
-            raise MissingFieldsError("NPZ archive holds no arrays")
-        named: list[str] = [k for k in ("xyz", "points") if k in infos] or list(infos)
-        if len(named) != 1 and "xyz" not in infos and "points" not in infos:
-            raise MissingFieldsError(
-                f"NPZ archive has no 'xyz' or 'points' array (arrays found: {', '.join(list(infos)[:20])})"
-            )
-        main: str = named[0]
-        _shape, dtype = archive.header(main)
-        _check_dtype(dtype, f"NPZ array {main!r}")
+        main, _shape, _dtype = archive.points_member()
         cloud = cloud_from_array(archive.load(main), f"NPZ array {main!r}")
         n = len(cloud)
         grid = cloud.shape
@@ -253,7 +266,7 @@ def _read_npz(path: Path) -> PointCloud:
             if name == main:
                 continue
             shape, dtype = archive.header(name)
-            if dtype.hasobject or dtype.names is not None or dtype.kind not in _NUMERIC + "b":
+            if not _field_dtype(dtype):
                 continue
             if shape[:1] == (n,) or (grid is not None and shape[:2] == grid):
                 arr = archive.load(name)
@@ -365,23 +378,14 @@ def npy_chunks(path: Path) -> ChunkedReader:
 def _npz_chunks(path: Path) -> ChunkedReader:
     with NpzArchive(path) as archive:
         infos = archive.infos
-        if not infos:
-            raise MissingFieldsError("NPZ archive holds no arrays")
-        named: list[str] = [k for k in ("xyz", "points") if k in infos] or list(infos)
-        if len(named) != 1 and "xyz" not in infos and "points" not in infos:
-            raise MissingFieldsError(
-                f"NPZ archive has no 'xyz' or 'points' array (arrays found: {', '.join(list(infos)[:20])})"
-            )
-        main: str = named[0]
-        shape, dtype = archive.header(main)
-        _check_dtype(dtype, f"NPZ array {main!r}")
+        main, shape, dtype = archive.points_member()
         rows, k, organized = _row_shape(shape, dtype, f"NPZ array {main!r}")
         extra: dict[str, tuple[np.dtype, int]] = {}
         for name in infos:
             if name == main:
                 continue
             eshape, edtype = archive.header(name)
-            if edtype.hasobject or edtype.names is not None or edtype.kind not in _NUMERIC + "b":
+            if not _field_dtype(edtype):
                 continue
             if eshape[:1] == (rows,):
                 extra[name] = (edtype, math.prod(eshape[1:]))
