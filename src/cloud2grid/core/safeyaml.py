@@ -12,9 +12,21 @@ error message). Any failure is a ``YamlError`` (a ``ValueError``) with a one-lin
 from __future__ import annotations
 
 import reprlib
+from pathlib import Path
 from typing import Any
 
-__all__ = ["MAX_BYTES", "MAX_DEPTH", "MAX_NODES", "YamlError", "load_yaml", "read_text_file", "short_repr"]
+from cloud2grid.core.errors import ConfigError
+
+__all__ = [
+    "MAX_BYTES",
+    "MAX_DEPTH",
+    "MAX_NODES",
+    "YamlError",
+    "load_yaml",
+    "load_yaml_file",
+    "read_text_file",
+    "short_repr",
+]
 
 #: deepest nesting of sequences / mappings accepted
 MAX_DEPTH = 100
@@ -148,3 +160,16 @@ def load_yaml(text: str) -> Any:
         raise YamlError(f"{type(exc).__name__}: {exc}") from None
     finally:
         loader.dispose()
+
+
+def load_yaml_file(path: Path, what: str) -> Any:
+    """The YAML document of a user's file (None for an empty one), every problem a ConfigError
+    naming the file and ``what`` it is (``"config file"``, ``"camera file"``)."""
+    try:
+        return load_yaml(read_text_file(path))
+    except FileNotFoundError:
+        raise ConfigError(f"{what} not found", path) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read {what}: {exc}", path) from None
+    except YamlError as exc:
+        raise ConfigError(f"invalid YAML: {exc}", path) from None

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from cloud2grid.core.errors import ConfigError
-from cloud2grid.core.safeyaml import YamlError, load_yaml, read_text_file, short_repr
+from cloud2grid.core.safeyaml import load_yaml_file, short_repr
 
 __all__ = [
     "INTRINSICS_PRESETS",
@@ -200,14 +200,7 @@ def load_camera_info(path: str | Path) -> CameraInfo:
         ConfigError: unreadable file, or no usable camera matrix.
     """
     p = Path(path)
-    try:
-        data = load_yaml(read_text_file(p))
-    except FileNotFoundError:
-        raise ConfigError("camera file not found", p) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read camera file: {exc}", p) from None
-    except YamlError as exc:
-        raise ConfigError(f"invalid YAML: {exc}", p) from None
+    data = load_yaml_file(p, "camera file")
     if not isinstance(data, Mapping):
         raise ConfigError("camera file must be a YAML mapping (ROS camera_info layout)", p)
     key = next((k for k in ("camera_matrix", "K", "k") if k in data), None)

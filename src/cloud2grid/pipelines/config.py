@@ -37,7 +37,7 @@ import yaml
 from pydantic import ValidationError
 
 from cloud2grid.core.errors import ConfigError
-from cloud2grid.core.safeyaml import YamlError, load_yaml, read_text_file, short_repr
+from cloud2grid.core.safeyaml import YamlError, load_yaml, load_yaml_file, short_repr
 from cloud2grid.frames.camera import CameraInfo, Intrinsics, load_camera_info, parse_intrinsics
 from cloud2grid.frames.floor import CAMERA_GROUND, GroundParams
 from cloud2grid.frames.prepare import default_ground_params
@@ -77,14 +77,7 @@ READER_KEYS = ("depth_encoding", "units", "fields")
 def load_config_file(path: str | Path) -> dict[str, Any]:
     """Read a YAML config file into a dict (ConfigError naming the file on any problem)."""
     p = Path(path)
-    try:
-        data = load_yaml(read_text_file(p))
-    except FileNotFoundError:
-        raise ConfigError("config file not found", p) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read config file: {exc}", p) from None
-    except YamlError as exc:
-        raise ConfigError(f"invalid YAML: {exc}", p) from None
+    data = load_yaml_file(p, "config file")
     if data is None:
         return {}
     if not isinstance(data, dict):
