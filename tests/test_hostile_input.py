@@ -463,13 +463,15 @@ def _run(code: str, env: dict[str, str], demote: object, cwd: Path) -> subproces
     )  # fmt: skip
 
 
-def test_read_only_install_without_home_still_converts(
-    other_user: tuple[Path, dict[str, str], object],
-) -> None:
+def _convert_as_other_user(
+    other_user: tuple[Path, dict[str, str], object], name: str, mode: int
+) -> tuple[subprocess.CompletedProcess[str], Path]:
+    """``cloud2grid convert`` run by the other user on a copy of a small PCD with permissions
+    ``mode``, into a directory it may write; (the run, the map yaml path)."""
     work, env, demote = other_user
-    src = work / "in.pcd"
+    src = work / name
     shutil.copy(DATA / "fastgicp_sub.pcd", src)
-    src.chmod(0o644)
+    src.chmod(mode)
     out = work / "out"
     out.mkdir()
     out.chmod(0o777)
@@ -477,10 +479,17 @@ def test_read_only_install_without_home_still_converts(
         "import sys; from cloud2grid.cli import app; "
         f"sys.argv = ['cloud2grid', 'convert', {str(src)!r}, '-o', {str(out / 'm.yaml')!r}]; app()"
     )
-    res = _run(code, env, demote, work)
+    return _run(code, env, demote, work), out / "m.yaml"
+
+
+def test_read_only_install_without_home_still_converts(
+    other_user: tuple[Path, dict[str, str], object],
+) -> None:
+    work, env, demote = other_user
+    res, yaml_path = _convert_as_other_user(other_user, "in.pcd", 0o644)
     assert res.returncode == 0, res.stderr[-2000:]
     assert "cannot cache function" not in res.stderr
-    assert (out / "m.yaml").is_file() and (out / "m.pgm").is_file()
+    assert yaml_path.is_file() and yaml_path.with_suffix(".pgm").is_file()
     # where not even the temp directory is writable, caching is off and kernels still work
     probe = (
         "import tempfile; tempfile.tempdir = '/proc'; import numpy as np; "
@@ -493,18 +502,7 @@ def test_read_only_install_without_home_still_converts(
 
 
 def test_unreadable_input_is_an_input_error(other_user: tuple[Path, dict[str, str], object]) -> None:
-    work, env, demote = other_user
-    src = work / "secret.pcd"
-    shutil.copy(DATA / "fastgicp_sub.pcd", src)
-    src.chmod(0o000)
-    out = work / "out"
-    out.mkdir()
-    out.chmod(0o777)
-    code = (
-        "import sys; from cloud2grid.cli import app; "
-        f"sys.argv = ['cloud2grid', 'convert', {str(src)!r}, '-o', {str(out / 'm.yaml')!r}]; app()"
-    )
-    res = _run(code, env, demote, work)
+    res, _yaml = _convert_as_other_user(other_user, "secret.pcd", 0o000)
     assert res.returncode == 3, (res.returncode, res.stderr[-2000:])
     assert "permission denied" in res.stderr and "Traceback" not in res.stderr
 
