@@ -449,14 +449,19 @@ def _cloud(
     return PointCloud(xyz, out, frame_id=frame, file_to_cloud=transform, notes=notes)
 
 
-def read_las(path: Path, *, units: str | float | None = None) -> PointCloud:
-    """Read a ``.las`` / ``.laz`` file in metres (see the module docstring for units and the origin)."""
-
+def _open_checked(path: Path, units: str | float | None) -> tuple[LasLayout, CrsUnits, Any]:
+    """A LAS / LAZ file's layout (every count and offset checked against the file), the units
+    its coordinates are read in, and laspy's header."""
     size = file_size(path, "LAS")
     with path.open("rb") as fp:
         layout = check_layout(fp, size)
-    unit = units_of(layout, units)
-    header = _header(path, layout)
+    return layout, units_of(layout, units), _header(path, layout)
+
+
+def read_las(path: Path, *, units: str | float | None = None) -> PointCloud:
+    """Read a ``.las`` / ``.laz`` file in metres (see the module docstring for units and the origin)."""
+
+    layout, unit, header = _open_checked(path, units)
     n = layout.point_count
     if n == 0:
         return PointCloud(np.empty((0, 3), dtype=np.float32))
@@ -496,11 +501,7 @@ def las_chunks(path: Path, *, units: str | float | None = None) -> ChunkedReader
     and checks the points against them while streaming: bounds that do not hold the points
     would give another origin and are reported as corrupt.
     """
-    size = file_size(path, "LAS")
-    with path.open("rb") as fp:
-        layout = check_layout(fp, size)
-    unit = units_of(layout, units)
-    header = _header(path, layout)
+    layout, unit, header = _open_checked(path, units)
     n = layout.point_count
     dims = set(header.point_format.dimension_names)
     names = tuple(name for name, _ in _FIELDS if name in dims)
