@@ -73,6 +73,10 @@ class LogOddsMap:
         self.void = np.zeros(n if self.strict else 0, dtype=np.uint16)
         self.top = np.full(n if self.three_d else 0, -32768, dtype=np.int16)
 
+    def _arrays(self) -> tuple[npt.NDArray[Any], ...]:
+        """The per-cell state arrays, in ``_alloc``'s order."""
+        return self.logodds, self.hits, self.misses, self.mark, self.void, self.top
+
     @property
     def empty(self) -> bool:
         """True before any cell was allocated."""
@@ -81,7 +85,7 @@ class LogOddsMap:
     @property
     def nbytes(self) -> int:
         """Memory held by the map state, bytes."""
-        return sum(a.nbytes for a in (self.logodds, self.hits, self.misses, self.mark, self.void, self.top))
+        return sum(a.nbytes for a in self._arrays())
 
     def spec(self, frame_id: str = "") -> GridSpec:
         """The geometry of the whole array window."""
@@ -99,24 +103,10 @@ class LogOddsMap:
     # ------------------------------------------------------------------ geometry changes
     def _move(self, oi: int, oj: int, w: int, h: int) -> None:
         """Re-window to lattice cells [oi, oi + w) × [oj, oj + h), keeping the overlap."""
-        old: tuple[npt.NDArray[Any], ...] = (
-            self.logodds,
-            self.hits,
-            self.misses,
-            self.mark,
-            self.void,
-            self.top,
-        )
+        old = self._arrays()
         ooi, ooj, ow, oh = self.origin_i, self.origin_j, self.width, self.height
         self._alloc(w, h)
-        new: tuple[npt.NDArray[Any], ...] = (
-            self.logodds,
-            self.hits,
-            self.misses,
-            self.mark,
-            self.void,
-            self.top,
-        )
+        new = self._arrays()
         i0, i1 = max(oi, ooi), min(oi + w, ooi + ow)
         j0, j1 = max(oj, ooj), min(oj + h, ooj + oh)
         if i1 > i0 and j1 > j0 and ow * oh:
