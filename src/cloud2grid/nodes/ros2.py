@@ -47,7 +47,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -66,6 +66,8 @@ from cloud2grid.ros.pointcloud2 import decode, stamp_ns
 from cloud2grid.ros.tf import TransformBuffer, TransformLookupError
 
 __all__ = ["FASTDDS_PROFILE", "NODE_NAME", "Cloud2GridNode", "main"]
+
+_T = TypeVar("_T")
 
 NODE_NAME = "cloud2grid"
 #: Fast DDS transports for large clouds (64 MB shared-memory segment), used unless the
@@ -483,31 +485,30 @@ class Cloud2GridNode:
 
     # --- clouds -----------------------------------------------------------------------------
 
+    def _decoded(self, decoder: Callable[[Any], _T], msg: Any, what: str) -> _T | None:
+        """``decoder(msg)``, or None after logging why the ``what`` is skipped."""
+        try:
+            return decoder(msg)
+        except Cloud2GridError as exc:
+            self.log.warning(f"skipped a {what}: {exc}")
+        except Exception as exc:  # a live node must survive whatever arrives
+            self.log.error(f"skipped a {what} ({type(exc).__name__}: {exc})")
+        return None
+
     def _on_cloud(self, msg: Any) -> None:
         t0 = time.perf_counter()
-        try:
-            cloud = decode(msg)
-        except Cloud2GridError as exc:
-            self.log.warning(f"skipped a cloud: {exc}")
+        cloud = self._decoded(decode, msg, "cloud")
+        self._trim_heap()  # the frame before this one is freed by now
+        if cloud is None:
             return
-        except Exception as exc:  # a live node must survive whatever arrives
-            self.log.error(f"skipped a cloud ({type(exc).__name__}: {exc})")
-            return
-        finally:
-            self._trim_heap()  # the frame before this one is freed by now
         self._accept(cloud, msg.header, t0, {})
 
     def _on_scan(self, msg: Any) -> None:
         """A LaserScan: its returns as a cloud in the scanner's frame (REP-117; when fused, beams
         without a return clear up to range_max)."""
         t0 = time.perf_counter()
-        try:
-            scan = decode_scan(msg)
-        except Cloud2GridError as exc:
-            self.log.warning(f"skipped a scan: {exc}")
-            return
-        except Exception as exc:  # a live node must survive whatever arrives
-            self.log.error(f"skipped a scan ({type(exc).__name__}: {exc})")
+        scan = self._decoded(decode_scan, msg, "scan")
+        if scan is None:
             return
         self._accept(scan.cloud, msg.header, t0, {"no_return": scan.no_return, "range_max": scan.range_max})
 
