@@ -21,16 +21,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
-import socket
 import statistics
 import subprocess
 import sys
 import tempfile
 import textwrap
 import time
-import xmlrpc.client
 from pathlib import Path
+
+from _ros_live import start_roscore, stop
 
 BAD = ("nan", "zero_width", "no_x", "short_data", "stray_point", "bad_datatype", "one_point")
 
@@ -112,21 +111,6 @@ DRIVER = textwrap.dedent(
 )
 
 
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _stop(p: subprocess.Popen[bytes]) -> None:
-    if p.poll() is None:
-        p.send_signal(signal.SIGINT)
-        try:
-            p.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            p.kill()
-
-
 def _rss_mib(pid: int) -> float | None:
     try:
         with open(f"/proc/{pid}/status") as fh:
@@ -149,22 +133,11 @@ def main() -> int:
     ap.add_argument("--markdown", type=Path)
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
-    if subprocess.run([sys.executable, "-c", "import rospy"], capture_output=True).returncode:
+    tmp = Path(tempfile.mkdtemp())
+    core, env = start_roscore(tmp)
+    if core is None:
         print("(skipped: rospy not importable by this Python; see the README's ROS section)")
         return 0
-    port = _port()
-    tmp = Path(tempfile.mkdtemp())
-    env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_IP="127.0.0.1", ROS_HOME=str(tmp))
-    core = subprocess.Popen(
-        ["roscore", "-p", str(port)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
-    master = xmlrpc.client.ServerProxy(env["ROS_MASTER_URI"])
-    for _ in range(150):
-        try:
-            master.getSystemState("/soak")
-            break
-        except OSError:
-            time.sleep(0.2)
     driver_py = tmp / "driver.py"
     driver_py.write_text(DRIVER)
     node_log = (tmp / "node.log").open("wb")
@@ -190,8 +163,8 @@ def main() -> int:
         result = json.loads(driver.stdout.read().strip().splitlines()[-1])
         alive = node.poll() is None
     finally:
-        _stop(node)
-        _stop(core)
+        stop(node)
+        stop(core)
         node_log.close()
     duration = result["seconds"]
     w = args.warmup_s
