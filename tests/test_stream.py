@@ -531,3 +531,23 @@ def test_cli_stream_terrain(tmp_path: Path) -> None:
         r = runner.invoke(app, [*base, "-m", method, "-o", str(tmp_path / f"{method}.yaml"), "--stream"])
         assert r.exit_code == 2 and "--no-stream" in r.output, r.output
         assert not (tmp_path / f"{method}.yaml").exists()
+
+
+@pytest.mark.parametrize("method", ["slope", "fogg"])
+@pytest.mark.parametrize("model", ["terrain", "auto"])
+def test_neighbourhood_methods_refuse_to_stream_on_the_terrain(
+    tmp_path: Path, method: str, model: str
+) -> None:
+    """slope / fogg tiles would each see a piece of the terrain: a stream refuses them up front
+    (typed, before reading), nothing is written, and the automatic choice converts in one pass."""
+    from cloud2grid.core.errors import ConfigError
+
+    path = write_pcd(tmp_path / "y.pcd", yard(6_000))
+    conv = Converter.from_options(method, params={"resolution": 0.1, "ground_model": model})
+    with pytest.raises(ConfigError, match=r"cannot stream.*--no-stream"):
+        stream_convert(path, tmp_path / "s.yaml", conv, options=StreamOptions(chunk_points=1_000), png=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["y.pcd"]
+    go, why = should_stream(path, conv, options=StreamOptions(memory=64 << 20))
+    assert go is False and "on the terrain in one pass only" in why
+    plane = Converter.from_options(method, params={"resolution": 0.1, "ground_model": "plane"})
+    assert "one pass would need" in should_stream(path, plane, options=StreamOptions(memory=64 << 20))[1]

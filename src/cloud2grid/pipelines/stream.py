@@ -189,6 +189,8 @@ def should_stream(
     method = converter.method
     if not _streams(method):
         return False, f"method {method.name!r} converts in one pass only"
+    if _terrain_refusal(converter) is not None:
+        return False, f"method {method.name!r} converts on the terrain in one pass only"
     with open_chunks(path, format, **_reader_options(path, format, converter)) as reader:
         info = reader.info
     if info.organized is not None:
@@ -205,6 +207,22 @@ def should_stream(
 
 def _streams(method: Any) -> bool:
     return method.reduction is not None or method.tiling is not None or method.name in STREAMERS
+
+
+def _terrain_refusal(converter: Converter) -> str | None:
+    """Why ``converter`` cannot stream on its ground model (None: it can). A method streams on
+    the terrain (``ground_model`` terrain / auto) only with a ``TerrainReduction``: the
+    neighbourhood methods' tiles would each see a piece of the terrain (drops, steps and the
+    growth from the sensor look across tiles), a silently different map."""
+    method = converter.method
+    model = getattr(converter.params, "ground_model", "plane")
+    if model == "plane" or method.terrain is not None:
+        return None
+    return (
+        f"method {method.name!r} with ground_model {model} cannot stream (its tiles would each see a piece "
+        "of the terrain: drops, steps and the growth from the sensor look across tiles); convert in one pass "
+        "(--no-stream), or stream with ground_model plane or method height"
+    )
 
 
 def _reader_options(path: Path, format: str | None, converter: Converter) -> dict[str, Any]:
@@ -482,6 +500,9 @@ def stream_convert(
     method = converter.method
     if not _streams(method):
         raise ConfigError(f"method {method.name!r} cannot stream; convert in one pass (--no-stream)")
+    refusal = _terrain_refusal(converter)
+    if refusal is not None:
+        raise ConfigError(refusal)
     t0 = time.perf_counter()
     reader = open_chunks(path, format, **_reader_options(path, format, converter))
     try:
