@@ -146,6 +146,14 @@ def _hostile_files(d: Path) -> list[tuple[str, Path, str, str]]:
     add("cloud", "overflow.npy", npy, "CorruptFileError", r"NPY header says shape")
     import io
 
+    cols = (
+        io.BytesIO()
+    )  # no points, so no data to check, but 4 billion columns to make fields of (was a hang)
+    np.lib.format.write_array_header_1_0(
+        cols, {"descr": "<f4", "fortran_order": False, "shape": (0, 80, 2**32 - 1)}
+    )
+    add("cloud", "columns.npy", cols.getvalue(), "MissingFieldsError", r"4294967295 values per point")
+
     member = io.BytesIO()
     np.lib.format.write_array(member, np.zeros((2, 3), np.float32))
     buf = io.BytesIO()

@@ -108,6 +108,23 @@ def _check_size(shape: tuple[int, ...], dtype: np.dtype, available: int, what: s
         )
 
 
+#: columns a plain points array may have: x, y, z and per-point values (each becomes a field; an
+#: empty array's header can name billions of columns without the file holding a byte of them)
+MAX_COLUMNS = 1024
+
+
+def _check_columns(shape: tuple[int, ...], what: str) -> None:
+    if len(shape) not in (2, 3) or shape[-1] < 3:
+        raise MissingFieldsError(
+            f"{what} has shape {shape}; need (N, k) or (H, W, k) with k >= 3 columns x, y, z[, intensity, ...]"
+        )
+    if shape[-1] > MAX_COLUMNS:
+        raise MissingFieldsError(
+            f"{what} has shape {shape}: {shape[-1]} values per point; a points array has x, y, z and at most "
+            f"{MAX_COLUMNS - 3} more columns"
+        )
+
+
 #: deflate expands at most 1032-fold (plus a little for headers)
 DEFLATE_MAX_RATIO = 1032
 
@@ -218,10 +235,7 @@ def cloud_from_array(arr: np.ndarray, what: str = "NPY array") -> PointCloud:
         shape = (int(arr.shape[0]), int(arr.shape[1])) if arr.ndim == 2 else None
         xyz, fields = split_structured(arr.reshape(-1), what)
         return PointCloud(xyz, fields, shape=shape)
-    if arr.ndim not in (2, 3) or arr.shape[-1] < 3:
-        raise MissingFieldsError(
-            f"{what} has shape {arr.shape}; need (N, k) or (H, W, k) with k >= 3 columns x, y, z[, intensity, ...]"
-        )
+    _check_columns(arr.shape, what)
     shape = (int(arr.shape[0]), int(arr.shape[1])) if arr.ndim == 3 else None
     flat = arr.reshape(-1, arr.shape[-1])
     xyz = stack_xyz(flat[:, 0], flat[:, 1], flat[:, 2])
@@ -298,10 +312,7 @@ def _row_shape(shape: tuple[int, ...], dtype: np.dtype, what: str) -> tuple[int,
         if len(shape) not in (1, 2):
             raise MissingFieldsError(f"{what} is a structured array of shape {shape}; need (N,) or (H, W)")
         return math.prod(shape), 1, (int(shape[0]), int(shape[1])) if len(shape) == 2 else None
-    if len(shape) not in (2, 3) or shape[-1] < 3:
-        raise MissingFieldsError(
-            f"{what} has shape {shape}; need (N, k) or (H, W, k) with k >= 3 columns x, y, z[, intensity, ...]"
-        )
+    _check_columns(shape, what)
     return math.prod(shape[:-1]), int(shape[-1]), (int(shape[0]), int(shape[1])) if len(shape) == 3 else None
 
 
