@@ -54,7 +54,7 @@ print(json.dumps({"available": trim.available, "trimmed": trimmed, "before": bef
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc malloc_trim")
 def test_the_node_heap_trimmer_hands_freed_pages_back() -> None:
-    """The live nodes call HeapTrimmer after frames: with it the soak's RSS stays flat (bench/soak_ros1.py)."""
+    """The live nodes call HeapTrimmer after frames: with it the soak's RSS stays flat (bench/soak.py)."""
     res = subprocess.run([sys.executable, "-c", TRIM_CHILD], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
     m = json.loads(res.stdout.splitlines()[-1])
