@@ -44,7 +44,7 @@ def commands(out: Path) -> dict[str, list[str]]:
     return {
         "convert height": ["convert", office, "-o", f"{o}/h.yaml"],
         "convert slope": ["convert", office, "-m", "slope", "-o", f"{o}/s.yaml"],
-        "convert fogg": ["convert", office, "-m", "fogg", "--frame", "optical", "--align-ground", "-o", f"{o}/f.yaml"],
+        "convert fogg": ["convert", office, "-m", "fogg", "--frame", "optical", "--align-ground", "--depth-max", "6", "-o", f"{o}/f.yaml"],
         "convert --align-ground": ["convert", office, "--frame", "optical", "--align-ground", "-o", f"{o}/a.yaml"],
         "convert depth image (tum_fr1, slope)": ["convert", str(DEPTH), "--preset", "tum_fr1", "-m", "slope", "-o", f"{o}/d.yaml"],
         "convert LiDAR (fogg, sensor pose)": [
@@ -118,6 +118,8 @@ def bench(runs: int, only: list[str]) -> tuple[list[dict[str, Any]], dict[str, f
                 warm_cpu.append(cpu)
                 codes.add(code)
                 assert n == 0, f"{name}: the warm run compiled {n} kernels"
+            if codes != {0}:
+                raise SystemExit(f"{name}: exit codes {sorted(codes)} (a timed command must make its map)")
             rows.append(
                 {
                     "command": name,

@@ -196,6 +196,10 @@ def main() -> int:
     target_rows, target_notes = targets.bench(args.runs, args.out, o3d)
     target_text = targets.markdown(target_rows, target_notes, args.runs, (load0, _load()))
     print(target_text, flush=True)
+    unmet = [r["key"] for r in target_rows if not r["met"]]
+    prof = targets.profile(args.runs, unmet)
+    prof_text = targets.profile_markdown(prof, args.runs)
+    print(prof_text, flush=True)
     rows, missing = bench(args.runs)
     text = markdown(rows, missing, args.runs)
     print(text, flush=True)
@@ -207,13 +211,16 @@ def main() -> int:
         cold_rows, cold_warmup = bench_coldstart.bench(args.coldstart_runs, [])
         cold_text = bench_coldstart.markdown(cold_rows, args.coldstart_runs, load1, cold_warmup)
         print(cold_text, flush=True)
-    (args.out / "bench_all.md").write_text("\n".join(t for t in (target_text, text, cold_text) if t))
+    (args.out / "bench_all.md").write_text(
+        "\n".join(t for t in (target_text, prof_text, text, cold_text) if t)
+    )
     (args.out / "bench_all.json").write_text(
         json.dumps(
             {
                 "runs": args.runs,
                 "targets": target_rows,
                 "target_notes": target_notes,
+                "target_profile": prof,
                 "rows": rows,
                 "missing_peers": missing,
                 "coldstart": cold_rows,
@@ -225,6 +232,7 @@ def main() -> int:
     if args.readme:
         readme = README.read_text()
         readme = replace_section(readme, "targets", target_text)
+        readme = replace_section(readme, "profile", prof_text)
         readme = replace_section(readme, "all", text)
         if cold_text:
             readme = replace_section(readme, "coldstart", cold_text)

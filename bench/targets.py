@@ -16,6 +16,8 @@ projection; one memory pass (a copy of the points) for the frame transform.
 
 from __future__ import annotations
 
+import cProfile
+import pstats
 import statistics
 import time
 from collections.abc import Callable
@@ -96,24 +98,92 @@ def _open3d_fogg(
     return run
 
 
+METHODS: dict[str, tuple[str, dict[str, Any]]] = {
+    "height": ("height", {"resolution": 0.05}),
+    "fogg_floorcut": ("fogg", {"resolution": 0.05}),
+    "slope": ("slope", {"resolution": 0.05}),
+    "fogg_whole": ("fogg", {"resolution": 0.05, "depth_max": 6.0}),
+}
+
+
+def stages(frame: PointCloud) -> dict[str, Callable[[], Any]]:
+    """The timed call of each target on the synthetic frame (``frame``: ``kinect_frame()``)."""
+    opt = _optical(frame)
+    ours: dict[str, Callable[[], Any]] = {
+        "prepare": lambda: prepare_cloud(opt, frame="optical", sensor_pose=frame.sensor_pose),
+    }
+    for key, (name, values) in METHODS.items():
+        m = get_method(name)
+        p = m.make_params(values)
+        ours[key] = lambda m=m, p=p: m.run(frame, p)
+    return ours
+
+
+def profile(runs: int, keys: list[str], top: int = 6) -> dict[str, list[dict[str, Any]]]:
+    """Where each target's time goes: CPU ms per run of the functions that take most (a compiled
+    kernel is one call: its own time is the kernel's), from ``cProfile`` over ``runs`` calls after
+    warm-up; "everything else" is the CPU median of ``runs`` calls without the profiler (whose
+    overhead falls on the many small Python calls) minus the functions listed."""
+    fns = stages(kinect_frame())
+    out: dict[str, list[dict[str, Any]]] = {}
+    for key in keys:
+        fn = fns[key]
+        fn()
+        fn()
+        plain = Sample()
+        plain.add(fn, runs)
+        cpu = plain.summary()["cpu_median_ms"]
+        prof = cProfile.Profile(time.thread_time)
+        prof.enable()
+        for _ in range(runs):
+            fn()
+        prof.disable()
+        st = pstats.Stats(prof)
+        rows = []
+        for (file, line, name), (_cc, _nc, tt, _ct, _callers) in st.stats.items():  # type: ignore[attr-defined]
+            where = f"{Path(file).parent.name}/{Path(file).name}:{name}" if line else name
+            rows.append({"function": where, "ms": tt * 1e3 / runs})
+        rows.sort(key=lambda r: -r["ms"])
+        head = rows[:top]
+        head.append({"function": "everything else", "ms": max(0.0, cpu - sum(r["ms"] for r in head))})
+        total = sum(r["ms"] for r in head)
+        for r in head:
+            r["share"] = r["ms"] / total if total else 0.0
+        out[key] = head
+    return out
+
+
+def profile_markdown(prof: dict[str, list[dict[str, Any]]], runs: int) -> str:
+    """The profile of the targets not met, as a table per target."""
+    if not prof:
+        return "Every target is met in this run: no profile.\n"
+    what = {k: w for k, w, _ in TARGETS}
+    lines = [
+        f"**Where the time goes in the targets not met** (CPU ms per run, `cProfile` over {runs} runs; a kernel "
+        "is one call, its own time is the kernel's; *everything else* = the CPU median without the profiler "
+        "minus the rows above)",
+        "",
+    ]
+    for key, rows in prof.items():
+        total = sum(r["ms"] for r in rows)
+        lines += [
+            f"*{what[key]}* — {total:.2f} ms CPU in all:",
+            "",
+            "| function | ms | share |",
+            "|---|---:|---:|",
+        ]
+        lines += [f"| `{r['function']}` | {r['ms']:.2f} | {100 * r['share']:.0f} % |" for r in rows]
+        lines.append("")
+    return "\n".join(lines)
+
+
 def bench(runs: int, out: Path, o3d: Any = None) -> tuple[list[dict[str, Any]], list[str]]:
     """Rows (target, ours, peers) and the notes (peers not measured, PCL's own summary lines)."""
     notes: list[str] = []
     frame = kinect_frame()
     opt = _optical(frame)
-    ours: dict[str, tuple[str, Callable[[], Any]]] = {
-        "prepare": ("synthetic", lambda: prepare_cloud(opt, frame="optical", sensor_pose=frame.sensor_pose)),
-    }
-    methods = {
-        "height": ("height", {"resolution": 0.05}),
-        "fogg_floorcut": ("fogg", {"resolution": 0.05}),
-        "slope": ("slope", {"resolution": 0.05}),
-        "fogg_whole": ("fogg", {"resolution": 0.05, "depth_max": 6.0}),
-    }
-    for key, (name, values) in methods.items():
-        m = get_method(name)
-        p = m.make_params(values)
-        ours[key] = ("synthetic", lambda m=m, p=p: m.run(frame, p))
+    ours: dict[str, tuple[str, Callable[[], Any]]] = {k: ("synthetic", f) for k, f in stages(frame).items()}
+    methods = METHODS
     # the same stages on a real frame (no targets: the figures beside them)
     real: dict[str, Callable[[], Any]] = {}
     if OFFICE.exists():

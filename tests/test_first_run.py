@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from cloud2grid.cli.app import COMPILING
+from cloud2grid.core.cloud import PointCloud
 
 
 def _cli(args: list[str], cache: Path) -> subprocess.CompletedProcess[str]:
@@ -83,4 +84,13 @@ def test_warmup_compiles_what_the_commands_use(tmp_path: Path) -> None:
             params=params,
             png=False,
         )
+    # a grid of more than a million cells: the far-outlier check runs first (a LiDAR scan's fogg map)
+    from cloud2grid.methods import get_method
+    from cloud2grid.methods.base import OUTLIER_CHECK_CELLS
+
+    rng = np.random.default_rng(1)
+    wide = np.column_stack([rng.uniform(0, 150, (2000, 2)), rng.uniform(0, 1, 2000)]).astype(np.float32)
+    height = get_method("height")
+    assert OUTLIER_CHECK_CELLS < (150 / 0.1) ** 2
+    height.run(PointCloud(wide), height.make_params({"resolution": 0.1}))
     assert compiled().kernels == before, f"{compiled().kernels - before} kernels compiled after the warmup"

@@ -132,6 +132,13 @@ def _fusion() -> None:
         fuser.grid()
 
 
+def _outliers() -> None:
+    from cloud2grid.kernels.points import outside_box
+
+    # the far-outlier check of a grid fitted over more than a million cells (LiDAR scans, big maps)
+    outside_box(_frame().xyz, None, (-1.0, -1.0, 1.0, 1.0), (0.0, 0.0))
+
+
 def _scoring() -> None:
     from cloud2grid.kernels.binning import cell_indices
 
@@ -143,6 +150,7 @@ def _scoring() -> None:
 WARMUP_STEPS: tuple[tuple[str, Callable[[], None]], ...] = (
     ("frames and floor search", _prepare),
     ("height", _height),
+    ("far-outlier check", _outliers),
     ("slope", _slope),
     ("fogg", _fogg),
     ("terrain ground model", _terrain),
