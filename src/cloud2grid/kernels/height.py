@@ -35,9 +35,10 @@ def _labels(
     height: int,
     limits: npt.NDArray[np.float64],
     band: npt.NDArray[np.float64],
-) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.int32]]:
-    """Label and flat cell of every point, branch-free (counters would stop it vectorizing:
-    points not counted in a cell get a negative code instead). ``limits``: see
+    labels: npt.NDArray[np.uint8],
+) -> npt.NDArray[np.int32]:
+    """Label (into ``labels``) and flat cell of every point, branch-free (counters would stop it
+    vectorizing: points not counted in a cell get a negative code instead). ``limits``: see
     ``points.range_limits``; ``band`` = [ground_z, lo, hi, hole_depth]."""
     ox = np.float32(limits[0])
     oy = np.float32(limits[1])
@@ -51,7 +52,6 @@ def _labels(
     hmax = float(height - 1)
     w32 = np.int32(width)
     n = flat.shape[0] // 3
-    labels = np.empty(n, dtype=np.uint8)
     cells = np.empty(n, dtype=np.int32)
     for k in range(n):
         x = flat[3 * k]
@@ -80,7 +80,7 @@ def _labels(
         c = np.int32(min(max(fy, 0.0), hmax)) * w32 + np.int32(min(max(fx, 0.0), wmax))
         # not counted: −1 non-finite, −2 out of range, −3 in range (outside the grid or the band)
         cells[k] = c if counted else np.int32(-1) - np.int32(finite) - np.int32(in_range)
-    return labels, cells
+    return cells
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -158,14 +158,24 @@ def accumulate_height(
     """
     pts = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1)
     band = np.array([ground_z, min_obstacle_height, max_obstacle_height, hole_depth], dtype=np.float64)
-    lab, cells = _labels(pts, geom, int(width), int(height), range_limits(origin, range_min, range_max), band)
+    # the labels go straight into the caller's array (no copy of N bytes afterwards)
+    n = len(pts) // 3
+    direct = (
+        labels is not None
+        and labels.dtype == np.uint8
+        and labels.shape == (n,)
+        and labels.flags.c_contiguous
+        and labels.flags.writeable
+    )
+    lab = labels if direct and labels is not None else np.empty(n, dtype=np.uint8)
+    cells = _labels(pts, geom, int(width), int(height), range_limits(origin, range_min, range_max), band, lab)
     c = _scatter(pts, lab, cells, float(ground_z), n_obstacle, n_ground, hmax, hmin)
     n_ground_pts, n_obst_pts, n_invalid = int(c[0]), int(c[1]), int(c[2])
     per_label[_INVALID] += n_invalid
     per_label[_GROUND] += n_ground_pts
     per_label[_OBSTACLE] += n_obst_pts
     per_label[_IGNORED] += len(lab) - n_invalid - n_ground_pts - n_obst_pts
-    if labels is not None:
+    if labels is not None and lab is not labels:
         labels[:] = lab
     return n_ground_pts + n_obst_pts + int(c[4])
 
