@@ -43,6 +43,7 @@ import numpy as np
 import _timing  # noqa: F401  (sets the single-thread environment first)
 from _timing import Timing, measure
 from cloud2grid import PointCloud
+from cloud2grid.core.errors import EmptyCloudError
 from cloud2grid.core.extras import require
 from cloud2grid.io.readers import read_cloud
 from cloud2grid.methods import get_method
@@ -128,7 +129,14 @@ def open3d_pipeline(o3d: Any, cloud: PointCloud, depth_max: float, leaf: float, 
 def bench_frame(name: str, cloud: PointCloud, values: dict[str, Any], runs: int, o3d: Any) -> list[str]:
     method = get_method("fogg")
     params = method.make_params(values)
-    grid = method.run(cloud, params, None)
+    try:
+        grid = method.run(cloud, params, None)
+    except EmptyCloudError:  # nothing within the depth filter and band: fogg refuses (exit 3), no map to time
+        none = " | ".join("–" for _ in STAGES)
+        return [
+            f"| {name} | – | 0 | – | – | refused: no point in the depth range and band | – | – |",
+            f"| {name} | {none} |",
+        ]
     stage_samples: list[dict[str, float]] = []
 
     def run() -> None:
@@ -178,7 +186,7 @@ def jit_times() -> tuple[float, float, float]:
         import cloud2grid.methods.fogg as f
         from cloud2grid.synthetic import kinect_frame
         t1 = time.perf_counter()
-        cloud = kinect_frame(width_px=64, height_px=48)
+        cloud = kinect_frame(width_px=80, height_px=60, fx=66.0, fy=66.0)  # wide: boxes within 1.8 m
         t2 = time.perf_counter()
         f.run_fogg(cloud, f.FoggParams())
         t3 = time.perf_counter()
