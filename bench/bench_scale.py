@@ -11,12 +11,15 @@ map (10^7 points) is made the same way.
 Every measurement is a separate child process (``cloud2grid convert ...``, the CLI a user
 runs): wall time from start to exit and the child's peak RSS from ``os.wait4``'s rusage
 (``ru_maxrss``, i.e. what the kernel counted for that process: file pages it mapped count,
-the page cache it reads through does not). The load average is printed beside every
-figure: the machine has 2 cores shared with other people, and the numbers move with it.
+the page cache it reads through does not) and its CPU seconds (user + system: what the run
+costs whatever else the machine does). The load average is printed beside every figure: the
+machine has 2 cores shared with other people, and the wall times move with it. The height,
+slope and terrain ground model (height on ``--ground-model terrain``) runs are the peers of
+each other in the same run (``--no-terrain`` skips the terrain rows).
 The height reduction's per-core throughput is measured in this process on one thread
 (``kernels.height.accumulate_height`` on 10^7 points already in memory, median of 7 runs).
 
-    python bench/bench_scale.py [--points 1e8] [--small 1e7] [--markdown bench/results/bench_scale.md]
+    python bench/bench_scale.py [--points 1e8] [--small 1e7] [--no-terrain] [--markdown bench/results/bench_scale.md]
 """
 
 from __future__ import annotations
@@ -109,6 +112,7 @@ class Run:
     name: str
     command: str
     seconds: float
+    cpu: float  # user + system CPU seconds of the child (what the run costs, whatever else runs)
     peak_mb: float
     load: tuple[float, float]
     rc: int
@@ -142,7 +146,14 @@ def run(name: str, args: list[str], env: dict[str, str] | None = None) -> Run:
     text = b"".join(chunks).decode("utf-8", "replace")
     shown = "cloud2grid " + " ".join(args)
     return Run(
-        name, shown, seconds, usage.ru_maxrss / 1024, (la0, la1), os.waitstatus_to_exitcode(status), text
+        name,
+        shown,
+        seconds,
+        usage.ru_utime + usage.ru_stime,
+        usage.ru_maxrss / 1024,
+        (la0, la1),
+        os.waitstatus_to_exitcode(status),
+        text,
     )
 
 
@@ -188,9 +199,7 @@ def main() -> None:
     ap.add_argument("--memory", default="2G", help="memory budget of the streamed runs")
     ap.add_argument("--markdown", type=Path)
     ap.add_argument("--skip-big", action="store_true", help="only the 10^7-point runs")
-    ap.add_argument(
-        "--terrain", action="store_true", help="also the terrain ground model (needs ground_model)"
-    )
+    ap.add_argument("--no-terrain", action="store_true", help="skip the runs on the terrain ground model")
     ap.add_argument("--clean", action="store_true", help="delete the generated maps afterwards")
     args = ap.parse_args()
     work = args.workdir
@@ -253,7 +262,7 @@ def main() -> None:
             ],
         ),
     ]
-    if args.terrain:
+    if not args.no_terrain:
         cases += [
             (
                 f"{sl} height + terrain, one pass",
@@ -292,7 +301,7 @@ def main() -> None:
                 ["convert", str(big), "-o", str(out / "H.yaml"), "--stream", "--memory", args.memory, *res],
             )
         )
-        if args.terrain:
+        if not args.no_terrain:
             cases.append(
                 (
                     f"{bl} height + terrain, streamed",
@@ -328,9 +337,13 @@ def main() -> None:
             "" if r.rc == 0 else f"  EXIT {r.rc}: {r.out.strip().splitlines()[-1] if r.out.strip() else ''}"
         )
         print(
-            f"{name}: {r.seconds:.1f} s, peak RSS {r.peak_mb:,.0f} MB, load {r.load[0]:.2f} -> {r.load[1]:.2f}{status}",
+            f"{name}: {r.seconds:.1f} s (CPU {r.cpu:.1f} s), peak RSS {r.peak_mb:,.0f} MB, "
+            f"load {r.load[0]:.2f} -> {r.load[1]:.2f}{status}",
             flush=True,
         )
+        for line in r.out.splitlines():  # the terrain stream's stages, seconds each
+            if line.strip().startswith("terrain:"):
+                print(f"    {line.strip()}", flush=True)
     same: dict[str, bool] = {}
     for what, a, b in (
         ("height", "h1.pgm", "h2.pgm"),
@@ -347,13 +360,13 @@ def main() -> None:
         f"{RESOLUTION} m cells; each row is one `cloud2grid convert` child process on this 2-core machine "
         "(shared with other people: load average before → after each run shown)",
         "",
-        "| run | wall s | peak RSS MB | load | command |",
-        "|---|---:|---:|---|---|",
+        "| run | wall s | CPU s | peak RSS MB | load | command |",
+        "|---|---:|---:|---:|---|---|",
     ]
     for r in runs:
         flag = "" if r.rc == 0 else f" (exit {r.rc})"
         lines.append(
-            f"| {r.name}{flag} | {r.seconds:.1f} | {r.peak_mb:,.0f} | {r.load[0]:.1f} → {r.load[1]:.1f} | `{r.command.replace(str(work), '$W')}` |"
+            f"| {r.name}{flag} | {r.seconds:.1f} | {r.cpu:.1f} | {r.peak_mb:,.0f} | {r.load[0]:.1f} → {r.load[1]:.1f} | `{r.command.replace(str(work), '$W')}` |"
         )
     lines += [
         "",
