@@ -189,3 +189,17 @@ def test_evaluate_terrain_band_and_rmse(tmp_path: Path) -> None:
     )  # fmt: skip
     assert out.exit_code == 0, out.output
     assert "terrain RMSE" in out.stdout
+
+
+def test_evaluate_a_las_files_own_classes_with_the_asprs_map() -> None:
+    """Without --labels a LAS file is scored against its own ASPRS classes: the label map must
+    default to asprs (class 2 ground), not SemanticKITTI ids, which call every point non-ground."""
+    las = Path(__file__).parent / "data" / "nebraska_sub.las"
+    res = runner.invoke(app, ["evaluate", str(las), "--preset", "als", "--json"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["label_map"] == "asprs"
+    gs = doc["ground_segmentation"]
+    assert gs["tp"] + gs["fn"] > 0  # the file's class-2 points are ground in the truth
+    explicit = runner.invoke(app, ["evaluate", str(las), "--preset", "als", "--json", "--label-map", "asprs"])
+    assert json.loads(explicit.stdout) == doc

@@ -44,9 +44,14 @@ def evaluate(
         ),
     ] = None,
     label_map: Annotated[
-        LabelMapName,
-        typer.Option("--label-map", help="How label values map to ground.", rich_help_panel=INPUT),
-    ] = LabelMapName.semantickitti,
+        LabelMapName | None,
+        typer.Option(
+            "--label-map",
+            help="How label values map to ground (default: asprs for a LAS file's own classes, else "
+            "semantickitti).",
+            rich_help_panel=INPUT,
+        ),
+    ] = None,
     method: MethodOpt = None,
     resolution: ResolutionOpt = None,
     config: ConfigOpt = None,
@@ -81,6 +86,8 @@ def evaluate(
     """Score a method (or a map) against per-point ground-truth labels, cell by cell."""
     from cloud2grid.pipelines.evaluate import evaluate_file
 
+    if label_map is None:  # a LAS file's own classification is ASPRS classes, never SemanticKITTI ids
+        label_map = LabelMapName.asprs if labels is None else LabelMapName.semantickitti
     res = evaluate_file(
         input, labels, label_map.value, method=value(method), config=config, params={"resolution": resolution},
         option_args=tuple(ctx.args), map_path=map_path, format=format,
