@@ -199,3 +199,38 @@ def test_user_text_is_printed_without_markup(tmp_path: Path) -> None:
     scene = _scene_npy(tmp_path)
     res = runner.invoke(app, ["convert", str(scene), "--extent", "1,1,0,0", "-o", str(tmp_path / "m.yaml")])
     assert res.exit_code == 2 and "[xmin, ymin, xmax, ymax]" in res.stderr
+
+
+def _help_texts(cmd: object, path: str) -> list[tuple[str, str]]:
+    texts = [(path, getattr(cmd, "help", None) or "")]
+    texts += [(f"{path} {p.name}", getattr(p, "help", None) or "") for p in getattr(cmd, "params", [])]
+    for name, sub in getattr(cmd, "commands", {}).items():
+        texts += _help_texts(sub, f"{path} {name}")
+    return texts
+
+
+def test_help_texts_survive_rich_markup() -> None:
+    """--help is rendered with rich markup: no command or option help may hold text that markup
+    eats (``(extra [dask])`` printed as ``(extra )``)."""
+    import typer
+    from rich.markup import render
+
+    texts = _help_texts(typer.main.get_command(app), "cloud2grid")
+    assert len(texts) > 100  # every command and option was walked
+    eaten = [(where, t) for where, t in texts if render(t).plain != t]
+    assert eaten == []
+    res = runner.invoke(app, ["batch", "--help"])
+    assert res.exit_code == 0 and "(the dask extra)" in " ".join(res.stdout.split())
+
+
+def test_presets_footer_names_the_presets_that_do_not_align() -> None:
+    """`cloud2grid presets` says which presets turn --align-ground on, as the presets do."""
+    from cloud2grid.frames.presets import PRESETS
+
+    level = sorted(p.name for p in PRESETS.values() if not p.align_ground)
+    assert level == ["als"]
+    res = runner.invoke(app, ["presets"])
+    assert res.exit_code == 0
+    assert "Every preset except als (already level) also turns on --align-ground" in " ".join(
+        res.stdout.split()
+    )

@@ -87,7 +87,7 @@ def batch(
         ),
     ] = None,
 ) -> None:
-    """Convert many inputs in parallel on dask.distributed (extra [dask]) and merge their maps.
+    """Convert many inputs in parallel on dask.distributed (the dask extra) and merge their maps.
 
     One task per input; a failing input is reported and the others go on (the exit code then
     says that some failed). The merged map is the serial run's, cell for cell."""

@@ -64,7 +64,9 @@ def presets(
             extra += [st["params"]] if "params" in st else []
             t.add_row(p.name, p.description, p.frame, st["range"], "; ".join(extra))
         out.print(t, markup=False)
-        say("Every preset also turns on --align-ground; `cloud2grid presets NAME` shows all it sets.")
+        level = [p.name for p in PRESETS.values() if not p.align_ground]
+        but = f" except {', '.join(level)} (already level)" if level else ""
+        say(f"Every preset{but} also turns on --align-ground; `cloud2grid presets NAME` shows all it sets.")
         return
     p = get_preset(name)
     t = Table("setting", "value", title=f"{p.name}: {p.description} ({p.kind})")

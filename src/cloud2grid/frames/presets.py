@@ -2,8 +2,9 @@
 method defaults for common RGB-D cameras and LiDARs (no I/O).
 
 A preset is one layer of configuration: method defaults < preset < config file <
-explicit options. Every sensor preset turns ground alignment on (``align_ground``), since
-a raw sensor frame is not gravity-aligned; ``--no-align-ground`` turns it off.
+explicit options. Every sensor preset but ``als`` (survey tiles are level already) turns
+ground alignment on (``align_ground``), since a raw sensor frame is not gravity-aligned;
+``--no-align-ground`` turns it off.
 
 Every preset carries working parameters for *every* method (height, slope, fogg) at the
 sensor's point spacing: LiDAR presets measure heights against the terrain model
