@@ -151,3 +151,17 @@ def test_bags_one_task_each(tmp_path: Path) -> None:
     ).grid
     assert dask.merged.spec.frame_id == "map"  # the bags' target frame
     assert replace(dask.merged.spec, frame_id="") == one.spec and np.array_equal(dask.merged.data, one.data)
+
+
+def test_inputs_in_other_units_are_refused_as_scaled_not_rotated(tmp_path: Path) -> None:
+    """A LAS tile in international feet beside one in metres: the map frames differ by a scale
+    (0.3048), not a rotation; the refusal says so instead of blaming the floor alignment."""
+    data = Path(__file__).parent / "data"
+    feet, metres = data / "autzen_sub.laz", data / "yard.copc.laz"
+    r = CliRunner().invoke(
+        app, ["batch", str(feet), str(metres), "-o", str(tmp_path / "o"), "--serial", "--no-png", "-r", "0.5"]
+    )
+    assert r.exit_code == 2, r.output
+    msg = " ".join(r.stderr.split())
+    assert "yard.copc.laz: its map frame is scaled by 0.3048 against" in msg and "rotated" not in msg
+    assert not (tmp_path / "o" / "merged.yaml").exists()

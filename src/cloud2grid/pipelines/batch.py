@@ -184,6 +184,14 @@ def _shift(result: ItemResult, ref: npt.NDArray[np.float64] | None) -> Occupancy
     if ref is None or mine is None:
         return grid
     d = ref @ np.linalg.inv(mine)  # this input's map frame → the reference map frame
+    scale = np.linalg.norm(d[:3, :3], axis=0)
+    if not np.allclose(scale, 1.0, atol=1e-9):  # e.g. a LAS tile in feet beside one in metres
+        by = f"{scale[0]:.6g}" if np.allclose(scale, scale[0]) else ", ".join(f"{v:.6g}" for v in scale)
+        raise ConfigError(
+            f"{result.input}: its map frame is scaled by {by} against the "
+            "first input's (the files' coordinates were converted from other units, so they come from "
+            "different surveys or CRSs); merge maps of inputs in one coordinate system"
+        )
     if not np.allclose(d[:3, :3], np.eye(3), atol=1e-9):
         raise ConfigError(
             f"{result.input}: its map frame is rotated against the first input's; merge maps of inputs "
