@@ -27,6 +27,7 @@ from cloud2grid.kernels.terrain import (
     remove_dips,
     slope_envelope,
     step_cells,
+    supported_cells,
 )
 from cloud2grid.methods import get_method
 
@@ -89,6 +90,44 @@ def test_step_cells_mark_a_ledge_not_a_ramp() -> None:
     curb = np.array([0, 0, 0, 0, 0.15, 0.15, 0.15], np.float32)
     out = step_cells(curb, curb + 0.01, np.ones(7, bool), np.zeros(7, np.float32), 7, 1, 0.1, 0.12)
     np.testing.assert_array_equal(np.flatnonzero(out), [4, 5])  # the upper side, within 2 cells
+
+
+def test_supported_cells_between_agreeing_ground_not_across_a_step() -> None:
+    # a 6 x 6 lattice (0.4 m cells) of confident ground evidence on a 10 % grade along x, with
+    # three sparse cells that fit no plane of their own (no evidence)
+    rows, cols, s = 6, 6, 0.4
+    _j, i = np.mgrid[0:rows, 0:cols]
+    t = (0.1 * s * i).astype(np.float32).ravel()
+    ev = np.ones(rows * cols, np.bool_)
+    conf = np.ones(rows * cols, np.float32)
+    gx = np.full(rows * cols, 0.1, np.float32)
+    gy = np.zeros(rows * cols, np.float32)
+    nband = np.full(rows * cols, 2, np.int32)
+    holes = [2 * cols + 2, 3 * cols + 4, 0]
+    ev[holes] = False
+    gx[holes] = np.nan
+    gy[holes] = np.nan
+    out = supported_cells(t, ev, conf, gx, gy, nband, (rows, cols), s, 0.5, 0.08, 2, 5)
+    assert out.all()  # every neighbour's plane predicts the hole's terrain: observed ground
+    # a dense cell that failed on its own points is no ground; low-confidence neighbours do not count
+    dense = nband.copy()
+    dense[holes[0]] = 5
+    assert not supported_cells(t, ev, conf, gx, gy, dense, (rows, cols), s, 0.5, 0.08, 2, 5)[holes[0]]
+    weak = np.where(ev, 0.25, 0.0).astype(np.float32)
+    assert (supported_cells(t, ev, weak, gx, gy, nband, (rows, cols), s, 0.5, 0.08, 2, 5) == ev).all()
+    # the corner hole has 3 neighbours: with 4 required it stays unseen; 0 = the evidence alone
+    assert not supported_cells(t, ev, conf, gx, gy, nband, (rows, cols), s, 0.5, 0.08, 4, 5)[0]
+    assert (supported_cells(t, ev, conf, gx, gy, nband, (rows, cols), s, 0.5, 0.08, 0, 5) == ev).all()
+    # a curb: the cells beyond column 3 stand 0.15 m up; a hole on the face has neighbours on both
+    # levels, whose planes disagree: not observed ground — while one inside the sidewalk is
+    step = (t + np.where(i.ravel() >= 3, 0.15, 0.0)).astype(np.float32)
+    face = 2 * cols + 3
+    side = 2 * cols + 5
+    ev2 = np.ones(rows * cols, np.bool_)
+    ev2[[face, side]] = False
+    step[face] = 0.5 * (step[face - 1] + step[face + 1])
+    out = supported_cells(step, ev2, conf, gx, gy, nband, (rows, cols), s, 0.5, 0.08, 2, 5)
+    assert not out[face] and out[side]
 
 
 def test_lowest_surface_keeps_any_plane_and_cuts_a_roof() -> None:

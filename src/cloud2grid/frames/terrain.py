@@ -43,6 +43,11 @@ How (``cloud2grid.kernels.terrain`` has one kernel per step):
   neighbours' weighted mean, confidence decaying by ``fill_decay`` per cell (outward from
   the sensor, else breadth-first from the evidence). A cell holding points never gets a
   ground above the lowest of them (``tolerance`` allowed for noise).
+* **Observed ground** (``support``, what ``require_ground_evidence`` asks for): the evidence cells,
+  and a sparse cell (under ``own_count`` band points) without a candidate of its own between
+  ``support_neighbours`` confident evidence cells
+  whose planes agree on its height (sparse ground amid well-seen ground — not a curb face, where
+  the two levels' planes disagree).
 
 Three stages (so that a stream can run the model on clouds bigger than memory, exactly):
 
@@ -89,6 +94,7 @@ from cloud2grid.kernels.terrain import (
     point_outliers,
     remove_dips,
     slope_envelope,
+    supported_cells,
 )
 
 __all__ = [
@@ -229,6 +235,22 @@ class TerrainParams(BaseModel):
         "lowers it by more than this × the window radius (m per m)",
     )
 
+    support_confidence: float = Field(
+        0.5,
+        ge=0,
+        le=1,
+        description="a sparse cell (fewer than own_count ground-band points) without ground evidence of its "
+        "own counts as observed ground when support_neighbours of its 8 neighbours hold evidence at least this confident whose planes agree "
+        "on its height (within tolerance)",
+    )
+    support_neighbours: int = Field(
+        2,
+        ge=0,
+        le=8,
+        description="neighbours that must agree for support_confidence; 0 = only a cell's own evidence "
+        "counts as observed ground",
+    )
+
     def band_height(self) -> float:
         """The ground band above a cell's robust low, m."""
         if self.band is not None:
@@ -257,6 +279,9 @@ class Terrain:
             statistics (``terrain_from_cells``): ``outliers_of`` classifies any points.
         outlier_cells: (rows, cols) True for the cells the line-of-sight test flagged.
         outlier_depth: a point of a flagged cell this far below its height is an outlier, m.
+        support: (rows, cols) True where the ground counts as observed (``require_ground_evidence``):
+            the evidence cells and the cells between agreeing confident evidence cells
+            (``kernels.terrain.supported_cells``).
     """
 
     lattice: tuple[float, float, float]
@@ -270,6 +295,7 @@ class Terrain:
     outliers: npt.NDArray[np.bool_]
     outlier_cells: npt.NDArray[np.bool_]
     outlier_depth: float
+    support: npt.NDArray[np.bool_]
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -566,6 +592,10 @@ def terrain_from_cells(
         with np.errstate(invalid="ignore"):
             below = ~evidence & (t < opened)
         t[below] = opened[below]
+    support = supported_cells(
+        t, evidence, conf, gx, gy, cells.nband, shape, s, p.support_confidence, p.tolerance,
+        p.support_neighbours, p.own_count,
+    )  # fmt: skip
     rows, cols = shape
     return Terrain(
         lattice,
@@ -579,6 +609,7 @@ def terrain_from_cells(
         np.zeros(0, dtype=np.bool_),
         outlier_cell.reshape(rows, cols),
         float(p.outlier_depth),
+        support.reshape(rows, cols),
     )
 
 

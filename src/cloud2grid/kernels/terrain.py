@@ -61,6 +61,7 @@ __all__ = [
     "slope_envelope",
     "step_cells",
     "step_edges",
+    "supported_cells",
     "terrain_drops",
 ]
 
@@ -711,6 +712,64 @@ def lowest_surface(
     return _lowest_surface(
         np.ascontiguousarray(z, dtype=np.float32), g, int(w), int(h), float(cell_size), float(slope_step),
         int(max_radius),
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, nogil=True)
+def _supported_cells(
+    t: F32, evidence: B, conf: F32, gx: F32, gy: F32, nband: I32, width: int, height: int, s: float,
+    min_conf: float, tol: float, min_agree: int, sparse: int,
+) -> B:  # fmt: skip
+    nc = width * height
+    out = np.empty(nc, dtype=np.bool_)
+    for c in range(nc):
+        out[c] = evidence[c]
+    if min_agree <= 0:
+        return out
+    for c in range(nc):
+        if evidence[c] or nband[c] >= sparse or not math.isfinite(t[c]):
+            continue  # a well-sampled cell that failed on its own points is no ground
+        i = c % width
+        j = c // width
+        lo = math.inf
+        hi = -math.inf
+        k = 0
+        for jj in range(max(0, j - 1), min(height, j + 2)):
+            for ii in range(max(0, i - 1), min(width, i + 2)):
+                p = jj * width + ii
+                if p == c or not evidence[p] or conf[p] < min_conf:
+                    continue
+                a = gx[p]
+                b = gy[p]
+                if not (math.isfinite(a) and math.isfinite(b)):
+                    continue
+                z = t[p] + (a * (i - ii) + b * (j - jj)) * s  # the neighbour's plane at this centre
+                lo = min(lo, z)
+                hi = max(hi, z)
+                k += 1
+        if k >= min_agree and hi - lo <= tol and abs(t[c] - 0.5 * (hi + lo)) <= tol:
+            out[c] = True
+    return out
+
+
+def supported_cells(
+    t: F32, evidence: B, conf: F32, gx: F32, gy: F32, nband: I32, shape: tuple[int, int], cell_size: float,
+    min_conf: float, tol: float, min_agree: int, sparse: int,
+) -> B:  # fmt: skip
+    """(cells,) the cells whose ground counts as observed: the ground-evidence cells, and a sparse
+    cell (fewer than ``sparse`` ground-band points, ``nband``) without evidence of its own where at least ``min_agree`` of its 8 neighbours hold ground
+    evidence of confidence ``min_conf`` or more whose planes (``gx``, ``gy``, m/m) predict the
+    same height at its centre — within ``tol`` m of each other and of the cell's terrain ``t``:
+    sparse ground between well-observed ground (a far road cell whose few returns fit no plane
+    alone), but not a cell between two levels (a curb face, where the road's and the sidewalk's
+    planes disagree). A cell with ``sparse`` band points or more that failed on its own points is
+    no ground (dense data that fits no ground plane). ``min_agree`` 0: the evidence alone."""
+    h, w = shape
+    return _supported_cells(
+        np.ascontiguousarray(t, np.float32).ravel(), np.ascontiguousarray(evidence, np.bool_).ravel(),
+        np.ascontiguousarray(conf, np.float32).ravel(), np.ascontiguousarray(gx, np.float32).ravel(),
+        np.ascontiguousarray(gy, np.float32).ravel(), np.ascontiguousarray(nband, np.int32).ravel(), int(w),
+        int(h), float(cell_size), float(min_conf), float(tol), int(min_agree), int(sparse),
     )  # fmt: skip
 
 

@@ -274,7 +274,7 @@ def _above_terrain(
     if params.require_ground_evidence:
         flat, ok = ter.cells_of(cloud.xyz)
         seen = np.zeros(len(cloud), dtype=np.bool_)
-        seen[ok] = ter.evidence.ravel()[flat[ok]]
+        seen[ok] = ter.support.ravel()[flat[ok]]
         out[~seen & np.isfinite(h)] = 0
     o = origin.copy()
     below = ter.at(origin[None, :2])[0]

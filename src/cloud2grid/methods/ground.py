@@ -219,7 +219,7 @@ def terrain_labels(
     drop = params.max_drop
     out = ter.outliers if outliers is None else outliers
     labels, h = classify_points(
-        cloud.xyz, keep & ~out, ter.height, ter.evidence, ter.lattice, ter.shape,
+        cloud.xyz, keep & ~out, ter.height, ter.support, ter.lattice, ter.shape,
         obstacle, drop, top, params.require_ground_evidence, ter.gradient,
         None if model.sensor is None else (float(model.sensor[0]), float(model.sensor[1]), float(model.sensor[2])),
         params.terrain.range_noise,
@@ -357,7 +357,7 @@ def reduce_labelled(
     assert ter is not None
     s = model.sensor
     return reduce_on_terrain(
-        xyz, keep, ter.height, ter.gradient, ter.evidence, ter.outlier_cells, ter.outlier_depth, ter.lattice,
+        xyz, keep, ter.height, ter.gradient, ter.support, ter.outlier_cells, ter.outlier_depth, ter.lattice,
         ter.shape, obstacle, params.max_drop, top, params.require_ground_evidence,
         None if s is None else (float(s[0]), float(s[1]), float(s[2])), params.terrain.range_noise,
         params.negative_obstacles, *spec.raster(), cells.hmax_labels, cells.obstacle_labels, cells.with_points,

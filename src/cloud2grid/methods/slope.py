@@ -265,7 +265,7 @@ def run_slope(cloud: PointCloud, params: SlopeParams, spec: GridSpec | None = No
         if params.require_ground_evidence:
             flat, ok = model.terrain.cells_of(cloud.xyz)
             seen = np.zeros(len(cloud), dtype=np.bool_)
-            seen[ok] = model.terrain.evidence.ravel()[flat[ok]]
+            seen[ok] = model.terrain.support.ravel()[flat[ok]]
             above = np.where(seen | ~np.isfinite(above), above, np.float32(np.inf)).astype(np.float32)
         fallback = model.terrain.slope_at(cloud.xyz)
     elif params.step_test:
