@@ -22,6 +22,7 @@ from cloud2grid.frames.terrain import (
 from cloud2grid.kernels.terrain import (
     bin_points,
     cell_statistics,
+    lattice_bands,
     lattice_cells,
     lowest_surface,
     remove_dips,
@@ -259,6 +260,7 @@ def test_local_stage_on_tiles_with_the_halo_is_the_whole_lattice(sensor) -> None
     halo = terrain_halo(p)
     cell = lattice_cells(pts, keep, lattice, shape)
     ci, cj = cell % shape[1], cell // shape[1]
+    assert np.array_equal(lattice_bands(pts, keep, lattice, shape, 3), np.where(cell >= 0, cj // 3, -1))
     merged = TerrainCells.empty(shape)
     bare = TerrainCells.empty(shape)
     tile = 7

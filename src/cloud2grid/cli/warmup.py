@@ -91,6 +91,9 @@ def _terrain() -> None:
         _run(method, lidar, ground_model="terrain", **extra)  # LiDAR presets
         als = {"object_window": 0.3, "cell_size": 0.05}  # the airborne preset's lowest-surface filter
         _run(method, lidar, ground_model="terrain", terrain=als, require_ground_evidence=False, **extra)
+    from cloud2grid.kernels.terrain import lattice_bands
+
+    lattice_bands(lidar.xyz, lidar.finite_mask(), (-5.0, -5.0, 0.4), (25, 25), 8)  # a stream's partition
 
 
 def _readers() -> None:

@@ -131,23 +131,29 @@ class PointStore:
         i0, j0 = max(i0, 0), max(j0, 0)
         i1, j1 = min(i1, self.nx), min(j1, self.ny)
         size = self.dtype.itemsize
-        parts: list[np.ndarray] = []
         if i1 <= i0 or j1 <= j0:
             return np.empty(0, dtype=self.dtype)
+        spans: list[list[int]] = []  # record ranges of the file, in reading order (touching ones merged)
         for offsets in self._runs:
             for j in range(j0, j1):
                 a = int(offsets[j * self.nx + i0])
                 b = int(offsets[j * self.nx + i1])
                 if b <= a:
                     continue
-                self._fh.seek(a * size)
-                raw = self._fh.read((b - a) * size)
-                if len(raw) != (b - a) * size:
-                    raise OutputError("the streaming scratch file was truncated", self.path)
-                parts.append(np.frombuffer(raw, dtype=self.dtype))
-        if not parts:
-            return np.empty(0, dtype=self.dtype)
-        return parts[0].copy() if len(parts) == 1 else np.concatenate(parts)
+                if spans and spans[-1][1] == a:
+                    spans[-1][1] = b
+                else:
+                    spans.append([a, b])
+        out = np.empty(sum(b - a for a, b in spans), dtype=self.dtype)
+        view = out.view(np.uint8).data
+        pos = 0
+        for a, b in spans:  # straight into the result: one copy from the page cache
+            n = (b - a) * size
+            self._fh.seek(a * size)
+            if self._fh.readinto(view[pos : pos + n]) != n:
+                raise OutputError("the streaming scratch file was truncated", self.path)
+            pos += n
+        return out
 
     def close(self) -> None:
         """Delete the scratch file."""

@@ -49,6 +49,7 @@ __all__ = [
     "classify_points",
     "fill_outward",
     "grow_from_sensor",
+    "lattice_bands",
     "lattice_cells",
     "lattice_to_grid",
     "lowest_surface",
@@ -127,6 +128,35 @@ def lattice_cells(
     return _lattice_cells(
         np.ascontiguousarray(xyz, dtype=np.float32), np.ascontiguousarray(keep, dtype=np.bool_),
         float(ox), float(oy), 1.0 / float(s), int(offset[0]), int(offset[1]), int(w), int(h),
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, nogil=True)
+def _lattice_bands(
+    xyz: F32, keep: B, ox: float, oy: float, inv_s: float, width: int, height: int, band_rows: int
+) -> npt.NDArray[np.int64]:  # fmt: skip
+    n = xyz.shape[0]
+    out = np.empty(n, dtype=np.int64)
+    for k in range(n):
+        b = -1
+        if keep[k]:
+            c = _cell_of(xyz[k, 0], xyz[k, 1], xyz[k, 2], ox, oy, inv_s, 0, 0, width, height)
+            if c >= 0:
+                b = (c // width) // band_rows
+        out[k] = b
+    return out
+
+
+def lattice_bands(
+    xyz: F32, keep: B, lattice: tuple[float, float, float], shape: tuple[int, int], band_rows: int
+) -> npt.NDArray[np.int64]:  # fmt: skip
+    """(N,) int64 band of ``band_rows`` whole lattice rows of each kept finite point of the lattice
+    (−1: not kept, non-finite or outside): ``lattice_cells``' row // ``band_rows``."""
+    ox, oy, s = lattice
+    h, w = shape
+    return _lattice_bands(
+        np.ascontiguousarray(xyz, dtype=np.float32), np.ascontiguousarray(keep, dtype=np.bool_),
+        float(ox), float(oy), 1.0 / float(s), int(w), int(h), int(band_rows),
     )  # fmt: skip
 
 

@@ -44,7 +44,7 @@ from cloud2grid.frames.terrain import (
     terrain_lattice,
 )
 from cloud2grid.kernels.points import finite_bounds
-from cloud2grid.kernels.terrain import lattice_cells
+from cloud2grid.kernels.terrain import lattice_bands
 from cloud2grid.methods.base import Extent, grid_from_extent, merge_extents
 from cloud2grid.methods.ground import GroundedParams, GroundModel, ground_model_of, terrain_settings
 from cloud2grid.pipelines.stream import (
@@ -184,8 +184,7 @@ def _local_stage(
     store = PointStore(dtype, 1, nb, inp.options.scratch)
     try:
         for _seq, chunk in inp.prepared((), "partition"):
-            cell = lattice_cells(chunk.xyz, keep(chunk, params), lattice, lshape)
-            bucket = np.where(cell >= 0, (cell // cols) // BAND_ROWS, -1).astype(np.int64)
+            bucket = lattice_bands(chunk.xyz, keep(chunk, params), lattice, lshape, BAND_ROWS)
             store.add(chunk.xyz.view(dtype).reshape(-1), bucket)  # the records are the coordinates
         store.finish()
         t_part = time.perf_counter() - t0
