@@ -101,3 +101,34 @@ def test_fuse_slambook_depth_sequence_levelled_on_its_floor(shared: Path, tmp_pa
     assert res.exit_code == 0, res.output
     c = read_map(tmp_path / "map.yaml").counts()
     assert c["free"] > 1000 and c["occupied"] > 1000  # the floor cleared, furniture and walls marked
+
+
+def test_scans_named_by_frame_number_take_their_poses_in_order(tmp_path: Path) -> None:
+    """KITTI: velodyne/000000.bin … with poses 00.txt and --times times.txt. Whole-number names are
+    frame numbers: read as seconds they gave scan k the pose at k s (frame ≈ 10 k at 10 Hz),
+    silently. Names with a fraction (TUM) are times and take the pose at that time."""
+    from cloud2grid.frames.poses import PoseLookupError, read_trajectory
+    from cloud2grid.pipelines.fuse import folder_frames
+
+    n = 30  # the sensor moves 0.1 m along x per frame, frames 0.1037 s apart
+    (tmp_path / "00.txt").write_text("".join(f"1 0 0 {0.1 * i:.3f} 0 1 0 0 0 0 1 0\n" for i in range(n)))
+    (tmp_path / "times.txt").write_text("".join(f"{0.1037 * i:.6f}\n" for i in range(n)))
+    traj = read_trajectory(tmp_path / "00.txt", times=tmp_path / "times.txt")
+    assert traj.timed
+    pts = np.array([[2.0, 0.0, 0.3], [2.0, 0.1, 0.3]], np.float32)
+    scans = tmp_path / "velodyne"
+    scans.mkdir()
+    for k in range(n):
+        np.save(scans / f"{k:06d}.npy", pts)
+    xs = [float(f.pose[0, 3]) for f in folder_frames(scans, traj)]
+    assert xs == pytest.approx([0.1 * k for k in range(n)], abs=1e-6)
+    for k in range(10, n):  # a part of the sequence: which poses is not known, refused
+        (scans / f"{k:06d}.npy").unlink()
+    with pytest.raises(PoseLookupError, match=r"10 scans in .* but 30 poses"):
+        list(folder_frames(scans, traj))
+    timed = tmp_path / "timed"
+    timed.mkdir()
+    for t in ("0.3111", "1.0370"):  # frames 3 and 10
+        np.save(timed / f"{t}.npy", pts)
+    xs = [float(f.pose[0, 3]) for f in folder_frames(timed, traj)]
+    assert xs == pytest.approx([0.3, 1.0], abs=1e-6)

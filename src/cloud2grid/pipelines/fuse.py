@@ -14,7 +14,8 @@ Poses:
   ``child_frame_id`` is chained to the sensor with ``/tf_static`` / ``/tf``);
 * folders: a trajectory file (TUM, KITTI, slambook ``pose.txt``), one pose per scan in
   file-name order, or by time when the trajectory has stamps and the file names are
-  times in seconds.
+  times in seconds with a fraction (TUM's ``1305031102.175304.png``); whole-number names
+  (KITTI's ``000042.bin``) are frame numbers, never seconds.
 
 No pose source → ConfigError; a frame without a pose → TransformLookupError /
 PoseLookupError naming the frames and the time (or skipped, with ``skip_missing``).
@@ -400,7 +401,7 @@ def _quat(m: F64) -> tuple[float, float, float, float]:
 
 # ------------------------------------------------------------------------------------------ folder source
 
-_NUMBER = re.compile(r"^\d+(\.\d+)?$")
+_SECONDS = re.compile(r"^\d+\.\d+$")  # a time in seconds; a whole number names a frame
 
 
 def _natural_key(p: Path) -> tuple[Any, ...]:
@@ -461,7 +462,10 @@ def folder_frames(
     """Posed frames of a folder of scans (PCD, PLY, KITTI .bin, depth images, …).
 
     Scan k gets trajectory pose k (the counts must match) — or, when the trajectory has
-    stamps and every file name is a time in seconds, the pose interpolated at that time.
+    stamps and every file name is a time in seconds with a fraction (``1305031102.175304``),
+    the pose interpolated at that time. Whole-number names (KITTI's ``000000.bin`` …) are
+    frame numbers: read as seconds they would give scan k the pose at k s (frame ≈ 10 k of a
+    10 Hz KITTI sequence with ``--times``).
     ``sensor_pose`` is the sensor in the trajectory's child frame (e.g. KITTI's velodyne in
     the camera frame); ``world`` names the convention of the trajectory's frame (``optical``
     for camera trajectories such as KITTI's and slambook's, whose world is the first camera), or
@@ -474,12 +478,13 @@ def folder_frames(
 
     root = Path(folder)
     files = scan_files(root, format)
-    by_time = trajectory.timed and all(_NUMBER.match(f.stem) for f in files)
+    by_time = trajectory.timed and all(_SECONDS.match(f.stem) for f in files)
     if not by_time and len(files) != len(trajectory):
         src = trajectory.source or "the trajectory"
         raise PoseLookupError(
             f"{len(files)} scans in {root} but {len(trajectory)} poses in {src}: one pose per scan "
-            "(in file-name order) is needed, or a time-stamped trajectory with scan files named by time",
+            "(in file-name order) is needed, or a time-stamped trajectory with scan files named by time "
+            "in seconds with a fraction (1305031102.175304.png)",
             trajectory.source,
         )
     mats = (
