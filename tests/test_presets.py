@@ -132,7 +132,9 @@ def test_config_dump_round_trips(tmp_path: Path) -> None:
         r = resolve_config(None, cfg)
         if "--preset" in args:
             assert r.source.preset is not None and r.source.preset.name == "tum_fr3" and r.source.align_ground
-            assert r.source.frame == "optical" and r.source.depth_scale == pytest.approx(1 / 5000)
+            assert r.source.frame == "optical" and r.source.depth_scale is None  # the preset's, a comment
+            opts = r.source.reader_options(["intrinsics", "depth_scale"])  # a depth image's reader gets it
+            assert opts["depth_scale"] == pytest.approx(1 / 5000) and opts["intrinsics"].fx == 535.4
             assert r.params.max_range == 8.0
         else:
             assert r.source.preset is None and not r.source.align_ground  # input keys are comments
@@ -291,6 +293,26 @@ def test_pairwise_frame_optical_align_ground_cli(tmp_path: Path) -> None:
         app, ["convert", str(src), "--preset", "kinect", "--ground-z", "-0.9", "-o", str(out)]
     )
     assert res.exit_code == 0 and "ground_z = -0.9" in res.stderr and "aligned" not in res.stdout
+
+
+def test_a_dumped_preset_config_maps_a_cloud_and_a_depth_image_as_the_preset(tmp_path: Path) -> None:
+    """`config dump --preset kinect` then `convert -c` gives the `--preset kinect` map, for the
+    camera's organized PCD (whose reader takes no intrinsics: the dumped intrinsics were refused,
+    exit 2) and for its depth image (which takes the preset's intrinsics and depth scale)."""
+    dumped = runner.invoke(app, ["config", "dump", "--preset", "kinect", "-m", "fogg"])
+    assert dumped.exit_code == 0, dumped.output
+    cfg = tmp_path / "kinect.yaml"
+    cfg.write_text(dumped.stdout)
+    pcd = SHARED / "rgbd" / "pcldata_pairwise_capture0001.pcd"
+    for src in (pcd, _depth_png(tmp_path / "depth.png")):
+        a, b = tmp_path / f"{src.stem}_cfg.yaml", tmp_path / f"{src.stem}_preset.yaml"
+        res = runner.invoke(app, ["convert", str(src), "-c", str(cfg), "-o", str(a)])
+        assert res.exit_code == 0, res.output
+        res = runner.invoke(app, ["convert", str(src), "--preset", "kinect", "-m", "fogg", "-o", str(b)])
+        assert res.exit_code == 0, res.output
+        ga, gb = read_map(a), read_map(b)
+        assert (ga.data == OCCUPIED).sum() > 0 and (ga.data == FREE).sum() > 0
+        assert ga.spec == gb.spec and np.array_equal(ga.data, gb.data)
 
 
 def test_map_yaml_says_where_the_map_lies(tmp_path: Path) -> None:

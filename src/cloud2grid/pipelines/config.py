@@ -377,7 +377,11 @@ _SOURCE_HELP = {
 
 
 def _source_dump(preset: Preset | None) -> list[str]:
-    """Input keys: commented examples, or the preset's values (uncommented) when one is given."""
+    """Input keys: commented examples, or the preset's values (uncommented) when one is given.
+
+    The preset's depth-image intrinsics and depth scale stay comments: ``preset:`` applies
+    them where the reader takes them (depth images), while the same keys given explicitly are
+    refused by a reader that takes no such option (a PCD from the same camera)."""
     lines = ["# --- input: frame, sensor pose, ground alignment, depth images ---"]
     if preset is None:
         examples: dict[str, Any] = {
@@ -403,13 +407,17 @@ def _source_dump(preset: Preset | None) -> list[str]:
         "align_ground": preset.align_ground,
         "ground": preset.ground.model_dump(mode="json", exclude_defaults=False),
     }
-    if preset.intrinsics is not None:
-        values["intrinsics"] = preset.intrinsics.as_list()
-    if preset.depth_scale is not None:
-        values["depth_scale"] = preset.depth_scale
     for key, value in values.items():
         lines.append(f"# {_SOURCE_HELP[key]}")
         lines.append(_yaml_line(key, value))
+    depth: dict[str, Any] = {}
+    if preset.intrinsics is not None:
+        depth["intrinsics"] = preset.intrinsics.as_list()
+    if preset.depth_scale is not None:
+        depth["depth_scale"] = preset.depth_scale
+    for key, value in depth.items():
+        lines.append(f"# {_SOURCE_HELP[key]} (the preset's, applied to depth images; uncomment to force)")
+        lines.append("# " + _yaml_line(key, value))
     return lines
 
 
