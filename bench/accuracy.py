@@ -2,7 +2,9 @@
 ground and Patchwork++ in the same run — on labelled scans from ../shared/data (read from there,
 never committed: KITTI is CC BY-NC-SA).
 
-    python bench/accuracy.py [--markdown out.md] [--json out.json]
+    python bench/accuracy.py [--markdown out.md] [--json out.json] [--readme]
+
+``--readme`` rewrites the README's accuracy table (between ``<!-- bench:accuracy -->`` markers).
 
 Every row is ``cloud2grid evaluate`` (``pipelines.evaluate.evaluate_file``) with ``--preset`` and
 the evaluation's cell size, nothing else: SemanticKITTI with ``velodyne_hdl64 -r 0.2``, the ISPRS
@@ -133,6 +135,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--markdown", type=Path)
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--readme", action="store_true", help="also rewrite the README's accuracy table")
     args = ap.parse_args()
     rows: list[dict[str, Any]] = []
     tmp = Path(tempfile.mkdtemp())
@@ -168,6 +171,11 @@ def main() -> int:
         args.markdown.write_text(text)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2, default=str))
+    if args.readme:
+        from run_all import README, replace_section
+
+        README.write_text(replace_section(README.read_text(), "accuracy", text))
+        print(f"rewrote the accuracy table of {README}")
     return 0
 
 
