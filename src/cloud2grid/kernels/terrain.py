@@ -1499,10 +1499,12 @@ def _reduce_on_terrain(
     geom: F64, gw: int, gh: int, hmax_labels: B, obstacle_labels: B, with_points: B, zmin: F32,
     zmax: F32, gmin: F32, hmax: F32, r2max: F32, n_obstacle: I32, n_ground: I32,
     per_label: npt.NDArray[np.int64], labels: npt.NDArray[np.uint8], heights: F32,
-) -> int:  # fmt: skip
+) -> tuple[int, int]:  # fmt: skip
     n = xyz.shape[0]
     s = 1.0 / inv_s
     d = np.float32(outlier_depth)
+    every = keep.shape[0] == 0  # no keep mask: every point kept
+    dropped = 0
     flagged = outlier_cell.shape[0] > 0
     ranges = r2max.shape[0] > 0 and sensor.shape[0] == 3
     counts = n_obstacle.shape[0] > 0
@@ -1516,7 +1518,9 @@ def _reduce_on_terrain(
         x = xyz[k, 0]
         y = xyz[k, 1]
         z = xyz[k, 2]
-        kept = keep[k]
+        kept = True if every else keep[k]
+        if not kept and math.isfinite(x) and math.isfinite(y) and math.isfinite(z):
+            dropped += 1
         if kept and flagged:  # Terrain.outliers_of: an impossible return of a flagged cell
             q = _cell_of(x, y, z, ox, oy, inv_s, 0, 0, width, height)
             if q >= 0 and outlier_cell[q] and z < t[q] - d:
@@ -1559,32 +1563,34 @@ def _reduce_on_terrain(
                 n_obstacle[c] += 1
             elif lab == _GROUND:
                 n_ground[c] += 1
-    return outliers
+    return outliers, dropped
 
 
 def reduce_on_terrain(
-    xyz: F32, keep: B, t: F32, grad: F32, evidence: B, outlier_cell: B, outlier_depth: float,
+    xyz: F32, keep: B | None, t: F32, grad: F32, evidence: B, outlier_cell: B, outlier_depth: float,
     lattice: tuple[float, float, float], shape: tuple[int, int], obstacle: float, drop: float, top: float,
     require_support: bool, sensor: tuple[float, float, float] | None, range_noise: float, negatives: bool,
     geom: F64, width: int, height: int, hmax_labels: B, obstacle_labels: B, with_points: B, zmin: F32,
     zmax: F32, gmin: F32, hmax: F32, r2max: F32, n_obstacle: I32, n_ground: I32,
     per_label: npt.NDArray[np.int64], labels: npt.NDArray[np.uint8] | None = None,
     heights: F32 | None = None,
-) -> int:  # fmt: skip
+) -> tuple[int, int]:  # fmt: skip
     """Label a cloud (or a chunk) on the terrain and accumulate it per map cell, in one pass:
     ``point_outliers`` (the kept points of ``outlier_cell`` more than ``outlier_depth`` below the
     terrain are dropped), ``classify_points`` on the rest, NEGATIVE → IGNORED unless
     ``negatives``, IGNORED outside the map grid (``geom, width, height``), then
     ``accumulate_ground_cells`` into the per-cell arrays and the per-label counts
     (``per_label``). ``labels`` / ``heights`` (N,): the points' labels and heights above the
-    terrain, when given. Returns the number of outliers. Exactly those functions one after the
-    other; chunks in input order give the whole cloud's statistics."""
+    terrain, when given. ``keep`` None: every point kept. Returns the number of outliers and of
+    finite points not kept. Exactly those functions one after the other; chunks in input order
+    give the whole cloud's statistics."""
     ox, oy, s = lattice
     h, w = shape
     g = np.ascontiguousarray(grad, np.float32).reshape(2, -1)
-    return int(
+    outliers, dropped = (
         _reduce_on_terrain(
-            np.ascontiguousarray(xyz, dtype=np.float32), np.ascontiguousarray(keep, dtype=np.bool_),
+            np.ascontiguousarray(xyz, dtype=np.float32),
+            np.empty(0, np.bool_) if keep is None else np.ascontiguousarray(keep, dtype=np.bool_),
             np.ascontiguousarray(t, dtype=np.float32).ravel(), g,
             np.ascontiguousarray(evidence, dtype=np.bool_).ravel(),
             np.ascontiguousarray(outlier_cell, dtype=np.bool_).ravel()
@@ -1598,6 +1604,7 @@ def reduce_on_terrain(
             np.empty(0, np.float32) if heights is None else heights,
         )
     )  # fmt: skip
+    return int(outliers), int(dropped)
 
 
 # ---------------------------------------------------------------------------------- sampling

@@ -340,7 +340,7 @@ def reduce_labelled(
     cells: GroundCells,
     model: GroundModel,
     xyz: F32,
-    keep: npt.NDArray[np.bool_],
+    keep: npt.NDArray[np.bool_] | None,
     spec: GridSpec,
     obstacle: float,
     top: float,
@@ -348,11 +348,12 @@ def reduce_labelled(
     per_label: npt.NDArray[np.int64],
     labels: npt.NDArray[np.uint8] | None = None,
     heights: F32 | None = None,
-) -> int:
+) -> tuple[int, int]:
     """``terrain_labels`` (with the terrain's impossible returns among ``keep`` dropped first, and
     IGNORED outside ``spec``) and ``GroundCells.add`` in one compiled pass over the points
     (``kernels.terrain.reduce_on_terrain``); adds the label counts to ``per_label`` and fills
-    ``labels`` / ``heights`` when given. Returns the number of impossible returns."""
+    ``labels`` / ``heights`` when given; ``keep`` None keeps every point. Returns the number of
+    impossible returns and of finite points not kept."""
     ter = model.terrain
     assert ter is not None
     s = model.sensor

@@ -257,7 +257,8 @@ def add_terrain_height(
     stats: TerrainHeightStats, cloud: PointCloud, params: HeightParams, spec: GridSpec, model: GroundModel
 ) -> None:
     """Accumulate ``cloud`` (the whole cloud or a chunk of it) labelled on ``model``'s terrain."""
-    _add_terrain(stats, cloud, params, spec, model, range_mask(cloud, params), None)
+    limited = params.min_range > 0 or params.max_range is not None  # else range_mask = the finite points
+    _add_terrain(stats, cloud, params, spec, model, range_mask(cloud, params) if limited else None, None)
 
 
 def _add_terrain(
@@ -266,15 +267,17 @@ def _add_terrain(
     params: HeightParams,
     spec: GridSpec,
     model: GroundModel,
-    in_range: npt.NDArray[np.bool_],
+    in_range: npt.NDArray[np.bool_] | None,
     labels: npt.NDArray[np.uint8] | None,
 ) -> None:
-    stats.outliers += reduce_labelled(
+    """``in_range`` None: no range limits (every finite point is in range: the kernel tests finiteness)."""
+    outliers, out_of_range = reduce_labelled(
         stats.cells, model, cloud.xyz, in_range, spec, params.min_obstacle_height, params.max_obstacle_height,
         params, stats.per_label, labels,
     )  # fmt: skip
+    stats.outliers += outliers
     stats.points += len(cloud)
-    stats.out_of_range += int(np.count_nonzero(cloud.finite_mask() & ~in_range))
+    stats.out_of_range += out_of_range
 
 
 def finish_terrain_height(
