@@ -132,3 +132,35 @@ def test_scans_named_by_frame_number_take_their_poses_in_order(tmp_path: Path) -
         np.save(timed / f"{t}.npy", pts)
     xs = [float(f.pose[0, 3]) for f in folder_frames(timed, traj)]
     assert xs == pytest.approx([0.3, 1.0], abs=1e-6)
+
+
+def test_a_camera_world_without_a_ground_is_refused(tmp_path: Path) -> None:
+    """--world optical: the map frame is the first camera's; with ground_z = 0 there the height
+    method took everything lower than the camera for ground (a 0.4 m box in front of a camera 1 m
+    up vanished, exit 0). Refused unless --ground-z places the ground; --world floor levels it."""
+    import cv2
+
+    from cloud2grid.frames.transforms import get_frame, invert, transform_cloud
+    from cloud2grid.synthetic import kinect_frame
+
+    world = kinect_frame(height=1.0, tilt_deg=0.0, noise=0.0, wall_x=4.025)
+    assert world.sensor_pose is not None
+    cam = transform_cloud(world, get_frame("optical").transform.T @ invert(world.sensor_pose))
+    z = cam.xyz[:, 2].reshape(480, 640)
+    scans = tmp_path / "depth"
+    scans.mkdir()
+    assert cv2.imwrite(str(scans / "1.png"), np.where(np.isfinite(z), np.rint(z * 1000), 0).astype(np.uint16))
+    poses = tmp_path / "one.tum"
+    poses.write_text("1 0 0 0 0 0 0 1\n")
+    base = ["fuse", str(scans), "--poses", str(poses), "--intrinsics", "525,525,319.5,239.5", "-r", "0.05"]
+    res = runner.invoke(app, [*base, "--world", "optical", "-o", str(tmp_path / "a")])
+    assert res.exit_code == 2, res.output
+    assert "--world optical" in res.stderr and "--ground-z" in res.stderr and "--world floor" in res.stderr
+    assert not (tmp_path / "a" / "map.yaml").exists()
+    box = (1.7, -0.4)  # the 0.4 m box of synthetic.rgbd.DEFAULT_BOXES, 1.5-1.9 x -0.6..-0.2
+    for extra, out in ((["--world", "optical", "--ground-z", "-1.0"], "b"), (["--world", "floor"], "c")):
+        res = runner.invoke(app, [*base, *extra, "-o", str(tmp_path / out)])
+        assert res.exit_code == 0, res.output
+        grid = read_map(tmp_path / out / "map.yaml")
+        i, j = grid.spec.world_to_grid(np.array([box]))[0]
+        assert grid.data[int(j), int(i)] == 100, extra

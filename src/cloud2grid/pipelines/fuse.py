@@ -575,6 +575,19 @@ def write_fused(
 # ------------------------------------------------------------------------------------------ pipelines
 
 
+def _check_camera_world_ground(world: str, fuser: Fuser) -> None:
+    """``world="optical"``: the map frame is the first camera's, so the default ``ground_z = 0``
+    is the camera's own height and everything lower would be taken for ground returns (a
+    silently wrong map); refuse unless the ground was placed."""
+    if world == "optical" and getattr(fuser.method_params, "ground_z", None) == 0:
+        raise ConfigError(
+            "--world optical: the map frame is the first camera's, so ground_z = 0 would put the ground "
+            "at the camera's own height and drop every obstacle lower than the camera; pass --ground-z Z "
+            "(the ground's height in that frame, e.g. -1.65 for KITTI's level camera), or --world floor "
+            "to level the map on the floor found in the first scan (a tilted camera)"
+        )
+
+
 def _make_fuser(
     method: str | None,
     config: str | Path | None,
@@ -697,6 +710,7 @@ def fuse_folder(
     t0 = time.perf_counter()
     traj = poses if isinstance(poses, Trajectory) else read_trajectory(poses, poses_format, times=times)
     fuser = _make_fuser(method, config, params, option_args, fusion, "map")
+    _check_camera_world_ground(world, fuser)
     frames = folder_frames(
         folder, traj, format=format, reader_options=reader_options, sensor_pose=sensor_pose, world=world,
         every=every, on_total=on_total,
