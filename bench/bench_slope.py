@@ -41,7 +41,7 @@ from cloud2grid.core.extras import require
 from cloud2grid.io.readers import read_cloud
 from cloud2grid.kernels.voxel import voxelize
 from cloud2grid.methods import get_method
-from cloud2grid.methods.normals import normal_field
+from cloud2grid.methods.normals import NormalOptions, normal_field
 from cloud2grid.synthetic import kinect_frame
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -109,17 +109,15 @@ def bench_case(case: Case, o3d: ModuleType | None, runs: int) -> dict[str, Any]:
     params = method.make_params(case.params)
     grid = method(case.cloud, params)
     use = case.cloud.finite_mask()
+    options = NormalOptions(  # the method's own normal options (methods.slope)
+        params.search_radius, params.max_nn, params.voxel_fraction,
+        "auto" if params.normals == "auto" else params.normals == "organized",
+        params.image_block, params.image_stride, params.image_window, params.max_depth_jump,
+    )  # fmt: skip
     end_to_end = measure("end to end", lambda: method(case.cloud, params), runs)
     normals = measure(
         "normals",
-        lambda: normal_field(
-            case.cloud,
-            params.search_radius,
-            voxel_fraction=params.voxel_fraction,
-            image_block=params.image_block,
-            image_stride=params.image_stride,
-            mask=use,
-        ),
+        lambda: normal_field(case.cloud, options, mask=use),
         runs,
     )
     row: dict[str, Any] = {

@@ -17,7 +17,7 @@ excluded). Peers are the optional ``bench`` extra; missing ones are listed, not 
 Writes ``bench/out/bench_all.md`` and ``.json`` (untracked); ``--readme`` also rewrites the
 README's benchmark tables (between the ``<!-- bench:... -->`` markers) — on purpose only.
 
-    python bench/run_all.py [--runs 40] [--out bench/out] [--readme] [--no-coldstart]
+    python bench/run_all.py [--runs 40] [--out bench/out] [--readme] [--no-coldstart] [--only coldstart ...]
 """
 
 from __future__ import annotations
@@ -163,6 +163,8 @@ def markdown(rows: list[dict[str, Any]], missing: list[str], runs: int) -> str:
 
 
 README = Path(__file__).resolve().parents[1] / "README.md"
+#: the parts of the run (and README sections): targets (+ their profile), every method, first runs
+SECTIONS = ("targets", "all", "coldstart")
 
 
 def _load() -> str:
@@ -187,34 +189,53 @@ def main() -> int:
     ap.add_argument("--readme", action="store_true", help="also rewrite the README's benchmark tables")
     ap.add_argument("--no-coldstart", action="store_true", help="skip the first-run (cold cache) timings")
     ap.add_argument("--coldstart-runs", type=int, default=3)
+    ap.add_argument(
+        "--only",
+        nargs="+",
+        choices=SECTIONS,
+        help="run these parts only (with --readme, only their README tables are rewritten; the results go "
+        "to bench_all-PART.md/json)",
+    )
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
+    parts = set(args.only or SECTIONS)
+    if args.no_coldstart:
+        parts.discard("coldstart")
     import targets
 
-    o3d, _pw, _missing = peers()
-    load0 = _load()
-    target_rows, target_notes = targets.bench(args.runs, args.out, o3d)
-    target_text = targets.markdown(target_rows, target_notes, args.runs, (load0, _load()))
-    print(target_text, flush=True)
-    unmet = [r["key"] for r in target_rows if not r["met"]]
-    prof = targets.profile(args.runs, unmet)
-    prof_text = targets.profile_markdown(prof, args.runs)
-    print(prof_text, flush=True)
-    rows, missing = bench(args.runs)
-    text = markdown(rows, missing, args.runs)
-    print(text, flush=True)
+    target_text = prof_text = text = ""
+    target_rows: list[dict[str, Any]] = []
+    target_notes: list[str] = []
+    prof: dict[str, Any] = {}
+    rows: list[dict[str, Any]] = []
+    missing: list[str] = []
+    if "targets" in parts:
+        o3d, _pw, _missing = peers()
+        load0 = _load()
+        target_rows, target_notes = targets.bench(args.runs, args.out, o3d)
+        target_text = targets.markdown(target_rows, target_notes, args.runs, (load0, _load()))
+        print(target_text, flush=True)
+        unmet = [r["key"] for r in target_rows if not r["met"]]
+        prof = targets.profile(args.runs, unmet)
+        prof_text = targets.profile_markdown(prof, args.runs)
+        print(prof_text, flush=True)
+    if "all" in parts:
+        rows, missing = bench(args.runs)
+        text = markdown(rows, missing, args.runs)
+        print(text, flush=True)
     cold_text, cold_rows, cold_warmup = "", [], {}
-    if not args.no_coldstart:
+    if "coldstart" in parts:
         import bench_coldstart
 
         load1 = _load()
         cold_rows, cold_warmup = bench_coldstart.bench(args.coldstart_runs, [])
         cold_text = bench_coldstart.markdown(cold_rows, args.coldstart_runs, load1, cold_warmup)
         print(cold_text, flush=True)
-    (args.out / "bench_all.md").write_text(
-        "\n".join(t for t in (target_text, prof_text, text, cold_text) if t)
+    stem = (
+        "bench_all" if parts == set(SECTIONS) else "bench_all-" + "-".join(p for p in SECTIONS if p in parts)
     )
-    (args.out / "bench_all.json").write_text(
+    (args.out / f"{stem}.md").write_text("\n".join(t for t in (target_text, prof_text, text, cold_text) if t))
+    (args.out / f"{stem}.json").write_text(
         json.dumps(
             {
                 "runs": args.runs,
@@ -231,9 +252,11 @@ def main() -> int:
     )
     if args.readme:
         readme = README.read_text()
-        readme = replace_section(readme, "targets", target_text)
-        readme = replace_section(readme, "profile", prof_text)
-        readme = replace_section(readme, "all", text)
+        if target_text:
+            readme = replace_section(readme, "targets", target_text)
+            readme = replace_section(readme, "profile", prof_text)
+        if text:
+            readme = replace_section(readme, "all", text)
         if cold_text:
             readme = replace_section(readme, "coldstart", cold_text)
         README.write_text(readme)
