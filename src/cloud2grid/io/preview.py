@@ -113,7 +113,7 @@ def render_preview(
     img = grey[::-1]
     if scale > 1:
         img = np.repeat(np.repeat(img, scale, axis=0), scale, axis=1)
-    bgr = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_GRAY2BGR)  # 3x faster than np.repeat on big maps
+    bgr: UInt8Array = np.asarray(cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_GRAY2BGR), np.uint8)
     if scale_bar:
         _draw_scale_bar(bgr, scale / (grid.spec.resolution * f))
     return bgr
