@@ -91,9 +91,20 @@ def _terrain() -> None:
         _run(method, lidar, ground_model="terrain", **extra)  # LiDAR presets
         als = {"object_window": 0.3, "cell_size": 0.05}  # the airborne preset's lowest-surface filter
         _run(method, lidar, ground_model="terrain", terrain=als, require_ground_evidence=False, **extra)
-    from cloud2grid.kernels.terrain import lattice_bands
+    from cloud2grid.kernels.terrain import lattice_bands, point_outliers
 
     lattice_bands(lidar.xyz, lidar.finite_mask(), (-5.0, -5.0, 0.4), (25, 25), 8)  # a stream's partition
+    # impossible returns below the terrain (a street scan's reflections: the scenes above have none)
+    flagged = np.ones((25, 25), dtype=np.bool_)
+    point_outliers(
+        lidar.xyz,
+        lidar.finite_mask(),
+        np.zeros((25, 25), np.float32),
+        flagged,
+        (-5.0, -5.0, 0.4),
+        (25, 25),
+        0.3,
+    )
 
 
 def _readers() -> None:
@@ -133,6 +144,10 @@ def _fusion() -> None:
         fuser = Fuser({"resolution": 0.1}, method=method)
         fuser.insert(frame, np.eye(4))
         fuser.grid()
+    from cloud2grid.kernels.fusion import ray_consistency
+
+    # `fuse --holdout`: held-out rays scored against the finished map
+    ray_consistency(np.zeros(16, np.int8), 4, (0.5, 0.5), np.array([[3.5, 2.5]]))
 
 
 def _outliers() -> None:
