@@ -91,6 +91,28 @@ def _voxel_key(x: float, y: float, z: float, ix: float, iy: float, iz: float) ->
     return pack_key(i, j, k)
 
 
+@nb.njit(cache=True, inline="always")
+def _voxel_slot(
+    table: npt.NDArray[np.int64], tmask: int, key: int, n_vox: int, sums: npt.NDArray[np.float64]
+) -> tuple[int, int]:
+    """(voxel index of ``key``, voxel count): found by linear probing in the open-addressing
+    ``table`` (rows ``key, voxel``; −1 = empty), or inserted as voxel ``n_vox`` with zeroed sums."""
+    s = _slot_hash(key, tmask)
+    while True:
+        kk = table[s, 0]
+        if kk == key:
+            return table[s, 1], n_vox
+        if kk == -1:
+            table[s, 0] = key
+            table[s, 1] = n_vox
+            sums[n_vox, 0] = 0.0
+            sums[n_vox, 1] = 0.0
+            sums[n_vox, 2] = 0.0
+            sums[n_vox, 3] = 0.0
+            return n_vox, n_vox + 1
+        s = (s + 1) & tmask
+
+
 @nb.njit(cache=True, nogil=True)
 def _grow(table: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
     """The [key, voxel] table rehashed into one twice as large."""
@@ -153,23 +175,7 @@ def _fill(
                 bounds[2] = max(bounds[2], x)
                 bounds[3] = max(bounds[3], y)
             continue
-        s = _slot_hash(key, tmask)
-        while True:
-            kk = table[s, 0]
-            if kk == key:
-                v = table[s, 1]
-                break
-            if kk == -1:
-                v = n_vox
-                table[s, 0] = key
-                table[s, 1] = v
-                sums[v, 0] = 0.0
-                sums[v, 1] = 0.0
-                sums[v, 2] = 0.0
-                sums[v, 3] = 0.0
-                n_vox += 1
-                break
-            s = (s + 1) & tmask
+        v, n_vox = _voxel_slot(table, tmask, key, n_vox, sums)
         point_voxel[p] = v
         if list_band:
             band[n_band] = p
@@ -297,23 +303,7 @@ def _fill_xyz(
         key = _voxel_key(x, y, z, ix, iy, iz)
         if key < 0:
             continue
-        s = _slot_hash(key, tmask)
-        while True:
-            kk = table[s, 0]
-            if kk == key:
-                v = table[s, 1]
-                break
-            if kk == -1:
-                v = n_vox
-                table[s, 0] = key
-                table[s, 1] = v
-                sums[v, 0] = 0.0
-                sums[v, 1] = 0.0
-                sums[v, 2] = 0.0
-                sums[v, 3] = 0.0
-                n_vox += 1
-                break
-            s = (s + 1) & tmask
+        v, n_vox = _voxel_slot(table, tmask, key, n_vox, sums)
         point_voxel[p] = v
         sums[v, 0] += x
         sums[v, 1] += y
@@ -656,23 +646,7 @@ def _fill_labelled(
             labels[q] = _IGNORED
             continue
         key = ((np.int64(u) + _OFFSET) << 42) | ((np.int64(v) + _OFFSET) << 21) | (np.int64(w) + _OFFSET)
-        s = _slot_hash(key, tmask)
-        while True:
-            kk = table[s, 0]
-            if kk == key:
-                vv = table[s, 1]
-                break
-            if kk == -1:
-                vv = n_vox
-                table[s, 0] = key
-                table[s, 1] = vv
-                sums[vv, 0] = 0.0
-                sums[vv, 1] = 0.0
-                sums[vv, 2] = 0.0
-                sums[vv, 3] = 0.0
-                n_vox += 1
-                break
-            s = (s + 1) & tmask
+        vv, n_vox = _voxel_slot(table, tmask, key, n_vox, sums)
         point_voxel[q] = vv
         band[n_band] = q
         n_band += 1
