@@ -407,3 +407,21 @@ def test_points_inside_the_ego_radius_neither_mark_nor_block() -> None:
     assert _state(grid, 5.0, 0.0) == OCCUPIED
     inside = m.run(cloud, m.make_params({**values, "min_range": 0.0}))
     assert _state(inside, 0.6, 0.0) == OCCUPIED  # without the radius the body is an obstacle
+
+
+def test_no_missing_ground_beyond_the_range_limit() -> None:
+    # flat ground seen from 2 m up with returns kept to 4 m: the ground beyond is missing because
+    # the range filter dropped it, not because the terrain drops — no negative obstacle there
+    pts = _ground(lambda x, y: 0.0 * x, extent=6.0, step=0.04, noise=0.003)
+    pose = np.eye(4)
+    pose[2, 3] = 2.0
+    m = get_method("height")
+    params = {
+        "resolution": 0.1,
+        "ground_model": "terrain",
+        "max_range": 4.0,
+        "terrain": {"scan_resolution": 0.3},
+    }
+    grid = m.run(PointCloud(pts, sensor_pose=pose), m.make_params(params))
+    assert np.count_nonzero(grid.data == OCCUPIED) == 0
+    assert np.count_nonzero(grid.data == FREE) > 0.9 * np.pi * (4.0**2 - 2.0**2) / 0.01

@@ -1225,7 +1225,7 @@ def step_cells(
 def _terrain_drops(
     t: F32, evidence: B, count: I32, top: F32, low: F32, width: int, height: int, ox: float, oy: float,
     s: float, has_sensor: bool, sx: float, sy: float, sz: float, max_drop: float, slope_step: float,
-    scan_res: float, skip: float, max_hole: float,
+    scan_res: float, skip: float, max_hole: float, max_range: float,
 ) -> F32:  # fmt: skip
     nc = width * height
     depth = np.zeros(nc, dtype=np.float32)
@@ -1284,6 +1284,16 @@ def _terrain_drops(
             # or far wall), within max_hole
             steps = math.ceil(need / (0.5 * s))
             longest = math.ceil(max_hole / (0.5 * s))
+            # returns beyond max_range are not kept: the walk ends there (ground the sensor
+            # cannot report is no evidence of a drop)
+            seen = longest
+            if max_range < math.inf:
+                dz = sz - t[e] + max_drop
+                if max_range * max_range <= dz * dz:
+                    continue
+                seen = min(longest, int((math.sqrt(max_range * max_range - dz * dz) - de) / (0.5 * s)))
+                if seen < steps:
+                    continue
             ok = False
             first = True
             last = 0
@@ -1291,7 +1301,7 @@ def _terrain_drops(
             for k in range(1, longest + 1):
                 fi = math.floor((cx + ux * k * 0.5 * s - ox) / s)
                 fj = math.floor((cy + uy * k * 0.5 * s - oy) / s)
-                if fi < 0 or fj < 0 or fi >= width or fj >= height:
+                if fi < 0 or fj < 0 or fi >= width or fj >= height or k > seen:
                     ok = k > steps
                     break
                 q = int(fj) * width + int(fi)
@@ -1360,7 +1370,7 @@ def _terrain_drops(
 def terrain_drops(
     t: F32, evidence: B, count: I32, top: F32, low: F32, lattice: tuple[float, float, float],
     shape: tuple[int, int], sensor: tuple[float, float, float] | None, max_drop: float,
-    slope_step: float, scan_res: float, skip: float, max_hole: float = 3.0,
+    slope_step: float, scan_res: float, skip: float, max_hole: float = 3.0, max_range: float = math.inf,
 ) -> F32:  # fmt: skip
     """(cells,) depth of the drop into each lattice cell, m (0 where none): observed ground more
     than ``max_drop`` and ``slope_step`` (m per cell) below observed ground up to two cells away
@@ -1370,7 +1380,8 @@ def terrain_drops(
     points lying that far below it (``low``: lowest point per cell) — where scan lines
     (``scan_res`` rad apart, seen from the sensor) lie closer than that stretch is long; and the
     observed ground joined to those, more than ``max_drop`` below their edge, within
-    ``max_hole`` m. ``skip``: radius around the sensor to leave out, m."""
+    ``max_hole`` m. ``skip``: radius around the sensor to leave out, m; ``max_range``: the
+    farthest return kept, m (no missing-ground evidence beyond it)."""
     ox, oy, s = lattice
     h, w = shape
     has = sensor is not None
@@ -1382,7 +1393,7 @@ def terrain_drops(
         np.ascontiguousarray(top, dtype=np.float32).ravel(),
         np.ascontiguousarray(low, dtype=np.float32).ravel(), int(w), int(h), float(ox), float(oy),
         float(s), has, float(sx), float(sy), float(sz), float(max_drop), float(slope_step),
-        float(scan_res), float(skip), float(max_hole),
+        float(scan_res), float(skip), float(max_hole), float(max_range),
     )  # fmt: skip
 
 

@@ -17,8 +17,9 @@ local ground; the rules that follow from it are shared by the methods:
 * **negative obstacles** (``negative_obstacles``) — a cell whose terrain lies more than
   ``max_drop`` below a neighbour's (beyond what the slope limit allows) is a drop, and so is
   a *missing-ground* cell: no return although the line of sight to the ground continued from
-  the sensor's side was clear and scan lines lie closer than the hole is long (craters,
-  stairs down, loading docks, the far side of a cliff).
+  the sensor's side was clear, scan lines lie closer than the hole is long and the hidden
+  ground lies within ``max_range`` (craters, stairs down, loading docks, the far side of a
+  cliff — not the ground beyond the range the returns are kept to).
 """
 
 from __future__ import annotations
@@ -249,7 +250,7 @@ def negative_cells(
         ter.height, ter.evidence, ter.points, ter.top, ter.low, ter.lattice, ter.shape,
         None if sensor is None else (float(sensor[0]), float(sensor[1]), float(sensor[2])),
         params.max_drop, rise + tp.tolerance, math.radians(tp.scan_resolution), params.min_range,
-        tp.max_hole,
+        tp.max_hole, math.inf if params.max_range is None else params.max_range,
     )  # fmt: skip
     own = np.nan_to_num(_on_grid(ter, depth.reshape(ter.shape), spec, mode=0), nan=0.0)
     if with_points is None:
