@@ -85,6 +85,8 @@ from cloud2grid.kernels.terrain import (
     bilinear,
     bin_points,
     cell_statistics,
+    envelope_reject,
+    evidence_gradient,
     fill_outward,
     grow_from_sensor,
     lowest_surface,
@@ -93,7 +95,6 @@ from cloud2grid.kernels.terrain import (
     plane_outliers,
     point_outliers,
     remove_dips,
-    slope_envelope,
     supported_cells,
 )
 
@@ -553,29 +554,29 @@ def terrain_from_cells(
     occ = np.flatnonzero(cells.count > 0).astype(np.int32)
     grad = math.tan(math.radians(p.max_slope))
     sens = _sensor(sensor)
-    lows = remove_dips(zlow, occ, shape, p.outlier_depth)
-    env = slope_envelope(lows, shape, grad * s)
-    with np.errstate(invalid="ignore"):
-        zc[~(zlow - env <= p.tolerance)] = np.nan  # other cells' lows say it stands on something
-    del env
+    # other cells' lows say it stands on something: zc[~(zlow - env <= tolerance)] = NaN with env the
+    # slope envelope of the lows without their dips (one kernel)
+    envelope_reject(zc, zlow, occ, shape, p.outlier_depth, grad * s, p.tolerance)
     opened: F32 | None = None
     if p.object_window > 0:  # roofs and canopies wider than the envelope's slope lets it see
+        lows = remove_dips(zlow, occ, shape, p.outlier_depth)
         with np.errstate(invalid="ignore"):
             grade1 = (np.abs(gx) + np.abs(gy)).astype(np.float32)
         objects, opened = lowest_surface(
             lows, shape, p.object_slope * s, math.ceil(p.object_window / s), grade1, s
         )
         zc[objects] = np.nan
-        del objects, grade1
-    del lows
+        del objects, grade1, lows
     n_cells = shape[0] * shape[1]
     nband_cell = cells.nband.astype(np.float32)
     outlier_cell = np.zeros(n_cells, dtype=np.bool_)
     near = near_cells(occ, shape, p.reach)
     if sens is not None:
         seed = math.nan if sensor_ground is None else float(sensor_ground)
-        with np.errstate(invalid="ignore"):
-            grade = np.hypot(gx, gy).astype(np.float32, copy=False)
+        grade = np.full(
+            n_cells, np.nan, dtype=np.float32
+        )  # np.hypot only where a plane is (the NaNs are slow)
+        np.hypot(gx, gy, out=grade, where=~(np.isnan(gx) | np.isnan(gy)))
         t, conf, evidence, outlier_cell = grow_from_sensor(
             zc, grade, zlow, nband_cell, near, lattice, shape,
             sens, seed, max(0, math.ceil(ego_radius / s)), grad * s,
@@ -605,22 +606,12 @@ def terrain_from_cells(
         cells.count.reshape(rows, cols),
         zlow.reshape(rows, cols),
         cells.top.reshape(rows, cols),
-        _evidence_gradient(gx, gy, evidence).reshape(2, rows, cols),
+        evidence_gradient(gx, gy, evidence).reshape(2, rows, cols),
         np.zeros(0, dtype=np.bool_),
         outlier_cell.reshape(rows, cols),
         float(p.outlier_depth),
         support.reshape(rows, cols),
     )
-
-
-def _evidence_gradient(
-    gx: npt.NDArray[np.float32], gy: npt.NDArray[np.float32], evidence: npt.NDArray[np.bool_]
-) -> npt.NDArray[np.float32]:
-    """(2, cells) the patch gradient where the cell has ground evidence, NaN elsewhere."""
-    out = np.full((2, len(gx)), np.nan, dtype=np.float32)
-    np.copyto(out[0], gx, where=evidence)
-    np.copyto(out[1], gy, where=evidence)
-    return out
 
 
 def estimate_terrain(

@@ -47,6 +47,8 @@ __all__ = [
     "bin_points",
     "cell_statistics",
     "classify_points",
+    "envelope_reject",
+    "evidence_gradient",
     "fill_outward",
     "grow_from_sensor",
     "lattice_bands",
@@ -597,44 +599,104 @@ def remove_dips(zlow: F32, occ: I32, shape: tuple[int, int], depth: float) -> F3
     return _remove_dips(zlow, occ, int(w), int(h), float(depth))
 
 
-@nb.njit(cache=True, nogil=True)
-def _slope_envelope(z: F32, width: int, height: int, rise: float) -> F32:
+@nb.njit(cache=True, inline="always")
+def _chamfer(t: F32, width: int, height: int, rise: float) -> None:
+    """In place: the two chamfer passes of ``slope_envelope`` (t: +inf where no height). Each row
+    takes the minimum of its own value, the finished row before it (+ rise, + √2 rise diagonally)
+    and its left (forward pass; right, backward) neighbour + rise, in one loop (min is exact: the
+    order of the candidates does not matter, only the one chain along the row is serial)."""
     diag = np.float32(rise * math.sqrt(2.0))
     r = np.float32(rise)
+    last = width - 1
+    v = t[0]
+    for i in range(1, width):  # the first row: the left neighbour only
+        v = min(t[i], v + r)
+        t[i] = v
+    for j in range(1, height):  # forward
+        row = j * width
+        b = row - width
+        if width == 1:
+            t[row] = min(t[row], t[b] + r)
+            continue
+        v = min(t[row], t[b] + r, t[b + 1] + diag)
+        t[row] = v
+        for i in range(1, last):
+            v = min(t[row + i], t[b + i] + r, t[b + i - 1] + diag, t[b + i + 1] + diag, v + r)
+            t[row + i] = v
+        t[row + last] = min(t[row + last], t[b + last] + r, t[b + last - 1] + diag, v + r)
+    row = (height - 1) * width
+    v = t[row + last]
+    for i in range(width - 2, -1, -1):  # the last row: the right neighbour only
+        v = min(t[row + i], v + r)
+        t[row + i] = v
+    for j in range(height - 2, -1, -1):  # backward
+        row = j * width
+        a = row + width
+        if width == 1:
+            t[row] = min(t[row], t[a] + r)
+            continue
+        v = min(t[row + last], t[a + last] + r, t[a + last - 1] + diag)
+        t[row + last] = v
+        for i in range(last - 1, 0, -1):
+            v = min(t[row + i], t[a + i] + r, t[a + i - 1] + diag, t[a + i + 1] + diag, v + r)
+            t[row + i] = v
+        t[row] = min(t[row], t[a] + r, t[a + 1] + diag, v + r)
+
+
+@nb.njit(cache=True, nogil=True)
+def _slope_envelope(z: F32, width: int, height: int, rise: float) -> F32:
     inf = np.float32(np.inf)
     t = np.empty(z.shape[0], dtype=np.float32)
     for c in range(z.shape[0]):
         v = z[c]
         t[c] = v if math.isfinite(v) else inf
-    for j in range(height):  # forward: the row below, then the left neighbour
-        row = j * width
-        if j > 0:
-            b = row - width
-            for i in range(width):
-                v = t[row + i]
-                v = min(v, t[b + i] + r)
-                if i > 0:
-                    v = min(v, t[b + i - 1] + diag)
-                if i + 1 < width:
-                    v = min(v, t[b + i + 1] + diag)
-                t[row + i] = v
-        for i in range(1, width):
-            t[row + i] = min(t[row + i], t[row + i - 1] + r)
-    for j in range(height - 1, -1, -1):  # backward: the row above, then the right neighbour
-        row = j * width
-        if j + 1 < height:
-            a = row + width
-            for i in range(width):
-                v = t[row + i]
-                v = min(v, t[a + i] + r)
-                if i > 0:
-                    v = min(v, t[a + i - 1] + diag)
-                if i + 1 < width:
-                    v = min(v, t[a + i + 1] + diag)
-                t[row + i] = v
-        for i in range(width - 2, -1, -1):
-            t[row + i] = min(t[row + i], t[row + i + 1] + r)
+    _chamfer(t, width, height, rise)
     return t
+
+
+@nb.njit(cache=True, nogil=True)
+def _envelope_reject(
+    zc: F32, zlow: F32, occ: I32, width: int, height: int, depth: float, rise: float, tol: np.float32
+) -> None:  # fmt: skip
+    inf = np.float32(np.inf)
+    nc = width * height
+    t = np.empty(nc, dtype=np.float32)
+    for c in range(nc):
+        v = zlow[c]
+        t[c] = v if math.isfinite(v) else inf
+    for q in range(occ.shape[0]):  # remove_dips, into the envelope's input
+        c = occ[q]
+        i = c % width
+        j = c // width
+        lowest = np.inf
+        count = 0
+        if 0 < i < width - 1 and 0 < j < height - 1:  # inside: the 8 neighbours, no branch
+            for p in (c - width - 1, c - width, c - width + 1, c - 1, c + 1, c + width - 1, c + width,
+                      c + width + 1):  # fmt: skip
+                v = zlow[p]
+                f = math.isfinite(v)
+                count += f
+                lowest = min(lowest, v) if f else lowest
+        else:
+            for dj in range(-1, 2):
+                jj = j + dj
+                if jj < 0 or jj >= height:
+                    continue
+                for di in range(-1, 2):
+                    ii = i + di
+                    if ii < 0 or ii >= width or (di == 0 and dj == 0):
+                        continue
+                    v = zlow[jj * width + ii]
+                    if math.isfinite(v):
+                        count += 1
+                        lowest = min(lowest, v)
+        if count >= 3 and zlow[c] < lowest - depth:
+            t[c] = inf
+    _chamfer(t, width, height, rise)
+    nan = np.float32(np.nan)
+    for c in range(nc):  # numpy's zc[~(zlow - env <= tol)] = nan, in float32
+        if not (zlow[c] - t[c] <= tol):
+            zc[c] = nan
 
 
 def slope_envelope(z: F32, shape: tuple[int, int], rise: float) -> F32:
@@ -642,6 +704,16 @@ def slope_envelope(z: F32, shape: tuple[int, int], rise: float) -> F32:
     cell step (√2 · rise diagonally); +inf everywhere when no cell is finite."""
     h, w = shape
     return _slope_envelope(np.ascontiguousarray(z, dtype=np.float32), int(w), int(h), float(rise))
+
+
+def envelope_reject(
+    zc: F32, zlow: F32, occ: I32, shape: tuple[int, int], depth: float, rise: float, tolerance: float
+) -> None:  # fmt: skip
+    """In place: ``zc[~(zlow - envelope <= tolerance)] = NaN`` (float32) with ``envelope`` =
+    ``slope_envelope(remove_dips(zlow, occ, shape, depth), shape, rise)`` — the candidates standing
+    on something — in one kernel, without the intermediate lattices."""
+    h, w = shape
+    _envelope_reject(zc, zlow, occ, int(w), int(h), float(depth), float(rise), np.float32(tolerance))
 
 
 @nb.njit(cache=True, inline="always")
@@ -756,7 +828,20 @@ def _supported_cells(
         out[c] = evidence[c]
     if min_agree <= 0:
         return out
+    # the neighbours a cell may count (confident evidence with a plane), counted first: only cells
+    # with at least min_agree of them are looked at
+    votes = np.zeros(nc, dtype=np.uint8)
+    for p in range(nc):
+        if not evidence[p] or conf[p] < min_conf or not (math.isfinite(gx[p]) and math.isfinite(gy[p])):
+            continue
+        i = p % width
+        j = p // width
+        for jj in range(max(0, j - 1), min(height, j + 2)):
+            for ii in range(max(0, i - 1), min(width, i + 2)):
+                votes[jj * width + ii] += 1
     for c in range(nc):
+        if votes[c] < min_agree:  # (an evidence cell counted itself, but is never looked at)
+            continue
         if evidence[c] or nband[c] >= sparse or not math.isfinite(t[c]):
             continue  # a well-sampled cell that failed on its own points is no ground
         i = c % width
@@ -805,15 +890,21 @@ def supported_cells(
 
 @nb.njit(cache=True, nogil=True)
 def _near_cells(occ: I32, width: int, height: int, reach: int) -> B:
-    near = np.zeros(width * height, dtype=np.bool_)
+    # separable: the occupied cells widened along their rows, then those rows along the columns
+    rows = np.zeros(width * height, dtype=np.bool_)
     for q in range(occ.shape[0]):
         c = occ[q]
         i = c % width
-        j = c // width
+        row = c - i
+        for ii in range(max(0, i - reach), min(width, i + reach + 1)):
+            rows[row + ii] = True
+    near = np.zeros(width * height, dtype=np.bool_)
+    for j in range(height):
+        row = j * width
         for jj in range(max(0, j - reach), min(height, j + reach + 1)):
-            row = jj * width
-            for ii in range(max(0, i - reach), min(width, i + reach + 1)):
-                near[row + ii] = True
+            src = jj * width
+            for i in range(width):
+                near[row + i] |= rows[src + i]
     return near
 
 
@@ -821,6 +912,26 @@ def near_cells(occ: I32, shape: tuple[int, int], reach: int) -> B:
     """(cells,) True within ``reach`` cells (Chebyshev) of an occupied cell."""
     h, w = shape
     return _near_cells(occ, int(w), int(h), int(reach))
+
+
+@nb.njit(cache=True, nogil=True)
+def _evidence_gradient(gx: F32, gy: F32, evidence: B) -> F32:
+    n = gx.shape[0]
+    out = np.empty((2, n), dtype=np.float32)
+    nan = np.float32(np.nan)
+    for c in range(n):
+        e = evidence[c]
+        out[0, c] = gx[c] if e else nan
+        out[1, c] = gy[c] if e else nan
+    return out
+
+
+def evidence_gradient(gx: F32, gy: F32, evidence: B) -> F32:
+    """(2, cells) the patch gradient (∂z/∂x, ∂z/∂y) where the cell has ground ``evidence``, NaN elsewhere."""
+    return _evidence_gradient(
+        np.ascontiguousarray(gx, np.float32).ravel(), np.ascontiguousarray(gy, np.float32).ravel(),
+        np.ascontiguousarray(evidence, np.bool_).ravel(),
+    )  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------- growth
