@@ -38,10 +38,10 @@ SHORTFALLS: dict[tuple[str, str, str], str] = {
         "hillside",
     ): "0.75: 4-6 m away the depth noise (0.002 x depth²) hides the ground planes",
     ("camera", "slope", "hillside"): "0.75 (same)",
-    ("camera", "fogg", "hillside"): "0.54 (same)",
+    ("camera", "fogg", "hillside"): "0.74 (same)",
     ("camera", "height", "ramp"): "0.57 (same noise, and the ramp's sides)",
     ("camera", "slope", "ramp"): "0.57 (same)",
-    ("camera", "fogg", "ramp"): "0.34 (same)",
+    ("camera", "fogg", "ramp"): "0.57 (same)",
     ("camera", "height", "crater"): "0.948: the cells along the near rim",
     ("camera", "slope", "crater"): "0.948 (same)",
 }

@@ -16,7 +16,10 @@ the sensor's pose in it (the frame origin, axes unrotated, when unknown).
    above ``ground_z`` (ramps, uneven floors; normals from
    ``cloud2grid.methods.normals``, the slope method's estimator); points more
    than ``max_obstacle_height`` above ground and points below the ground band are
-   ignored; the rest are obstacle points.
+   ignored; the rest are obstacle points. On the terrain (``ground_model`` terrain)
+   with depth noise (``terrain.range_noise``, camera presets) a point within three
+   standard deviations of it (3 × range_noise × range²) lies on it, whatever
+   ``ground_tolerance`` — the height method's least obstacle height at that range.
 3. **Voxel grid** (PCL VoxelGrid): obstacle points → one centroid per voxel of
    leaf_x × leaf_y × leaf_z with at least ``min_points_per_voxel`` points. With
    ``voxel_frame: sensor`` the lattice is the sensor's optical frame at the sensor
@@ -269,6 +272,15 @@ def _above_terrain(
     work = cloud.xyz.copy()
     h = ter.height_above(cloud.xyz)
     h[ter.outliers] = np.nan
+    noise = model.range_noise
+    if noise > 0 and model.sensor is not None:
+        # depth noise: a point within 3 sigma (noise x range²) of the terrain lies on it, the height
+        # method's least obstacle height at that range (beyond ground_tolerance)
+        d = cloud.xyz.astype(np.float64) - model.sensor[:3]
+        with np.errstate(invalid="ignore"):
+            allow = 3.0 * noise * np.einsum("ij,ij->i", d, d)
+            on = (np.abs(h) <= allow) & (allow > params.ground_tolerance)
+        h[on] = 0.0
     work[:, 2] = h
     out = np.full(len(cloud), 2, dtype=np.uint8) if trav is None else trav.copy()
     if params.require_ground_evidence:
