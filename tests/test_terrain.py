@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from cloud2grid.core.cloud import PointCloud
+from cloud2grid.core.errors import ConfigError
 from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN
 from cloud2grid.core.labels import PointLabel
 from cloud2grid.frames.terrain import (
@@ -425,3 +426,43 @@ def test_no_missing_ground_beyond_the_range_limit() -> None:
     grid = m.run(PointCloud(pts, sensor_pose=pose), m.make_params(params))
     assert np.count_nonzero(grid.data == OCCUPIED) == 0
     assert np.count_nonzero(grid.data == FREE) > 0.9 * np.pi * (4.0**2 - 2.0**2) / 0.01
+
+
+@pytest.mark.parametrize("method", ["height", "slope", "fogg"])
+def test_airborne_preset_low_vegetation_is_an_obstacle_for_every_method(method: str) -> None:
+    # an airborne-like tile (0.5 m spacing) on a 20° hillside; 6 cells hold one return 0.35 m
+    # above the ground among their ground returns (shrubs): above the preset's obstacle height
+    # (0.25 m) but below the terrain's max_step (0.5 m). Every method marks them, as height does.
+    from cloud2grid.frames.presets import PRESETS
+
+    def surface(x, y):  # type: ignore[no-untyped-def]
+        return np.tan(np.radians(20.0)) * x
+
+    pts = _ground(surface, extent=20.0, step=0.5, noise=0.02)
+    shrubs = np.array([[x + 0.5, y + 0.5, 0.0] for x in (-6.0, 0.0, 6.0) for y in (-5.0, 5.0)], np.float32)
+    shrubs[:, 2] = surface(shrubs[:, 0], shrubs[:, 1]) + 0.35
+    m = get_method(method)
+    values = PRESETS["als"].method_values(method, set(m.params.model_fields))
+    grid = m.run(PointCloud(np.vstack([pts, shrubs])), m.make_params(values))
+    for x, y, _ in shrubs:
+        assert _state(grid, x, y) == OCCUPIED, (method, x, y)
+    for x, y in ((-3.0, 0.0), (3.0, 2.0), (9.0, -8.0)):
+        assert _state(grid, x + 0.5, y + 0.5) == FREE, (method, x, y)
+
+
+def test_fogg_ground_below_keeps_returns_under_the_ground() -> None:
+    # flat ground at z = 0 with a patch of returns 0.3 m below it: outside the ground band's
+    # tolerance (unknown cells) unless ground_below reaches them
+    ground = _ground(lambda x, y: 0.0 * x, extent=3.0, step=0.05)
+    low = (ground[:, 0] > 1.0) & (ground[:, 0] < 2.0)
+    ground[low, 2] -= 0.3
+    m = get_method("fogg")
+    values = {"resolution": 0.1, "range_mode": "euclidean", "depth_max": None, "raycast": False,
+              "ground_tolerance": 0.1, "leaf_x": 0.1, "leaf_y": 0.1, "leaf_z": 0.1, "min_cluster_size": 3}  # fmt: skip
+    plain = m.run(PointCloud(ground), m.make_params(values))
+    assert _state(plain, 1.5, 0.0) == UNKNOWN and _state(plain, -1.5, 0.0) == FREE
+    deep = m.run(PointCloud(ground), m.make_params({**values, "ground_below": 0.5}))
+    assert _state(deep, 1.5, 0.0) == FREE and _state(deep, -1.5, 0.0) == FREE
+    assert deep.stats["out_of_band_points"] == 0
+    with pytest.raises(ConfigError, match="ground_below"):
+        m.make_params({**values, "ground_below": 0.05})

@@ -169,6 +169,9 @@ _ALS_TERRAIN = {
 }  # fmt: skip
 _ALS_GROUND = {"ground_model": "terrain", "terrain": _ALS_TERRAIN, "max_step": 0.5, "max_drop": 1.0,
                "require_ground_evidence": False}  # fmt: skip
+#: what stands on the ground, m, the same for every method (the ISPRS / ASPRS references count low
+#: vegetation as object): height's obstacle height, slope's step test, fogg's ground cut
+_ALS_OBSTACLE = 0.25
 ALS = Preset(
     "als",
     "airborne laser scanning in map coordinates (metres, z up; ISPRS, LAS/LAZ tiles)",
@@ -179,10 +182,11 @@ ALS = Preset(
     ground=LIDAR_GROUND,
     params={"resolution": 1.0},
     method_params={
-        "height": {"min_obstacle_height": 0.25, "max_obstacle_height": 200.0, **_ALS_GROUND},
+        "height": {"min_obstacle_height": _ALS_OBSTACLE, "max_obstacle_height": 200.0, **_ALS_GROUND},
         "slope": {
             "search_radius": 3.0,
             "deviation": 50.0,
+            "step_height": _ALS_OBSTACLE,
             "voxel_fraction": 0.0,
             "max_obstacle_height": 200.0,
             **_ALS_GROUND,
@@ -191,7 +195,8 @@ ALS = Preset(
             "range_mode": "euclidean",
             "depth_max": None,
             "raycast": False,
-            "ground_tolerance": 0.5,
+            "ground_tolerance": _ALS_OBSTACLE,
+            "ground_below": _ALS_GROUND["max_drop"],
             "max_obstacle_height": 200.0,
             "leaf_x": 1.0,
             "leaf_y": 1.0,

@@ -10,7 +10,8 @@ the sensor's pose in it (the frame origin, axes unrotated, when unknown).
    poses) — or, with ``range_mode: euclidean``, whose distance from the sensor
    lies in [depth_min, depth_max]; the shared min/max_range apply too.
 2. **Ground cut and clearance band** (the reference has neither): points within
-   ``ground_tolerance`` of the ground plane are ground (free-space evidence) —
+   ``ground_tolerance`` of the ground plane (down to ``ground_below`` under it, when set)
+   are ground (free-space evidence) —
    or, with ``ground_test: normals``, points whose surface normal is within
    ``ground_max_slope`` of vertical and that lie at most ``ground_max_height``
    above ``ground_z`` (ramps, uneven floors; normals from
@@ -172,6 +173,13 @@ class FoggParams(GroundedParams):
         description="points within this of the ground plane are ground (free evidence), m; also the "
         "depth of the band kept below it",
     )
+    ground_below: float | None = Field(
+        None,
+        gt=0,
+        description="depth of the band kept below the ground: points down to this below it are in the band "
+        "(ground, or obstacles over unseen ground), m; unset = ground_tolerance. The airborne preset keeps "
+        "max_drop, as the terrain rules do (a terrain on a steep hillside lies a little above returns)",
+    )
     ground_max_slope: float = Field(
         15.0,
         gt=0,
@@ -224,6 +232,8 @@ class FoggParams(GroundedParams):
             raise ValueError("min_cluster_size must not exceed max_cluster_size")
         if not self.max_obstacle_height > self.ground_tolerance:
             raise ValueError("max_obstacle_height must be greater than ground_tolerance")
+        if self.ground_below is not None and self.ground_below < self.ground_tolerance:
+            raise ValueError("ground_below must not be less than ground_tolerance")
         if (self.occ_width is None) != (self.occ_height is None):
             raise ValueError("set occ_width and occ_height together (or neither, to fit the grid)")
         if self.occ_width is not None and self.extent is not None:
@@ -293,6 +303,23 @@ def _above_terrain(
     if np.isfinite(below):
         o[2] -= below
     return work, out, o
+
+
+def _lift_below(
+    work: npt.NDArray[np.float32], copy: bool, ground_z: float, params: FoggParams
+) -> npt.NDArray[np.float32]:
+    """``work`` with the points between ``ground_below`` and ``ground_tolerance`` below the ground
+    lifted to the band's foot (``ground_below``), so that the band keeps them."""
+    assert params.ground_below is not None
+    out = work.copy() if copy else work
+    z = out[:, 2]
+    foot = np.float32(ground_z - params.ground_tolerance)
+    if float(foot) < ground_z - params.ground_tolerance:  # the band's float64 test must keep it
+        foot = np.nextafter(foot, np.float32(np.inf))
+    with np.errstate(invalid="ignore"):
+        lift = (z < foot) & (z >= np.float32(ground_z - params.ground_below))
+    z[lift] = foot
+    return out
 
 
 def _band(
@@ -512,6 +539,8 @@ def fogg_clusters(cloud: PointCloud, params: FoggParams) -> FoggClusters:
         else:  # ground_model auto chose the floor plane
             band = band._replace(ground_z=model.ground_z)
             model = None
+    if params.ground_below is not None and params.ground_below > params.ground_tolerance:
+        work = _lift_below(work, work is cloud.xyz, band.ground_z, params)
     bv = classify_voxelize(
         work,
         (params.leaf_x, params.leaf_y, params.leaf_z),

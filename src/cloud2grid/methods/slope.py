@@ -9,7 +9,9 @@
 3. A point steeper than ``deviation`` degrees votes +1 (obstacle) in its cell,
    any other −1 (traversable). With ``ground_tolerance`` > 0, a point less than
    that above its cell's lowest point never votes obstacle (kerbs below a step
-   height, the foot of a slope).
+   height, the foot of a slope). The step test (``step_test``, on with the terrain): a point
+   at least ``step_height`` (default ``max_step``) above the ground is an obstacle whatever
+   its slope, and its cell is occupied whatever the votes of the ground beside it.
 4. A cell with at least ``min_points`` votes is occupied (100) when its vote sum
    is greater than ``buffer`` and free (0) otherwise — equality is free (the
    reference left such cells unset). Cells with fewer votes, and cells no point
@@ -93,6 +95,13 @@ class SlopeParams(GroundedParams):
         None,
         description="points at least max_step above the ground vote obstacle whatever their slope (box "
         "lids, desks, roofs, curbs); unset = on with ground_model: terrain, off with ground_model: plane",
+    )
+    step_height: float | None = Field(
+        None,
+        gt=0,
+        description="the step test's height: points at least this above the ground are obstacles whatever their "
+        "slope, m; unset = max_step (the terrain's climb limit); the airborne preset sets the height method's "
+        "min_obstacle_height (low vegetation stands lower than the terrain may climb)",
     )
     ground_tolerance: float = Field(
         0.0,
@@ -271,6 +280,7 @@ def run_slope(cloud: PointCloud, params: SlopeParams, spec: GridSpec | None = No
     elif params.step_test:
         above = (select_height(cloud.xyz, rot) - np.float32(ground_z)).astype(np.float32)
     step_on = params.step_test if params.step_test is not None else terrain
+    step_height = params.max_step if params.step_height is None else params.step_height
     spec = _fit(box, count, params, spec, cloud.frame_id)
     t1 = time.perf_counter()
 
@@ -281,13 +291,21 @@ def run_slope(cloud: PointCloud, params: SlopeParams, spec: GridSpec | None = No
     v = vote_slopes(
         cloud.xyz, use, *spec.raster(), field.index, field.layout, rep_slope,
         params.deviation, params.ground_tolerance, rot,
-        above if step_on else None, params.max_step, fallback,
+        above if step_on else None, step_height, fallback,
     )  # fmt: skip
 
     decided = v.points >= params.min_points
     data = np.full(spec.n_cells, UNKNOWN, dtype=np.int8)
     data[decided] = FREE
     data[decided & (v.votes > params.buffer)] = OCCUPIED
+    idx = None
+    if model is not None or (step_on and above is not None):
+        levelled = cloud.xyz if rot is None else (cloud.xyz.astype(np.float64) @ rot.T).astype(np.float32)
+        idx = cell_indices(levelled, *spec.raster())
+    if step_on and above is not None and idx is not None:  # a step is not outvoted by the ground beside it
+        with np.errstate(invalid="ignore"):
+            stands = (v.labels == PointLabel.OBSTACLE) & (above.astype(np.float64) >= step_height)
+        data[idx[stands & (idx >= 0)]] = OCCUPIED
     shape = spec.shape
     with np.errstate(invalid="ignore", divide="ignore"):
         mean_slope = (v.slope_sum / v.points).astype(np.float32)
@@ -299,7 +317,7 @@ def run_slope(cloud: PointCloud, params: SlopeParams, spec: GridSpec | None = No
     }
     labels = v.labels
     if model is not None:
-        idx = cell_indices(cloud.xyz, *spec.raster())
+        assert idx is not None
         drop = negative_cells(model, spec, params, np.bincount(idx[idx >= 0], minlength=spec.n_cells) > 0)
         data[drop.ravel() > 0] = OCCUPIED
         steps = steps_on_grid(model, spec, cloud.xyz, idx, labels, params.max_step) if step_on else None
