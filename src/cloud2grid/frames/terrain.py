@@ -73,8 +73,8 @@ replace GroundGrid's multi-frame update, so that one frame is enough.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
-from typing import ClassVar
+from dataclasses import dataclass, field, replace
+from typing import Any, ClassVar
 
 import numpy as np
 import numpy.typing as npt
@@ -84,6 +84,7 @@ from cloud2grid.kernels.points import finite_bounds
 from cloud2grid.kernels.terrain import (
     bilinear,
     bin_points,
+    binned_outliers,
     cell_statistics,
     envelope_reject,
     evidence_gradient,
@@ -92,6 +93,7 @@ from cloud2grid.kernels.terrain import (
     lowest_surface,
     near_cells,
     patch_planes,
+    plane_grade,
     plane_outliers,
     point_outliers,
     remove_dips,
@@ -434,6 +436,10 @@ class TerrainCells:
     gx: F32
     gy: F32
 
+    #: (start, order) of ``bin_points`` — how the LOCAL stage sorted the points it read — for the
+    #: CLASSIFY stage on the same points (``estimate_terrain``); not a statistic (crop / paste drop it)
+    binning: tuple[I32, I32] | None = field(default=None, repr=False)
+
     FIELDS: ClassVar[tuple[str, ...]] = ("count", "low", "top", "nband", "candidate", "gx", "gy")
 
     @classmethod
@@ -450,7 +456,7 @@ class TerrainCells:
         h, w = self.shape
         if a < 0 or b < 0 or a + cols > w or b + rows > h:
             raise ValueError(f"window {(i0, j0, cols, rows)} is not inside {(*self.offset, w, h)}")
-        sub = {
+        sub: dict[str, Any] = {
             f: np.ascontiguousarray(getattr(self, f).reshape(h, w)[b : b + rows, a : a + cols]).ravel()
             for f in self.FIELDS
         }
@@ -506,7 +512,7 @@ def terrain_cells(
     off = (i0, j0)
     wshape = (rows, cols)
     s = p.cell_size
-    _cell, start, _order, sorted_xyz = bin_points(pts, use, lattice, wshape, off)
+    _cell, start, order, sorted_xyz = bin_points(pts, use, lattice, wshape, off)
     zlow, zmax, occ, slot, nband, nabove, mom = cell_statistics(
         sorted_xyz, start, lattice, wshape, p.gap, p.band_height(), p.min_consistent, p.clearance, off
     )
@@ -526,7 +532,7 @@ def terrain_cells(
     nband_cell = np.zeros(n_cells, dtype=np.int32)
     nband_cell[occ] = nband
     count = np.diff(start).astype(np.int32, copy=False)
-    return TerrainCells(off, wshape, count, zlow, zmax, nband_cell, zc, gx, gy)
+    return TerrainCells(off, wshape, count, zlow, zmax, nband_cell, zc, gx, gy, binning=(start, order))
 
 
 def terrain_from_cells(
@@ -573,10 +579,7 @@ def terrain_from_cells(
     near = near_cells(occ, shape, p.reach)
     if sens is not None:
         seed = math.nan if sensor_ground is None else float(sensor_ground)
-        grade = np.full(
-            n_cells, np.nan, dtype=np.float32
-        )  # np.hypot only where a plane is (the NaNs are slow)
-        np.hypot(gx, gy, out=grade, where=~(np.isnan(gx) | np.isnan(gy)))
+        grade = plane_grade(gx, gy)  # np.hypot(gx, gy), without libm's slow calls on the NaNs
         t, conf, evidence, outlier_cell = grow_from_sensor(
             zc, grade, zlow, nband_cell, near, lattice, shape,
             sens, seed, max(0, math.ceil(ego_radius / s)), grad * s,
@@ -650,4 +653,10 @@ def estimate_terrain(
     ter = terrain_from_cells(
         cells, p, lattice, sensor=sensor, sensor_ground=sensor_ground, ego_radius=ego_radius
     )
-    return replace(ter, outliers=ter.outliers_of(pts, use))
+    # CLASSIFY (``Terrain.outliers_of``) from the LOCAL stage's binning: only the flagged cells' points
+    assert cells.binning is not None
+    start, order = cells.binning
+    return replace(
+        ter,
+        outliers=binned_outliers(pts, start, order, ter.height, ter.outlier_cells, ter.outlier_depth),
+    )

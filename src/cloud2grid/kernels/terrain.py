@@ -45,6 +45,7 @@ __all__ = [
     "accumulate_ground_cells",
     "bilinear",
     "bin_points",
+    "binned_outliers",
     "cell_statistics",
     "classify_points",
     "envelope_reject",
@@ -57,6 +58,7 @@ __all__ = [
     "lowest_surface",
     "near_cells",
     "patch_planes",
+    "plane_grade",
     "plane_outliers",
     "point_outliers",
     "reduce_on_terrain",
@@ -1146,6 +1148,26 @@ def grow_from_sensor(
 
 
 @nb.njit(cache=True, nogil=True)
+def _plane_grade(gx: F32, gy: F32) -> F32:
+    out = np.empty(gx.shape[0], dtype=np.float32)
+    for c in range(gx.shape[0]):
+        a = gx[c]
+        b = gy[c]
+        if a != a or b != b:  # hypot of a NaN, without the call (slow): inf if the other is infinite
+            out[c] = np.float32(np.inf) if (math.isinf(a) or math.isinf(b)) else np.float32(np.nan)
+        else:
+            out[c] = math.hypot(a, b)  # float32: libm's hypotf, as np.hypot
+    return out
+
+
+def plane_grade(gx: F32, gy: F32) -> F32:
+    """(cells,) float32 ``np.hypot(gx, gy)``: the tangent of each candidate plane's slope (NaN where none)."""
+    return _plane_grade(
+        np.ascontiguousarray(gx, np.float32).ravel(), np.ascontiguousarray(gy, np.float32).ravel()
+    )
+
+
+@nb.njit(cache=True, nogil=True)
 def _fill_outward(
     t: F32, conf: F32, zlow: F32, allowed: B, width: int, height: int, decay: float, clamp: float,
     max_steps: int,
@@ -1541,6 +1563,35 @@ def point_outliers(
         np.ascontiguousarray(xyz, dtype=np.float32), np.ascontiguousarray(keep, dtype=np.bool_),
         np.ascontiguousarray(t, dtype=np.float32).ravel(), np.ascontiguousarray(outlier_cell, np.bool_).ravel(),
         float(ox), float(oy), 1.0 / float(s), int(w), int(h), float(depth),
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, nogil=True)
+def _binned_outliers(
+    n: int, start: I32, order: I32, xyz: F32, t: F32, outlier_cell: B, depth: float
+) -> B:  # fmt: skip
+    out = np.zeros(n, dtype=np.bool_)
+    d = np.float32(depth)
+    for c in range(outlier_cell.shape[0]):
+        if not outlier_cell[c]:
+            continue
+        lim = t[c] - d
+        for p in range(start[c], start[c + 1]):
+            k = order[p]
+            if xyz[k, 2] < lim:
+                out[k] = True
+    return out
+
+
+def binned_outliers(
+    xyz: F32, start: I32, order: I32, t: F32, outlier_cell: B, depth: float
+) -> B:  # fmt: skip
+    """``point_outliers`` of the points ``bin_points`` sorted on the whole lattice (``start``,
+    ``order``: the kept finite points inside it), visiting only the flagged cells' points:
+    (N,) True where a point of a flagged cell lies more than ``depth`` below its height ``t``."""
+    return _binned_outliers(
+        int(xyz.shape[0]), start, order, xyz, np.ascontiguousarray(t, dtype=np.float32).ravel(),
+        np.ascontiguousarray(outlier_cell, np.bool_).ravel(), float(depth),
     )  # fmt: skip
 
 
