@@ -466,3 +466,77 @@ def test_fogg_ground_below_keeps_returns_under_the_ground() -> None:
     assert deep.stats["out_of_band_points"] == 0
     with pytest.raises(ConfigError, match="ground_below"):
         m.make_params({**values, "ground_below": 0.05})
+
+
+def _camera_frame(
+    occluder: tuple[float, float, float, float, float] | None = None,
+    dropout: tuple[float, float, float, float] | None = None,
+) -> PointCloud:
+    """A depth camera 1.5 m up, pitched 45° down, 60° x 47° field of view, 240 x 320 rays on a flat
+    floor; optionally a horizontal slab (x0, y0, x1, y1, z: a chair seat) in the way and a floor
+    patch (x0, y0, x1, y1) that returns nothing (far floor at a grazing angle)."""
+    rows, cols = 240, 320
+    f = (cols / 2) / math.tan(math.radians(30.0))
+    v, u = np.mgrid[0:rows, 0:cols].astype(np.float64)
+    body = np.stack([np.ones_like(u), -(u - (cols - 1) / 2) / f, -(v - (rows - 1) / 2) / f], -1).reshape(
+        -1, 3
+    )
+    t = math.radians(45.0)
+    rot = np.array([[math.cos(t), 0.0, math.sin(t)], [0.0, 1.0, 0.0], [-math.sin(t), 0.0, math.cos(t)]])
+    d = body @ rot.T
+    o = np.array([0.0, 0.0, 1.5])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.where(d[:, 2] < 0, -o[2] / d[:, 2], np.inf)
+        if occluder is not None:
+            x0, y0, x1, y1, z = occluder
+            rs = (z - o[2]) / d[:, 2]
+            px, py = o[0] + rs * d[:, 0], o[1] + rs * d[:, 1]
+            hit = (rs > 0) & (px >= x0) & (px <= x1) & (py >= y0) & (py <= y1)
+            r = np.where(hit & (rs < r), rs, r)
+    p = o + d * r[:, None]
+    if dropout is not None:
+        x0, y0, x1, y1 = dropout
+        p[
+            (p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y0) & (p[:, 1] <= y1) & (np.abs(p[:, 2]) < 1e-6)
+        ] = np.nan
+    p[~np.isfinite(r) | (r > 8.0)] = np.nan
+    pose = np.eye(4)
+    pose[:3, :3] = rot
+    pose[:3, 3] = o
+    return PointCloud(p.astype(np.float32), shape=(rows, cols), sensor_pose=pose)
+
+
+@pytest.mark.parametrize(
+    ("occluder", "dropout", "needs_floor"),
+    [
+        (None, None, False),  # the frustum's sides and far edge: never looked at
+        ((1.8, -0.3, 2.2, 0.3, 0.45), None, False),  # the shadow of a seat: hidden by it, not a hole
+        (None, (2.5, -0.4, 3.1, 0.4), True),  # no return from a floor patch: a depth camera dropout
+    ],
+    ids=["frustum", "occluder-shadow", "dropout"],
+)
+def test_no_missing_ground_outside_the_view_behind_occluders_or_at_dropouts(
+    occluder: tuple[float, float, float, float, float] | None,
+    dropout: tuple[float, float, float, float] | None,
+    needs_floor: bool,
+) -> None:
+    cloud = _camera_frame(occluder, dropout)
+    m = get_method("height")
+    terrain = {"cell_size": 0.1, "scan_resolution": 0.11, "hole_needs_floor": needs_floor}
+    grid = m.run(cloud, m.make_params({"resolution": 0.05, "ground_model": "terrain", "terrain": terrain}))
+    assert np.count_nonzero(grid.layers["drop"] > 0) == 0
+    if occluder is not None:  # the seat itself is an obstacle, its shadow unknown
+        assert _state(grid, 2.0, 0.0) == OCCUPIED and _state(grid, 2.9, 0.0) == UNKNOWN
+    if dropout is not None:
+        assert _state(grid, 2.8, 0.0) == UNKNOWN
+        lidar_like = m.run(  # without the far-side rule the dropout reads as a hole (what LiDAR presets do)
+            cloud,
+            m.make_params(
+                {
+                    "resolution": 0.05,
+                    "ground_model": "terrain",
+                    "terrain": {**terrain, "hole_needs_floor": False},
+                }
+            ),
+        )
+        assert _state(lidar_like, 2.8, 0.0) == OCCUPIED

@@ -91,6 +91,8 @@ def _terrain() -> None:
         _run(method, lidar, ground_model="terrain", **extra)  # LiDAR presets
         als = {"object_window": 0.3, "cell_size": 0.05}  # the airborne preset's lowest-surface filter
         _run(method, lidar, ground_model="terrain", terrain=als, require_ground_evidence=False, **extra)
+    # the missing-ground test with the scan's field of view (every preset sets scan lines)
+    _run("height", frame, ground_model="terrain", terrain={"scan_resolution": 0.11})
     from cloud2grid.kernels.terrain import lattice_bands, point_outliers
 
     lattice_bands(lidar.xyz, lidar.finite_mask(), (-5.0, -5.0, 0.4), (25, 25), 8)  # a stream's partition

@@ -110,7 +110,7 @@ _RGBD_PARAMS = {"resolution": 0.05}
 _RGBD_TERRAIN = {
     "cell_size": 0.1, "tolerance": 0.03, "gap": 0.03, "max_rms": 0.015, "full_count": 20.0,
     "own_count": 30, "clearance": 1.0, "scan_resolution": 0.11, "range_noise": 0.002,
-    "support_confidence": 0.75,
+    "support_confidence": 0.75, "hole_needs_floor": True,
 }  # fmt: skip
 _RGBD_GROUND = {"ground_model": "auto", "terrain": _RGBD_TERRAIN, "max_step": 0.1, "max_drop": 0.15}
 

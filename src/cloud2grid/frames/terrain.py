@@ -206,6 +206,14 @@ class TerrainParams(BaseModel):
         "the sensor, DEGREES; where they lie closer than a hole is long, missing ground is evidence of "
         "a drop; 0 = unknown (no missing-ground test)",
     )
+    hole_needs_floor: bool = Field(
+        False,
+        description="missing ground is evidence of a drop only where the stretch ends at returns more than "
+        "max_drop below its edge (the hole's far wall or floor, which the rays over the edge must hit) — "
+        "for depth cameras, which return nothing from far floor at grazing angles, dark or shiny patches "
+        "and the image border; false: a stretch that ends at ground again or at nothing also counts (a "
+        "LiDAR's beams over a trench, a cliff or a loading dock)",
+    )
     max_hole: float = Field(
         3.0,
         gt=0,

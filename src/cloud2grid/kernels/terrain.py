@@ -39,6 +39,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cloud2grid.kernels.binning import cell_of
+from cloud2grid.kernels.view import in_view
 
 __all__ = [
     "K_LOW",
@@ -1358,7 +1359,8 @@ def step_cells(
 def _terrain_drops(
     t: F32, evidence: B, count: I32, top: F32, low: F32, width: int, height: int, ox: float, oy: float,
     s: float, has_sensor: bool, sx: float, sy: float, sz: float, max_drop: float, slope_step: float,
-    scan_res: float, skip: float, max_hole: float, max_range: float,
+    scan_res: float, skip: float, max_hole: float, max_range: float, view_rot: F64, view_lo: F64,
+    view_hi: F64, view_margin: float, needs_floor: bool,
 ) -> F32:  # fmt: skip
     nc = width * height
     depth = np.zeros(nc, dtype=np.float32)
@@ -1406,12 +1408,48 @@ def _terrain_drops(
             if de <= skip or above <= 0.0:
                 continue
             graze = above / de  # the grazing ray's descent per metre beyond the edge
-            need = max_drop / graze  # stretch after which hidden ground lies max_drop down
+            # stretch after which the ray, and so the hidden ground, lies max_drop below the edge's
+            # ground — from its highest point: behind something standing on the edge cell (a wall,
+            # a partition) the ray starts that much higher and the shadow is no evidence of a drop
+            need = (max(top[e] - t[e], 0.0) + max_drop) / graze
             spacing = de * de * scan_res / max(sz - t[e], 1e-3)
             if spacing >= need or need > max_hole:
                 continue
             ux = dx / de
             uy = dy / de
+            # only an edge followed by a cell without points starts a stretch
+            k0 = 1
+            fi0 = math.floor((cx + ux * 0.5 * s - ox) / s)
+            fj0 = math.floor((cy + uy * 0.5 * s - oy) / s)
+            while k0 < 4 and fj0 * width + fi0 == e:
+                k0 += 1
+                fi0 = math.floor((cx + ux * k0 * 0.5 * s - ox) / s)
+                fj0 = math.floor((cy + uy * k0 * 0.5 * s - oy) / s)
+            if fi0 < 0 or fj0 < 0 or fi0 >= width or fj0 >= height or count[fj0 * width + fi0] > 0:
+                continue
+            # anything standing between the sensor and the edge casts its own shadow beyond it: the
+            # ray over its top (at the far side of its cell) must also lie max_drop below the edge's
+            # ground at the stretch's end
+            drop_z = sz - t[e] + max_drop
+            reach = de + need
+            m = 1
+            while m * 0.5 * s < de - 0.5 * s:
+                d = m * 0.5 * s
+                fi = math.floor((sx + ux * d - ox) / s)
+                fj = math.floor((sy + uy * d - oy) / s)
+                m += 1
+                if fi < 0 or fj < 0 or fi >= width or fj >= height:
+                    continue
+                q = int(fj) * width + int(fi)
+                if q == e or count[q] == 0:
+                    continue
+                if top[q] >= sz:
+                    reach = math.inf
+                    break
+                reach = max(reach, (d + 0.71 * s) * drop_z / (sz - top[q]))
+            need = reach - de
+            if need > max_hole:
+                continue
             # the next cells outward hold no point — for a stretch long enough that the ground
             # hidden there lies max_drop down, or up to points that lie that deep (a pit's floor
             # or far wall), within max_hole
@@ -1434,8 +1472,13 @@ def _terrain_drops(
             for k in range(1, longest + 1):
                 fi = math.floor((cx + ux * k * 0.5 * s - ox) / s)
                 fj = math.floor((cy + uy * k * 0.5 * s - oy) / s)
-                if fi < 0 or fj < 0 or fi >= width or fj >= height or k > seen:
-                    ok = k > steps
+                hx = cx + ux * k * 0.5 * s
+                hy = cy + uy * k * 0.5 * s
+                if (
+                    fi < 0 or fj < 0 or fi >= width or fj >= height or k > seen
+                    or not in_view(hx - sx, hy - sy, t[e] - sz, view_rot, view_lo, view_hi, view_margin)
+                ):  # fmt: skip
+                    ok = k > steps and not needs_floor  # beyond: nothing the sensor looked at
                     break
                 q = int(fj) * width + int(fi)
                 if q == e:
@@ -1445,12 +1488,12 @@ def _terrain_drops(
                         ok = True
                         floor = q
                     else:
-                        ok = k > steps + 1
+                        ok = k > steps + 1 and not needs_floor
                     break
                 first = False
                 last = k
-                if k > steps + 1 and floor < 0 and k == longest:
-                    ok = True
+                if k > steps + 1 and floor < 0 and k == longest and not needs_floor:
+                    ok = True  # nothing seen up to max_hole
             if not ok or first:
                 continue
             last = min(last, steps + 1) if floor < 0 else last
@@ -1504,6 +1547,7 @@ def terrain_drops(
     t: F32, evidence: B, count: I32, top: F32, low: F32, lattice: tuple[float, float, float],
     shape: tuple[int, int], sensor: tuple[float, float, float] | None, max_drop: float,
     slope_step: float, scan_res: float, skip: float, max_hole: float = 3.0, max_range: float = math.inf,
+    view: tuple[F64, F64, F64, float] | None = None, needs_floor: bool = False,
 ) -> F32:  # fmt: skip
     """(cells,) depth of the drop into each lattice cell, m (0 where none): observed ground more
     than ``max_drop`` and ``slope_step`` (m per cell) below observed ground up to two cells away
@@ -1514,11 +1558,17 @@ def terrain_drops(
     (``scan_res`` rad apart, seen from the sensor) lie closer than that stretch is long; and the
     observed ground joined to those, more than ``max_drop`` below their edge, within
     ``max_hole`` m. ``skip``: radius around the sensor to leave out, m; ``max_range``: the
-    farthest return kept, m (no missing-ground evidence beyond it)."""
+    farthest return kept, m (no missing-ground evidence beyond it); ``view``: (rotation, lo, hi,
+    margin) of ``frames.view.FieldOfView`` — no missing-ground evidence outside the directions the
+    sensor looked in (default: everywhere); ``needs_floor``: a stretch counts only when it ends at
+    points more than ``max_drop`` below the edge (depth cameras: no return is no evidence)."""
     ox, oy, s = lattice
     h, w = shape
     has = sensor is not None
     sx, sy, sz = sensor if sensor is not None else (0.0, 0.0, 0.0)
+    if view is None:
+        view = (np.eye(3), np.zeros(0), np.zeros(0), 0.0)
+    rot, lo, hi, margin = view
     return _terrain_drops(
         np.ascontiguousarray(t, dtype=np.float32).ravel(),
         np.ascontiguousarray(evidence, dtype=np.bool_).ravel(),
@@ -1527,6 +1577,8 @@ def terrain_drops(
         np.ascontiguousarray(low, dtype=np.float32).ravel(), int(w), int(h), float(ox), float(oy),
         float(s), has, float(sx), float(sy), float(sz), float(max_drop), float(slope_step),
         float(scan_res), float(skip), float(max_hole), float(max_range),
+        np.ascontiguousarray(rot, dtype=np.float64), np.ascontiguousarray(lo, dtype=np.float64),
+        np.ascontiguousarray(hi, dtype=np.float64), float(margin), bool(needs_floor),
     )  # fmt: skip
 
 

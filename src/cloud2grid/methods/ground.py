@@ -17,9 +17,12 @@ local ground; the rules that follow from it are shared by the methods:
 * **negative obstacles** (``negative_obstacles``) — a cell whose terrain lies more than
   ``max_drop`` below a neighbour's (beyond what the slope limit allows) is a drop, and so is
   a *missing-ground* cell: no return although the line of sight to the ground continued from
-  the sensor's side was clear, scan lines lie closer than the hole is long and the hidden
-  ground lies within ``max_range`` (craters, stairs down, loading docks, the far side of a
-  cliff — not the ground beyond the range the returns are kept to).
+  the sensor's side was clear (over the edge and everything between it and the sensor), scan
+  lines lie closer than the hole is long and the hidden ground lies within ``max_range`` and
+  the scan's field of view (``frames.view``) — craters, stairs down, loading docks, the far
+  side of a cliff; not the ground beyond the range kept, outside a camera's frustum or in the
+  shadow of a seat. Depth cameras (``terrain.hole_needs_floor``) need returns from the hole's
+  far wall or floor: a dark or grazing floor patch returns nothing without being a hole.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.grid import GridSpec
 from cloud2grid.frames.prepare import GROUND_FRAME
 from cloud2grid.frames.terrain import Terrain, TerrainParams, estimate_terrain
+from cloud2grid.frames.view import FieldOfView
 from cloud2grid.kernels.binning import scatter_max
 from cloud2grid.kernels.terrain import (
     accumulate_ground_cells,
@@ -63,6 +67,7 @@ __all__ = [
     "steps_on_grid",
     "terrain_labels",
     "terrain_settings",
+    "wants_view",
 ]
 
 F32 = npt.NDArray[np.float32]
@@ -114,6 +119,8 @@ class GroundModel:
         ground_z: the plane's height (``plane``), m.
         terrain: the terrain estimate (``terrain``).
         sensor: sensor position when known, m.
+        view: the directions the sensor looked in (``frames.view``), when the missing-ground test
+            needs them (``wants_view``).
     """
 
     kind: str
@@ -121,6 +128,7 @@ class GroundModel:
     terrain: Terrain | None
     sensor: npt.NDArray[np.float64] | None
     range_noise: float = 0.0
+    view: FieldOfView | None = None
 
     def height_above(self, xyz: F32) -> F32:
         """(N,) height of each point above the ground, m (NaN where the terrain is unknown)."""
@@ -167,18 +175,33 @@ def terrain_settings(
     return TerrainSettings(tp, sensor, 0.0 if aligned else None, params.min_range, aligned)
 
 
-def ground_model_of(terrain: Terrain, params: GroundedParams, settings: TerrainSettings) -> GroundModel:
+def ground_model_of(
+    terrain: Terrain, params: GroundedParams, settings: TerrainSettings, view: FieldOfView | None = None
+) -> GroundModel:
     """The ground model once the terrain is estimated: ``auto`` takes the floor plane when the frame
-    is floor-aligned and the plane fits the terrain."""
+    is floor-aligned and the plane fits the terrain. ``view``: the scan's field of view, for the
+    missing-ground test."""
     sensor = settings.sensor
     if params.ground_model == "auto" and settings.aligned and plane_fits(terrain, 0.0, params):
         return GroundModel("plane", 0.0, None, sensor)
     ground_z = float(getattr(params, "ground_z", 0.0))
-    return GroundModel("terrain", ground_z, terrain, sensor, settings.params.range_noise)
+    return GroundModel("terrain", ground_z, terrain, sensor, settings.params.range_noise, view)
+
+
+def wants_view(params: GroundedParams, pose: npt.NDArray[np.float64] | None) -> bool:
+    """True when the missing-ground test runs (terrain, negative obstacles on, scan lines known, a
+    sensor pose) and so needs the scan's field of view."""
+    return (
+        pose is not None
+        and params.ground_model != "plane"
+        and params.negative_obstacles
+        and params.terrain.scan_resolution > 0
+    )
 
 
 def fit_ground(cloud: PointCloud, params: GroundedParams, keep: npt.NDArray[np.bool_]) -> GroundModel:
-    """The ground model of ``params`` for ``cloud``; ``keep`` selects the points it may use."""
+    """The ground model of ``params`` for ``cloud``; ``keep`` selects the points it may use (the
+    field of view is taken from every finite point: out-of-range returns show rays too)."""
     sensor = cloud.sensor_origin
     if params.ground_model == "plane":
         return GroundModel("plane", float(getattr(params, "ground_z", 0.0)), None, sensor)
@@ -187,7 +210,9 @@ def fit_ground(cloud: PointCloud, params: GroundedParams, keep: npt.NDArray[np.b
         cloud.xyz, st.params, keep=keep, sensor=sensor, sensor_ground=st.sensor_ground,
         ego_radius=st.ego_radius,
     )  # fmt: skip
-    return ground_model_of(terrain, params, st)
+    pose = cloud.sensor_pose
+    view = FieldOfView.of(cloud.xyz, pose) if pose is not None and wants_view(params, pose) else None
+    return ground_model_of(terrain, params, st, view)
 
 
 def plane_fits(terrain: Terrain, z: float, params: GroundedParams) -> bool:
@@ -251,6 +276,8 @@ def negative_cells(
         None if sensor is None else (float(sensor[0]), float(sensor[1]), float(sensor[2])),
         params.max_drop, rise + tp.tolerance, math.radians(tp.scan_resolution), params.min_range,
         tp.max_hole, math.inf if params.max_range is None else params.max_range,
+        None if model.view is None else (model.view.rotation, model.view.lo, model.view.hi, model.view.margin),
+        tp.hole_needs_floor,
     )  # fmt: skip
     own = np.nan_to_num(_on_grid(ter, depth.reshape(ter.shape), spec, mode=0), nan=0.0)
     if with_points is None:

@@ -43,10 +43,17 @@ from cloud2grid.frames.terrain import (
     terrain_halo,
     terrain_lattice,
 )
+from cloud2grid.frames.view import FieldOfView
 from cloud2grid.kernels.points import finite_bounds
 from cloud2grid.kernels.terrain import lattice_bands
 from cloud2grid.methods.base import Extent, grid_from_extent, merge_extents
-from cloud2grid.methods.ground import GroundedParams, GroundModel, ground_model_of, terrain_settings
+from cloud2grid.methods.ground import (
+    GroundedParams,
+    GroundModel,
+    ground_model_of,
+    terrain_settings,
+    wants_view,
+)
 from cloud2grid.pipelines.stream import (
     _CHUNK_BYTES_PER_POINT,
     _FINISH_BYTES_PER_CELL,
@@ -87,9 +94,14 @@ def terrain_streamed(inp: _Input, yaml_path: Path, group: Any, png: bool, npz: b
     bounds: Extent | None = None
     ext: Extent | None = None
     sensor = None
+    view: FieldOfView | None = None
     for seq, chunk in inp.prepared((), "extent"):
         if seq == 0:
             sensor = chunk.sensor_origin
+            if chunk.sensor_pose is not None and wants_view(params, chunk.sensor_pose):
+                view = FieldOfView.start(chunk.sensor_pose)
+        if view is not None and chunk.sensor_pose is not None:
+            view.add(chunk.xyz, chunk.sensor_pose)  # every finite point, as the one-pass model
         bounds = merge_extents(bounds, finite_bounds(chunk.xyz, tr.keep(chunk, params)))
         if params.extent is None:
             ext = merge_extents(ext, tr.extent(chunk, params))
@@ -133,7 +145,7 @@ def terrain_streamed(inp: _Input, yaml_path: Path, group: Any, png: bool, npz: b
         ego_radius=settings.ego_radius,
     )
     del cells
-    model = ground_model_of(terrain, params, settings)
+    model = ground_model_of(terrain, params, settings, view)
     t3 = time.perf_counter()
 
     # 5. classify every point on the terrain, reduce per map cell

@@ -338,11 +338,12 @@ def _line_score(
 ) -> tuple[float, int, int]:  # fmt: skip
     """The curb as a barrier: the share of the observed stretches of it (res-long pieces along x) in
     which a cell within CURB_BAND of the face (y = CURB_Y) is occupied — a robot coming up to it is
-    stopped there."""
+    stopped there. A stretch is observed when the sensor saw the face or the sidewalk behind it
+    (the ground in front of it alone says nothing about the curb: a camera's frustum can end there)."""
     band = max(CURB_BAND, 1.5 * res)
     near = inside | ((np.abs(y - CURB_Y) <= band) & (x >= CURB_X0 + 0.5) & (x <= HILL_X - 0.5))
     key = np.floor(x / res).astype(np.int64)
-    cols = np.unique(key[near & seen])
+    cols = np.unique(key[near & seen & (y >= CURB_Y - res)])
     hit = np.unique(key[near & (flat == OCCUPIED)])
     n = len(cols)
     right = float(np.count_nonzero(np.isin(cols, hit))) / n if n else float("nan")

@@ -1,0 +1,97 @@
+"""Field-of-view kernels: which directions a scan had rays in (arrays in, arrays out).
+
+The sensor's directions are binned by azimuth in its body axes (x forward, y left, z up) with a
+pseudo-angle in [0, 4) — the "diamond angle", increasing with atan2(dy, dx), no trigonometry per
+point — and each bin keeps the lowest and highest elevation (as tan = dz / hypot(dx, dy)) of the
+returns in it. ``view_span`` accumulates a cloud or a chunk (min / max: chunks merge exactly);
+``in_view`` tells whether a world direction lies inside the span — the sensor looked there,
+whether or not a return came back (ground outside a camera's frustum was never looked at).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["in_view", "view_span"]
+
+F32 = npt.NDArray[np.float32]
+F64 = npt.NDArray[np.float64]
+
+
+@nb.njit(cache=True, inline="always")
+def _diamond(dx: float, dy: float) -> float:
+    """Pseudo-angle of (dx, dy) in [0, 4), increasing with atan2(dy, dx) mod 2π."""
+    if dy >= 0.0:
+        if dx >= 0.0:
+            return dy / (dx + dy)
+        return 1.0 - dx / (-dx + dy)
+    if dx < 0.0:
+        return 2.0 - dy / (-dx - dy)
+    return 3.0 + dx / (dx - dy)
+
+
+@nb.njit(cache=True, inline="always")
+def _bin(dx: float, dy: float, nbins: int) -> int:
+    b = int(_diamond(dx, dy) * (nbins / 4.0))
+    return min(max(b, 0), nbins - 1)
+
+
+@nb.njit(cache=True, nogil=True)
+def _view_span(xyz: F32, rot: F64, ox: float, oy: float, oz: float, lo: F64, hi: F64) -> None:
+    nbins = lo.shape[0]
+    for n in range(xyz.shape[0]):
+        px = xyz[n, 0] - ox
+        py = xyz[n, 1] - oy
+        pz = xyz[n, 2] - oz
+        if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
+            continue
+        dx = rot[0, 0] * px + rot[1, 0] * py + rot[2, 0] * pz  # Rᵀ (p − o): body axes
+        dy = rot[0, 1] * px + rot[1, 1] * py + rot[2, 1] * pz
+        dz = rot[0, 2] * px + rot[1, 2] * py + rot[2, 2] * pz
+        h = math.sqrt(dx * dx + dy * dy)
+        if h < 1e-9:
+            continue
+        b = _bin(dx, dy, nbins)
+        e = dz / h
+        if e < lo[b]:
+            lo[b] = e
+        if e > hi[b]:
+            hi[b] = e
+
+
+def view_span(xyz: F32, pose: F64, lo: F64, hi: F64) -> None:
+    """In place: widen the per-bin elevation spans ``lo`` / ``hi`` ((bins,) tan of the elevation;
+    start at +inf / -inf) by the finite points of ``xyz`` ((N, 3), m) seen from the sensor at
+    ``pose`` ((4, 4): the sensor's body axes in the cloud's frame)."""
+    p = np.asarray(pose, dtype=np.float64)
+    _view_span(
+        np.ascontiguousarray(xyz, dtype=np.float32), np.ascontiguousarray(p[:3, :3]),
+        float(p[0, 3]), float(p[1, 3]), float(p[2, 3]), lo, hi,
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, inline="always")
+def in_view(dx: float, dy: float, dz: float, rot: F64, lo: F64, hi: F64, margin: float) -> bool:
+    """True when the world direction (dx, dy, dz) from the sensor (body axes ``rot``: (3, 3)) lies
+    inside the scan's span: its azimuth bin and both neighbours hold returns and its elevation lies
+    ``margin`` (rad) inside the bin's. Always True for an empty table (no field of view known)."""
+    nbins = lo.shape[0]
+    if nbins == 0:
+        return True
+    bx = rot[0, 0] * dx + rot[1, 0] * dy + rot[2, 0] * dz
+    by = rot[0, 1] * dx + rot[1, 1] * dy + rot[2, 1] * dz
+    bz = rot[0, 2] * dx + rot[1, 2] * dy + rot[2, 2] * dz
+    h = math.sqrt(bx * bx + by * by)
+    if h < 1e-9:
+        return False
+    b = _bin(bx, by, nbins)
+    left = (b + nbins - 1) % nbins
+    right = (b + 1) % nbins
+    if not (lo[b] <= hi[b] and lo[left] <= hi[left] and lo[right] <= hi[right]):
+        return False
+    el = math.atan(bz / h)
+    return math.atan(lo[b]) + margin <= el <= math.atan(hi[b]) - margin
