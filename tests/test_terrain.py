@@ -23,6 +23,7 @@ from cloud2grid.frames.terrain import (
 from cloud2grid.kernels.terrain import (
     bin_points,
     cell_statistics,
+    envelope_reject,
     lattice_bands,
     lattice_cells,
     lowest_surface,
@@ -80,6 +81,29 @@ def test_slope_envelope_is_the_highest_slope_limited_surface_below_the_points() 
     z = np.array([np.nan, 0.0, 1.0, 0.0, np.nan], np.float32)
     env = slope_envelope(z, (1, 5), rise=0.25)
     np.testing.assert_allclose(env, [0.25, 0.0, 0.25, 0.0, 0.25])
+
+
+def test_envelope_ignores_stray_returns_side_by_side_far_under_bare_ground() -> None:
+    # 9 x 9 lattice of bare ground at 0.3 m; two neighbouring cells hold one return each 14 m
+    # below it (a reflection): they shield each other from the 3 x 3 dip test, and without the
+    # 5 x 5 test the envelope sinks under them and rejects every candidate for 20 m around
+    zlow = np.full(81, 0.3, np.float32)
+    zlow[40] = zlow[41] = -14.4
+    zc = np.where(zlow > 0, np.float32(0.3), np.float32(np.nan)).astype(np.float32)
+    occ = np.arange(81, dtype=np.int32)
+    old = zc.copy()
+    envelope_reject(old, zlow, occ, (9, 9), 0.3, 0.28, 0.08)
+    assert np.isfinite(old).sum() == 0
+    new = zc.copy()
+    envelope_reject(new, zlow, occ, (9, 9), 0.3, 0.28, 0.08, narrow=1.5)
+    assert np.isfinite(new).sum() == 79
+    # a pit 5 cells wide with ground on its floor still shapes the envelope: every cell of the rim
+    # stands on something as seen from the floor (its own ground, inside, stays)
+    pit = np.full((9, 9), 0.3, np.float32)
+    pit[2:7, 2:7] = -14.4
+    zc2 = pit.ravel().copy()
+    envelope_reject(zc2, pit.ravel(), occ, (9, 9), 0.3, 0.28, 0.08, narrow=1.5)
+    assert np.isfinite(zc2).sum() == 25 and np.all(zc2[np.isfinite(zc2)] < 0)
 
 
 def test_step_cells_mark_a_ledge_not_a_ramp() -> None:

@@ -18,9 +18,11 @@ How (``cloud2grid.kernels.terrain`` has one kernel per step):
   the neighbours far off its plane (a rock or a wall foot beside bare ground); points far
   below a candidate's plane mark a face (the cell is no candidate).
 * **Slope-limited envelope.** The highest surface below every robust low that rises no
-  faster than ``max_slope`` (two raster passes; isolated dips removed first): candidates
-  more than ``tolerance`` above it stand on something (box lids, desks, car roofs) and are
-  dropped, while ramps and hills up to ``max_slope`` pass.
+  faster than ``max_slope`` (two raster passes; isolated dips removed first — a low more than
+  ``outlier_depth`` below all its neighbours, or more than ``clearance`` below three quarters of
+  the ground candidates around it, 5 × 5 cells: stray returns side by side under bare ground):
+  candidates more than ``tolerance`` above it stand on something (box lids, desks, car roofs)
+  and are dropped, while ramps and hills up to ``max_slope`` pass.
 * **Lowest surface** (``object_window`` > 0; the airborne preset). The lows are opened with
   square windows growing to ``object_window`` (a progressive morphological filter, as the
   airborne ground filters do: Zhang et al. 2003, SMRF): opening keeps a hillside of any slope but
@@ -163,7 +165,8 @@ class TerrainParams(BaseModel):
         1.5,
         gt=0,
         description="points between the ground band and this above a cell's low stand on it (bushes, "
-        "walls, boxes); higher ones (canopies, ceilings) do not count, m",
+        "walls, boxes); higher ones (canopies, ceilings) do not count; a low this far below most of the "
+        "ground candidates around it is a stray return the slope envelope ignores, m",
     )
     max_impurity: float = Field(
         0.2,
@@ -570,7 +573,7 @@ def terrain_from_cells(
     sens = _sensor(sensor)
     # other cells' lows say it stands on something: zc[~(zlow - env <= tolerance)] = NaN with env the
     # slope envelope of the lows without their dips (one kernel)
-    envelope_reject(zc, zlow, occ, shape, p.outlier_depth, grad * s, p.tolerance)
+    envelope_reject(zc, zlow, occ, shape, p.outlier_depth, grad * s, p.tolerance, p.clearance)
     opened: F32 | None = None
     if p.object_window > 0:  # roofs and canopies wider than the envelope's slope lets it see
         lows = remove_dips(zlow, occ, shape, p.outlier_depth)

@@ -569,6 +569,25 @@ def plane_outliers(
     return n
 
 
+@nb.njit(cache=True, inline="always")
+def _narrow_dip(zlow: F32, zc: F32, i: int, j: int, width: int, height: int, depth: float) -> bool:
+    """The cell (i, j)'s low lies more than ``depth`` below at least three quarters (and at least
+    three) of the ground candidates ``zc`` in its 5 x 5 window: a few stray returns side by side
+    under bare ground — they shield each other from the 3 x 3 dip test, and far below the ground
+    they would drag the slope envelope down over tens of metres."""
+    z = zlow[j * width + i]
+    n = 0
+    high = 0
+    for jj in range(max(j - 2, 0), min(j + 3, height)):
+        row = jj * width
+        for ii in range(max(i - 2, 0), min(i + 3, width)):
+            v = zc[row + ii]
+            if math.isfinite(v) and (ii != i or jj != j):
+                n += 1
+                high += v > z + depth
+    return high >= 3 and 4 * high >= 3 * n
+
+
 @nb.njit(cache=True, nogil=True)
 def _remove_dips(zlow: F32, occ: I32, width: int, height: int, depth: float) -> F32:
     out: F32 = zlow.copy()  # (a slice assignment would compile numba's shape-mismatch error machinery)
@@ -659,7 +678,8 @@ def _slope_envelope(z: F32, width: int, height: int, rise: float) -> F32:
 
 @nb.njit(cache=True, nogil=True)
 def _envelope_reject(
-    zc: F32, zlow: F32, occ: I32, width: int, height: int, depth: float, rise: float, tol: np.float32
+    zc: F32, zlow: F32, occ: I32, width: int, height: int, depth: float, narrow: float, rise: float,
+    tol: np.float32,
 ) -> None:  # fmt: skip
     inf = np.float32(np.inf)
     nc = width * height
@@ -672,6 +692,7 @@ def _envelope_reject(
         i = c % width
         j = c // width
         lowest = np.inf
+        highest = -np.inf
         count = 0
         if 0 < i < width - 1 and 0 < j < height - 1:  # inside: the 8 neighbours, no branch
             for p in (c - width - 1, c - width, c - width + 1, c - 1, c + 1, c + width - 1, c + width,
@@ -680,6 +701,7 @@ def _envelope_reject(
                 f = math.isfinite(v)
                 count += f
                 lowest = min(lowest, v) if f else lowest
+                highest = max(highest, v) if f else highest
         else:
             for dj in range(-1, 2):
                 jj = j + dj
@@ -693,7 +715,9 @@ def _envelope_reject(
                     if math.isfinite(v):
                         count += 1
                         lowest = min(lowest, v)
-        if count >= 3 and zlow[c] < lowest - depth:
+                        highest = max(highest, v)
+        isolated = count >= 3 and zlow[c] < lowest - depth
+        if isolated or (zlow[c] < highest - narrow and _narrow_dip(zlow, zc, i, j, width, height, narrow)):
             t[c] = inf
     _chamfer(t, width, height, rise)
     nan = np.float32(np.nan)
@@ -710,13 +734,19 @@ def slope_envelope(z: F32, shape: tuple[int, int], rise: float) -> F32:
 
 
 def envelope_reject(
-    zc: F32, zlow: F32, occ: I32, shape: tuple[int, int], depth: float, rise: float, tolerance: float
+    zc: F32, zlow: F32, occ: I32, shape: tuple[int, int], depth: float, rise: float, tolerance: float,
+    narrow: float = math.inf,
 ) -> None:  # fmt: skip
     """In place: ``zc[~(zlow - envelope <= tolerance)] = NaN`` (float32) with ``envelope`` =
     ``slope_envelope(remove_dips(zlow, occ, shape, depth), shape, rise)`` — the candidates standing
-    on something — in one kernel, without the intermediate lattices."""
+    on something — in one kernel, without the intermediate lattices. With a finite ``narrow`` (m)
+    the envelope also ignores the lows more than ``narrow`` below three quarters of the ground
+    candidates of their 5 x 5 window (``_narrow_dip``: stray returns side by side, far under
+    bare ground)."""
     h, w = shape
-    _envelope_reject(zc, zlow, occ, int(w), int(h), float(depth), float(rise), np.float32(tolerance))
+    _envelope_reject(
+        zc, zlow, occ, int(w), int(h), float(depth), float(narrow), float(rise), np.float32(tolerance)
+    )  # fmt: skip
 
 
 @nb.njit(cache=True, inline="always")
