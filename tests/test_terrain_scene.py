@@ -2,7 +2,7 @@
 
 ``cloud2grid.synthetic.terrain`` ray-casts a 15° hillside with 0.3 m rocks, a 0.5 m deep crater
 2 m across, a 0.15 m curb, a 0.4 m box, a 30° ramp and an overhang at 2.5 m; every region must
-have at least 95 % of its cells in the right state. The LiDAR scene runs with
+have at least 95 % of its cells in the right state (judged on the returns the preset keeps). The LiDAR scene runs with
 ``--preset ouster_os1`` alone (floor alignment included); the camera frame with
 ``--preset tum_fr3`` and the camera's extrinsic (``sensor_pose``: the floor search takes the
 crater's floor, the lowest large plane in view, for the floor).
@@ -17,6 +17,7 @@ from typing import Any
 
 import pytest
 
+from cloud2grid.methods.base import range_mask
 from cloud2grid.pipelines.convert import Converter
 from cloud2grid.synthetic.terrain import REGIONS, camera_pose, score_regions, terrain_scene
 
@@ -64,7 +65,9 @@ def _scores(sensor: str, method: str) -> dict[str, tuple[float, int, int]]:
         res = conv.run(cloud)
         if sensor == "lidar":
             assert res.preparation.aligned  # the preset found the floor under the LiDAR
-        _RESULTS[key] = score_regions(res.grid.data, res.grid.spec, res.cloud.xyz, offset)
+        # judged on the returns the preset keeps: a cell seen only beyond max_range is rightly unknown
+        kept = res.cloud.xyz[range_mask(res.cloud, conv.params)]
+        _RESULTS[key] = score_regions(res.grid.data, res.grid.spec, kept, offset)
     return _RESULTS[key]
 
 
