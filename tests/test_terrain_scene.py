@@ -43,8 +43,6 @@ SHORTFALLS: dict[tuple[str, str, str], str] = {
     ("camera", "height", "ramp"): "0.57 (same noise, and the ramp's sides)",
     ("camera", "slope", "ramp"): "0.57 (same)",
     ("camera", "fogg", "ramp"): "0.57 (same)",
-    ("camera", "height", "crater"): "0.948: the cells along the near rim",
-    ("camera", "slope", "crater"): "0.948 (same)",
 }
 
 _RESULTS: dict[tuple[str, str], dict[str, tuple[float, int, int]]] = {}

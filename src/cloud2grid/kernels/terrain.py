@@ -1425,7 +1425,9 @@ def _terrain_drops(
     # enough, provided scan lines lie closer together there than the stretch is long
     if has_sensor and scan_res > 0.0:
         for e in range(nc):
-            if not evidence[e]:
+            # the edge: ground evidence, or the last few returns at ground level before the edge
+            # (a rim cell the pit's border cuts holds too few to be evidence of its own)
+            if not (evidence[e] or (count[e] > 0 and abs(low[e] - t[e]) <= slope_step)):
                 continue
             i = e % width
             j = e // width
