@@ -242,22 +242,22 @@ def _cell_statistics(
             continue
         occ[q] = c
         slot[c] = q
-        nlow = 0
+        for r in range(K_LOW):
+            low[r] = np.inf
         top = -np.inf
-        for p in range(a, b):  # the K_LOW lowest heights, sorted
+        for p in range(a, b):  # the K_LOW lowest heights, sorted (+inf beyond the cell's points)
             z = pts[p, 2]
             top = max(top, z)
-            if nlow < K_LOW:
-                r = nlow
-                nlow += 1
-            elif z < low[K_LOW - 1]:
-                r = K_LOW - 1
-            else:
-                continue
-            while r > 0 and low[r - 1] > z:
-                low[r] = low[r - 1]
-                r -= 1
-            low[r] = z
+            if z < low[K_LOW - 1]:
+                # insert after the values it equals (stable), the last one falls off: compare and
+                # exchange down the row, no data-dependent branch (points sorted by image row come
+                # in falling height on walls: every one is inserted)
+                for r in range(K_LOW):
+                    v = low[r]
+                    sw = z < v
+                    low[r] = z if sw else v
+                    z = v if sw else z
+        nlow = min(b - a, K_LOW)
         need = min(min_consistent, nlow)
         z0 = low[0]
         for r in range(nlow - need + 1):
