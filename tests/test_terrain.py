@@ -23,6 +23,7 @@ from cloud2grid.frames.terrain import (
 from cloud2grid.kernels.terrain import (
     bin_points,
     cell_statistics,
+    continue_planes,
     envelope_reject,
     lattice_bands,
     lattice_cells,
@@ -154,6 +155,43 @@ def test_supported_cells_between_agreeing_ground_not_across_a_step() -> None:
     step[face] = 0.5 * (step[face - 1] + step[face + 1])
     out = supported_cells(step, ev2, conf, gx, gy, nband, (rows, cols), s, 0.5, 0.08, 2, 5)
     assert not out[face] and out[side]
+
+
+def test_continue_planes_takes_back_a_ramp_cell_not_a_lid() -> None:
+    # a 30° ramp rising along +x (0.4 m cells): the middle cell lost its candidate to the envelope
+    rows, cols, s = 3, 4, 0.4
+    g = math.tan(math.radians(30.0))
+    i = np.arange(rows * cols) % cols
+    t = (g * s * i).astype(np.float32)
+    gx = np.full(rows * cols, g, np.float32)
+    gy = np.zeros(rows * cols, np.float32)
+    nband = np.full(rows * cols, 20.0, np.float32)
+    ev = np.ones(rows * cols, np.bool_)
+    hole = cols + 2
+    ev[hole] = False
+    cand = np.where(ev, np.nan, t).astype(np.float32)
+    args = (nband, (rows, cols), s, 0.08, math.tan(math.radians(35.0)) * s, 4.0, 5)
+
+    def run(t0: np.ndarray, ev0: np.ndarray, c0: np.ndarray, gx0: np.ndarray) -> np.ndarray:
+        tt, conf, e = t0.copy(), np.ones(rows * cols, np.float32), ev0.copy()
+        continue_planes(tt, conf, e, np.zeros(rows * cols, np.bool_), c0, gx0, gy, *args)
+        return e
+
+    assert run(np.where(ev, t, np.float32(0.0)), ev, cand, gx)[hole]
+    # a level lid 0.4 m above level ground: no neighbour's plane meets it
+    flat = np.zeros(rows * cols, np.float32)
+    lid = np.where(ev, np.nan, np.float32(0.4)).astype(np.float32)
+    assert not run(flat, ev, lid, flat)[hole]
+    # the same ramp cell standing more above observed ground beside it than the slope allows
+    low = np.where(ev, t, np.float32(0.0))
+    low[hole + cols] = t[hole] - 0.5
+    assert not run(low, ev, cand, gx)[hole]
+    # a sparse cell (fewer than own_count band points) is not taken back
+    sparse = (nband.copy(), *args[1:])
+    sparse[0][hole] = 2.0
+    tt, conf, e = t.copy(), np.ones(rows * cols, np.float32), ev.copy()
+    continue_planes(tt, conf, e, np.zeros(rows * cols, np.bool_), cand, gx, gy, *sparse)
+    assert not e[hole]
 
 
 def test_lowest_surface_keeps_any_plane_and_cuts_a_roof() -> None:

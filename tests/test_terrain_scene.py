@@ -30,9 +30,6 @@ SHORTFALLS: dict[tuple[str, str, str], str] = {
     ): "0.64: the face is seen by one ring at grazing angles, the sidewalk top 0.2 m on",
     ("lidar", "slope", "curb"): "0.66 (same reason)",
     ("lidar", "fogg", "curb"): "0.64 (same reason)",
-    ("lidar", "height", "ramp"): "0.94: 3 of 52 cells at the ramp's foot and top edges marked",
-    ("lidar", "slope", "ramp"): "0.94 (same)",
-    ("lidar", "fogg", "ramp"): "0.94 (same)",
     (
         "camera",
         "height",

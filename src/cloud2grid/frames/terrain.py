@@ -39,7 +39,11 @@ How (``cloud2grid.kernels.terrain`` has one kernel per step):
   ramp behind a rough cell): the terrain does not climb onto a box or a building. Lower
   candidates are accepted (the ground may drop) unless their line of sight passes below
   confidently observed ground: then the returns more than ``outlier_depth`` below it are
-  *impossible returns* (reflections, multipath), flagged and ignored.
+  *impossible returns* (reflections, multipath), flagged and ignored. A sloped candidate the
+  envelope dropped comes back when its plane and a grown evidence neighbour's each pass within
+  ``tolerance`` of the other's centre and it stands no higher above the evidence beside it than
+  the slope allows (``continue_planes``: a ramp's cells beside its side face, which the envelope
+  of the ground beside them caps; level lids and shelves stay dropped).
 * **Confidence and interpolation.** Evidence cells get ``min(1, n / full_count)`` from the
   points in their band; every other cell within ``reach`` cells of a point takes its
   neighbours' weighted mean, confidence decaying by ``fill_decay`` per cell (outward from
@@ -59,7 +63,7 @@ Three stages (so that a stream can run the model on clouds bigger than memory, e
   of its 8 neighbours: halo ``terrain_halo(params)`` = 1 lattice cell. Tiles run on their
   points plus the halo ring and ``paste`` their interior cells into the whole lattice.
 * **GLOBAL** (``terrain_from_cells``): the lattice only — dips, slope envelope, lowest
-  surface, growth from the sensor (line-of-sight test: flags *cells*), fill. Bounded by the lattice.
+  surface, growth from the sensor (line-of-sight test: flags *cells*), plane continuation, fill. Bounded by the lattice.
 * **CLASSIFY** (``Terrain.outliers_of``): per point, given the terrain — the impossible
   returns of the flagged cells.
 
@@ -88,6 +92,7 @@ from cloud2grid.kernels.terrain import (
     bin_points,
     binned_outliers,
     cell_statistics,
+    continue_planes,
     envelope_reject,
     evidence_gradient,
     fill_outward,
@@ -598,6 +603,10 @@ def terrain_from_cells(
             p.outlier_depth, ego_radius, math.ceil(p.bridge / s),
         )  # fmt: skip
         del grade
+        continue_planes(
+            t, conf, evidence, outlier_cell, cells.candidate, gx, gy, nband_cell, shape, s, p.tolerance,
+            grad * s, p.full_count, p.own_count,
+        )  # fmt: skip
     else:
         t = zc.copy()
         evidence = np.isfinite(t)

@@ -49,6 +49,7 @@ __all__ = [
     "binned_outliers",
     "cell_statistics",
     "classify_points",
+    "continue_planes",
     "envelope_reject",
     "evidence_gradient",
     "fill_outward",
@@ -919,6 +920,75 @@ def supported_cells(
         np.ascontiguousarray(gy, np.float32).ravel(), np.ascontiguousarray(nband, np.int32).ravel(), int(w),
         int(h), float(cell_size), float(min_conf), float(tol), int(min_agree), int(sparse),
     )  # fmt: skip
+
+
+@nb.njit(cache=True, nogil=True)
+def _continue_planes(
+    t: F32, conf: F32, evidence: B, outlier: B, cand: F32, gx: F32, gy: F32, nband: F32, width: int,
+    height: int, s: float, tol: float, rise: float, full_count: float, min_count: float,
+) -> int:  # fmt: skip
+    accepted = 0
+    seen = evidence.copy()  # the neighbours' evidence before this pass: no chain of accepted cells
+    for c in range(width * height):
+        z = cand[c]
+        if seen[c] or outlier[c] or nband[c] < min_count or not math.isfinite(z):
+            continue
+        a = gx[c]
+        b = gy[c]
+        if (a * a + b * b) * s * s < tol * tol:
+            continue  # level: a lid, a shelf, the rim of a pit (the envelope's own cases)
+        i = c % width
+        j = c // width
+        steep = False  # it stands higher above observed ground beside it than the slope allows
+        for jj in range(max(0, j - 1), min(height, j + 2)):
+            for ii in range(max(0, i - 1), min(width, i + 2)):
+                q = jj * width + ii
+                if seen[q] and z - t[q] > tol + rise * math.sqrt((ii - i) ** 2 + (jj - j) ** 2):
+                    steep = True
+        if steep:
+            continue
+        for k in range(4):
+            ii = i + (1 if k == 0 else (-1 if k == 1 else 0))
+            jj = j + (1 if k == 2 else (-1 if k == 3 else 0))
+            if ii < 0 or jj < 0 or ii >= width or jj >= height:
+                continue
+            q = jj * width + ii
+            if not seen[q] or not (math.isfinite(gx[q]) and math.isfinite(gy[q])):
+                continue
+            di = (ii - i) * s
+            dj = (jj - j) * s
+            # each plane at the other's centre: one surface continues (a ramp beside its side
+            # face), a lid or a step does not
+            if abs(t[q] - di * gx[q] - dj * gy[q] - z) <= tol and abs(z + di * a + dj * b - t[q]) <= tol:
+                t[c] = z
+                conf[c] = min(1.0, nband[c] / full_count)
+                evidence[c] = True
+                accepted += 1
+                break
+    return accepted
+
+
+def continue_planes(
+    t: F32, conf: F32, evidence: B, outlier: B, cand: F32, gx: F32, gy: F32, nband: F32,
+    shape: tuple[int, int], cell_size: float, tol: float, rise: float, full_count: float,
+    min_count: int,
+) -> int:  # fmt: skip
+    """In place: a sloped candidate (``cand``, plane gradient ``gx``, ``gy``: rising more than ``tol``
+    across the cell; the cell's own, before the slope envelope) with at least ``min_count``
+    ground-band points (``nband``) of a cell without ground evidence becomes evidence when its
+    plane and that of a 4-neighbour with evidence (height ``t``) each pass within ``tol`` m of the
+    other's centre — the same surface continues (a ramp's cells beside its side face, which the
+    envelope of the ground beside them caps); level cells the envelope rejects (a box lid, a
+    step's top, the rim of a pit) stay rejected. A cell standing more than ``tol`` + ``rise`` (m per
+    cell step) above a neighbour with evidence stays out (the slope limit), and so do outlier cells.
+    Confidence as for evidence (``nband / full_count``). One pass against the evidence before it
+    (no chains); returns the number of cells accepted."""
+    h, w = shape
+    n: int = _continue_planes(
+        t, conf, evidence, outlier, cand, gx, gy, nband, int(w), int(h), float(cell_size), float(tol),
+        float(rise), float(full_count), float(min_count),
+    )  # fmt: skip
+    return n
 
 
 @nb.njit(cache=True, nogil=True)
