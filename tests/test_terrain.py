@@ -28,6 +28,7 @@ from cloud2grid.kernels.terrain import (
     lattice_bands,
     lattice_cells,
     lowest_surface,
+    pit_rims,
     remove_dips,
     slope_envelope,
     step_cells,
@@ -117,6 +118,26 @@ def test_step_cells_mark_a_ledge_not_a_ramp() -> None:
     curb = np.array([0, 0, 0, 0, 0.15, 0.15, 0.15], np.float32)
     out = step_cells(curb, curb + 0.01, np.ones(7, bool), np.zeros(7, np.float32), 7, 1, 0.1, 0.12)
     np.testing.assert_array_equal(np.flatnonzero(out), [4, 5])  # the upper side, within 2 cells
+
+
+def test_pit_rims_are_the_envelope_drops_with_lower_ground_only_beyond() -> None:
+    # a row of cells outward from the sensor at x = -0.5: level ground, then a 0.5 m deep pit
+    # (cells 6-9); the envelope (0.07 m per cell) drops the rim cells before the pit, which are rims
+    # (lower ground only beyond); a lid (cells 13-15, 0.4 m) with floor on both sides is none
+    n = 20
+    low = np.zeros(n, dtype=np.float32)
+    low[6:10] = -0.5
+    low[13:16] = 0.4
+    pre = low.copy()
+    zc = pre.copy()
+    zc[[3, 4, 5, 13, 14, 15]] = np.nan  # what envelope_reject drops
+    rim = pit_rims(pre, zc, low, (0.0, 0.0, 0.1), (1, n), (-0.5, 0.05, 1.5), 0.1, 0.07, 0.03, 0.3, 10)
+    assert np.isfinite(rim[[3, 4, 5]]).all() and np.allclose(rim[[3, 4, 5]], 0.0)
+    assert np.isnan(rim[13:16]).all()  # lower ground before it: it stands on something
+    assert np.isnan(rim[[0, 1, 2, 10, 11, 12]]).all()  # kept by the envelope (or no pit)
+    # scan lines farther apart than a cell (a sparse far ring): no rim
+    far = pit_rims(pre, zc, low, (100.0, 0.0, 0.1), (1, n), (-0.5, 0.05, 1.5), 0.1, 0.07, 0.03, 0.3, 10)
+    assert np.isnan(far).all()
 
 
 def test_supported_cells_between_agreeing_ground_not_across_a_step() -> None:

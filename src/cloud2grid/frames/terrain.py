@@ -22,7 +22,11 @@ How (``cloud2grid.kernels.terrain`` has one kernel per step):
   ``outlier_depth`` below all its neighbours, or more than ``clearance`` below three quarters of
   the ground candidates around it, 5 × 5 cells: stray returns side by side under bare ground):
   candidates more than ``tolerance`` above it stand on something (box lids, desks, car roofs)
-  and are dropped, while ramps and hills up to ``max_slope`` pass.
+  and are dropped, while ramps and hills up to ``max_slope`` pass. A candidate it drops only
+  because of lower ground *beyond* it seen from the sensor — lows more than ``outlier_depth``
+  below it, none on the sensor's side, where scan lines lie closer than a cell
+  (``scan_resolution``) — is a pit's *rim*, not a lid: the growth takes it back when it
+  continues the ground grown up to it.
 * **Lowest surface** (``object_window`` > 0; the airborne preset). The lows are opened with
   square windows growing to ``object_window`` (a progressive morphological filter, as the
   airborne ground filters do: Zhang et al. 2003, SMRF): opening keeps a hillside of any slope but
@@ -36,7 +40,10 @@ How (``cloud2grid.kernels.terrain`` has one kernel per step):
   ``bridge``); its candidate is accepted when it rises at most one cell's slope above the
   prediction (``gap_slope`` across stretches without evidence), and at most ``max_step``
   across cells holding an obstacle unless the candidate's own grade explains the rise (a
-  ramp behind a rough cell): the terrain does not climb onto a box or a building. Lower
+  ramp behind a rough cell): the terrain does not climb onto a box or a building; a rim
+  candidate (above) is accepted when its grown neighbour is ground evidence, nothing stands in
+  between and it lies from ``tolerance`` + one cell's slope below to ``tolerance`` above the
+  prediction. Lower
   candidates are accepted (the ground may drop) unless their line of sight passes below
   confidently observed ground: then the returns more than ``outlier_depth`` below it are
   *impossible returns* (reflections, multipath), flagged and ignored. A sloped candidate the
@@ -100,6 +107,7 @@ from cloud2grid.kernels.terrain import (
     lowest_surface,
     near_cells,
     patch_planes,
+    pit_rims,
     plane_grade,
     plane_outliers,
     point_outliers,
@@ -578,7 +586,15 @@ def terrain_from_cells(
     sens = _sensor(sensor)
     # other cells' lows say it stands on something: zc[~(zlow - env <= tolerance)] = NaN with env the
     # slope envelope of the lows without their dips (one kernel)
+    pre = zc.copy() if sens is not None and p.scan_resolution > 0 else None
     envelope_reject(zc, zlow, occ, shape, p.outlier_depth, grad * s, p.tolerance, p.clearance)
+    rim: F32 | None = None
+    if pre is not None and sens is not None:  # the envelope's drops that are a pit's rim, not a lid
+        rim = pit_rims(
+            pre, zc, zlow, lattice, shape, sens, p.scan_resolution, grad * s, p.tolerance, p.outlier_depth,
+            math.ceil(p.max_hole / s),
+        )  # fmt: skip
+        del pre
     opened: F32 | None = None
     if p.object_window > 0:  # roofs and canopies wider than the envelope's slope lets it see
         lows = remove_dips(zlow, occ, shape, p.outlier_depth)
@@ -588,6 +604,8 @@ def terrain_from_cells(
             lows, shape, p.object_slope * s, math.ceil(p.object_window / s), grade1, s
         )
         zc[objects] = np.nan
+        if rim is not None:
+            rim[objects] = np.nan
         del objects, grade1, lows
     n_cells = shape[0] * shape[1]
     nband_cell = cells.nband.astype(np.float32)
@@ -600,7 +618,7 @@ def terrain_from_cells(
             zc, grade, zlow, nband_cell, near, lattice, shape,
             sens, seed, max(0, math.ceil(ego_radius / s)), grad * s,
             math.tan(math.radians(p.gap_slope)), p.max_step, p.tolerance, p.full_count, p.fill_decay,
-            p.outlier_depth, ego_radius, math.ceil(p.bridge / s),
+            p.outlier_depth, ego_radius, math.ceil(p.bridge / s), rim,
         )  # fmt: skip
         del grade
         continue_planes(

@@ -60,6 +60,7 @@ __all__ = [
     "lowest_surface",
     "near_cells",
     "patch_planes",
+    "pit_rims",
     "plane_grade",
     "plane_outliers",
     "point_outliers",
@@ -750,6 +751,65 @@ def envelope_reject(
     )  # fmt: skip
 
 
+@nb.njit(cache=True, nogil=True)
+def _pit_rims(
+    pre: F32, zc: F32, zlow: F32, width: int, height: int, ox: float, oy: float, s: float, sx: float,
+    sy: float, sz: float, scan_res: float, rise: float, tol: float, depth: float, radius: int,
+) -> F32:  # fmt: skip
+    nc = width * height
+    rim = np.full(nc, np.nan, dtype=np.float32)
+    for c in range(nc):
+        z = pre[c]
+        if not math.isfinite(z) or math.isfinite(zc[c]):
+            continue  # no candidate, or the envelope kept it
+        i = c % width
+        j = c // width
+        lc = zlow[c]
+        dc = (ox + (i + 0.5) * s - sx) ** 2 + (oy + (j + 0.5) * s - sy) ** 2
+        if dc * scan_res > s * max(sz - lc, 1e-3):
+            continue  # scan lines farther apart than a cell: lower ground beyond is a gap between them
+        beyond = False
+        before = False
+        for jj in range(max(0, j - radius), min(height, j + radius + 1)):
+            for ii in range(max(0, i - radius), min(width, i + radius + 1)):
+                q = jj * width + ii
+                lq = zlow[q]
+                if q == c or not math.isfinite(lq):
+                    continue
+                if lq + rise * math.sqrt((ii - i) ** 2 + (jj - j) ** 2) >= lc - tol:
+                    continue  # q does not pull the envelope under this cell's low
+                dq = (ox + (ii + 0.5) * s - sx) ** 2 + (oy + (jj + 0.5) * s - sy) ** 2
+                if dq <= dc:
+                    before = True  # lower ground on the sensor's side: it stands on something
+                    break
+                if lq < z - depth:
+                    beyond = True
+            if before:
+                break
+        if beyond and not before:
+            rim[c] = z
+    return rim
+
+
+def pit_rims(
+    pre: F32, zc: F32, zlow: F32, lattice: tuple[float, float, float], shape: tuple[int, int],
+    sensor: tuple[float, float, float], scan_resolution: float, rise: float, tolerance: float, depth: float,
+    radius: int,
+) -> F32:  # fmt: skip
+    """(cells,) the candidate ``pre`` of the cells the slope envelope dropped (``zc`` NaN) only
+    because of lower ground BEYOND them seen from the sensor — lows within ``radius`` cells that
+    pull the envelope (rising ``rise`` per cell) more than ``tolerance`` under the cell's low, at
+    least one more than ``depth`` below its candidate, none on the sensor's side: the rim of a pit
+    or a drop edge, not something standing on the ground (whose lower ground lies before it too);
+    NaN elsewhere."""
+    ox, oy, s = lattice
+    h, w = shape
+    return _pit_rims(
+        pre, zc, zlow, int(w), int(h), float(ox), float(oy), float(s), float(sensor[0]), float(sensor[1]),
+        float(sensor[2]), math.radians(scan_resolution), float(rise), float(tolerance), float(depth), int(radius),
+    )  # fmt: skip
+
+
 @nb.njit(cache=True, inline="always")
 def _slide(src: F32, dst: F32, base: int, stride: int, n: int, r: int, sign: float, buf: I32) -> None:
     """dst[k] = extreme (min for sign 1, max for sign −1) of src over the window k ± r of one lattice
@@ -1075,7 +1135,7 @@ def _grow_from_sensor(
     zc: F32, grade: F32, zlow: F32, nband_cell: F32, near: B, width: int, height: int, ox: float, oy: float,
     s: float, sx: float, sy: float, sz: float, seed: float, seed_radius: int, rise: float,
     gap_rise: float, step: float, tolerance: float, full_count: float, decay: float,
-    outlier_depth: float, skip: float, bridge: int,
+    outlier_depth: float, skip: float, bridge: int, rim: F32,
 ) -> tuple[F32, F32, B, B]:  # fmt: skip
     nc = width * height
     t = np.full(nc, np.nan, dtype=np.float32)
@@ -1186,6 +1246,13 @@ def _grow_from_sensor(
                 else:
                     up = tolerance + rise + far
                 ok = math.isfinite(z) and z <= pred + up
+                if not ok and rim.shape[0] > 0 and not x and g <= diag + 1e-6 and not math.isfinite(z):
+                    # a candidate the slope envelope dropped (lower ground within the slope's reach:
+                    # a pit's floor) that continues the ground grown up to it is the pit's rim
+                    zr = rim[c]
+                    if math.isfinite(zr) and pred - tolerance - rise <= zr <= pred + tolerance:
+                        z = zr
+                        ok = True
                 zl = zlow[c]
                 if zl < pred - outlier_depth:
                     # far below the ground grown so far: possible only if the line of sight allows
@@ -1217,7 +1284,7 @@ def grow_from_sensor(
     zc: F32, grade: F32, zlow: F32, nband_cell: F32, near: B, lattice: tuple[float, float, float],
     shape: tuple[int, int], sensor: tuple[float, float, float], seed: float, seed_radius: int,
     rise: float, gap_rise: float, step: float, tolerance: float, full_count: float, decay: float,
-    outlier_depth: float, skip: float, bridge: int,
+    outlier_depth: float, skip: float, bridge: int, rim: F32 | None = None,
 ) -> tuple[F32, F32, B, B]:  # fmt: skip
     """Grow the terrain in square rings outward from the sensor's cell (it may lie off the lattice).
 
@@ -1232,7 +1299,11 @@ def grow_from_sensor(
     explains the rise (a ramp past a rough cell). Lower candidates are accepted (the ground may drop) unless the robust low lies more
     than ``outlier_depth`` below the prediction on a line of sight that passes below observed
     ground (from ``skip`` m out): then the cell is an *outlier* cell (reflections, multipath) and
-    keeps the prediction. Evidence confidence is ``min(1, nband_cell / full_count)``; a
+    keeps the prediction. ``rim`` (``pit_rims``; NaN / None = none): the candidates the slope
+    envelope dropped at a pit's rim — ground evidence when ``zc`` has none, the cell's grown
+    neighbour is evidence, nothing stood between and the rim lies from ``tolerance`` + ``rise``
+    below to ``tolerance`` above the prediction (the level ground continues to the edge).
+    Evidence confidence is ``min(1, nband_cell / full_count)``; a
     predicted cell gets ``decay`` × its neighbours'. A finite ``seed`` starts the cells within
     ``seed_radius`` of the sensor at that height.
 
@@ -1245,6 +1316,7 @@ def grow_from_sensor(
         float(sensor[0]), float(sensor[1]), float(sensor[2]), float(seed), int(seed_radius),
         float(rise), float(gap_rise), float(step), float(tolerance), float(full_count), float(decay),
         float(outlier_depth), float(skip), int(bridge),
+        np.empty(0, dtype=np.float32) if rim is None else rim,
     )  # fmt: skip
 
 
