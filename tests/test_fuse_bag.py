@@ -139,6 +139,14 @@ def test_fuse_laserscan_bag_tf_and_odometry_agree(tmp_path: Path) -> None:
     direct = f.grid()
     assert abs(direct.counts()["occupied"] - c["occupied"]) <= 0.05 * c["occupied"]
     assert {p.name for p in a.written} >= {"map.yaml", "map.pgm", "map.png"}
+    # the yaml says where the map lies and what placed the scans
+    import yaml
+
+    meta_a = yaml.safe_load((tmp_path / "tf" / "map.yaml").read_text())["cloud2grid"]
+    meta_b = yaml.safe_load((tmp_path / "odom" / "map.yaml").read_text())["cloud2grid"]
+    assert meta_a["map_frame"] == "odom" and meta_a["pose_source"] == "/tf into odom"
+    assert meta_b["pose_source"] == "nav_msgs/Odometry on /odom" and meta_b["frames_fused"] == N
+    assert meta_a["topic"] == "/scan" and meta_a["method"] == "fusion+height"
 
 
 def test_missing_pose_is_a_typed_error_naming_frames_and_time(tmp_path: Path) -> None:

@@ -52,6 +52,10 @@ def test_fuse_folder_with_tum_trajectory(tmp_path: Path) -> None:
             f.insert(laser_frame(room_world(), k, pose, beams=720, range_max=20.0).cloud, pose)
     np.testing.assert_array_equal(grid.data, f.grid(layers=False).data)
     assert (out / "map.png").is_file() and (out / "map.npz").is_file()
+    import yaml
+
+    meta = yaml.safe_load((out / "map.yaml").read_text())["cloud2grid"]
+    assert meta["pose_source"] == str(traj) and meta["world"] == "body" and meta["frames_fused"] == 16
 
 
 def test_fuse_folder_errors(tmp_path: Path) -> None:

@@ -612,12 +612,15 @@ def _finish(
     frames: int,
     skipped: int,
     error: Cloud2GridError | None,
+    provenance: Mapping[str, Any],
 ) -> FuseResult:
     if not frames:
         if error is not None:
             raise error
         raise InputError("no frame was fused (all skipped or the selection is empty)")
     grid = fuser.grid(layers=bool(outputs.get("npz")))
+    # where the map lies and what placed the scans (the yaml's cloud2grid: block)
+    grid.extras["frame"] = {"map_frame": grid.spec.frame_id, **provenance, "frames_fused": frames}
     quality = evaluate_holdout(grid, held) if held else None
     if quality is not None:
         grid.stats.update({f"holdout_{k}": float(v) for k, v in quality.as_dict().items()})
@@ -681,7 +684,14 @@ def fuse_bag(
     finally:
         frames.close()
     t_fuse = time.perf_counter() - t0
-    return _finish(fuser, out_dir, held, t0, t_fuse, outputs or {}, n, int(info.get("skipped", 0)), error)
+    provenance: dict[str, Any] = {"input": str(bag), "topic": topic}
+    if odom_topic is not None:
+        provenance["pose_source"] = f"nav_msgs/Odometry on {odom_topic}"
+    else:
+        provenance["pose_source"] = f"/tf into {info.get('fixed_frame', fixed_frame)}"
+    return _finish(
+        fuser, out_dir, held, t0, t_fuse, outputs or {}, n, int(info.get("skipped", 0)), error, provenance
+    )
 
 
 def fuse_folder(
@@ -716,4 +726,12 @@ def fuse_folder(
         every=every, on_total=on_total,
     )  # fmt: skip
     n, held = fuse_frames(frames, fuser, holdout=holdout, on_frame=on_frame)
-    return _finish(fuser, out_dir, held, t0, time.perf_counter() - t0, outputs or {}, n, 0, None)
+    provenance: dict[str, Any] = {
+        "input": str(folder),
+        "pose_source": str(traj.source) if traj.source is not None else "trajectory (Python)",
+        "poses_frame": traj.frame_id,
+        "world": world,  # the trajectory frame's convention, levelled into the z-up map frame
+    }
+    if sensor_pose is not None:
+        provenance["sensor_pose"] = np.asarray(sensor_pose, dtype=np.float64).round(9).tolist()
+    return _finish(fuser, out_dir, held, t0, time.perf_counter() - t0, outputs or {}, n, 0, None, provenance)
