@@ -30,15 +30,22 @@ class Timing:
         )
 
 
-def measure(name: str, fn: Callable[[], Any], runs: int = 20, warmup: int = 2) -> Timing:
-    """Time ``fn`` ``runs`` times after ``warmup`` calls (JIT compilation stays out of the figures)."""
+def measure(
+    name: str,
+    fn: Callable[[], Any],
+    runs: int = 20,
+    warmup: int = 2,
+    clock: Callable[[], float] = time.perf_counter,
+) -> Timing:
+    """Time ``fn`` ``runs`` times after ``warmup`` calls (JIT compilation stays out of the figures);
+    ``clock``: wall time by default, ``time.process_time`` for CPU time."""
     for _ in range(warmup):
         fn()
     samples = []
     for _ in range(runs):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        samples.append((time.perf_counter() - t0) * 1e3)
+        samples.append((clock() - t0) * 1e3)
     samples.sort()
     q = statistics.quantiles(samples, n=10)
     return Timing(name, statistics.median(samples), q[0], q[-1], runs)

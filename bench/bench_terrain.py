@@ -5,21 +5,28 @@
 Scans as the presets prepare them (floor-aligned, ego radius removed): SemanticKITTI seq 01 #0
 (90k points), the VLS-128 street scan cut to the 120k points nearest the sensor, a VGA depth
 frame (TUM, 248k valid pixels) and a Kinect PCD (254k). Medians over ``--runs`` runs after a
-warm-up; the machine is shared, so compare the ratio column.
+warm-up; the machine is shared, so compare the ratio column (and the CPU-time columns: process
+time, one thread). The stage columns (CPU) split ``fit_ground``: LOCAL (lattice bounds + binning,
+cell statistics, patch planes: ``terrain_cells``), GLOBAL (``terrain_from_cells``), the field of
+view (``FieldOfView.of``, for the missing-ground test) — the rest is CLASSIFY and the ground model.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import _timing
+from cloud2grid.frames.terrain import _lattice, terrain_cells, terrain_from_cells
+from cloud2grid.frames.view import FieldOfView
 from cloud2grid.methods.base import range_mask
-from cloud2grid.methods.ground import fit_ground
+from cloud2grid.methods.ground import fit_ground, terrain_settings, wants_view
 from cloud2grid.pipelines.convert import Converter, load_cloud
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -72,7 +79,11 @@ def main() -> int:
             fit_ground(cloud, params, keep)  # what every method runs for ground_model terrain
 
         t = _timing.measure("terrain", terrain, args.runs)
-        row: dict[str, Any] = {"scan": name, "points": int(keep.sum()), "terrain_ms": t.median_ms}
+        cpu = _timing.measure("terrain", terrain, args.runs, clock=time.process_time)
+        row: dict[str, Any] = {
+            "scan": name, "points": int(keep.sum()), "terrain_ms": t.median_ms, "terrain_cpu_ms": cpu.median_ms,
+        }  # fmt: skip
+        row.update(_stages(cloud, params, keep, args.runs))
         if pw is not None:
             p = pw.Parameters()
             p.sensor_height = float(origin[2]) if origin[2] > 0.3 else 1.73
@@ -82,23 +93,63 @@ def main() -> int:
             row["patchwork_ms"] = _timing.measure(
                 "patchwork", lambda seg=seg, pts=pts: seg.estimateGround(pts), args.runs
             ).median_ms
+            row["patchwork_cpu_ms"] = _timing.measure(
+                "patchwork",
+                lambda seg=seg, pts=pts: seg.estimateGround(pts),
+                args.runs,
+                clock=time.process_time,
+            ).median_ms
             row["ratio"] = row["terrain_ms"] / row["patchwork_ms"]
         rows.append(row)
         print(row, flush=True)
+    nan = float("nan")
     lines = [
-        "| scan | points | terrain ms | Patchwork++ ms | terrain / Patchwork++ |",
-        "|---|---:|---:|---:|---:|",
+        "| scan | points | terrain ms | CPU ms | LOCAL | GLOBAL | view | Patchwork++ ms | CPU ms | "
+        "terrain / Patchwork++ |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['scan']} | {r['points']:,} | {r['terrain_ms']:.1f} | {r.get('patchwork_ms', float('nan')):.1f} | "
-            f"{r.get('ratio', float('nan')):.2f} |"
+            f"| {r['scan']} | {r['points']:,} | {r['terrain_ms']:.1f} | {r['terrain_cpu_ms']:.1f} | "
+            f"{r['local_cpu_ms']:.1f} | {r['global_cpu_ms']:.1f} | {r['view_cpu_ms']:.1f} | "
+            f"{r.get('patchwork_ms', nan):.1f} | {r.get('patchwork_cpu_ms', nan):.1f} | {r.get('ratio', nan):.2f} |"
         )
+    lines.append(f"\nload average {' / '.join(f'{v:.2f}' for v in os.getloadavg())} at the end")
     text = "\n".join(lines) + "\n"
     print(text)
     if args.markdown:
         args.markdown.write_text(text)
     return 0
+
+
+def _stages(cloud: Any, params: Any, keep: Any, runs: int) -> dict[str, float]:
+    """CPU medians of fit_ground's stages, run as fit_ground runs them."""
+    st = terrain_settings(params, cloud.frame_id, cloud.sensor_origin)
+    tp = st.params
+    xyz = cloud.xyz
+    lattice, shape = _lattice(xyz, keep, tp.cell_size, None)
+    cells = terrain_cells(xyz, tp, lattice, shape, keep=keep, sensor=st.sensor)
+
+    def local() -> None:
+        la, sh = _lattice(xyz, keep, tp.cell_size, None)
+        terrain_cells(xyz, tp, la, sh, keep=keep, sensor=st.sensor)
+
+    def glob() -> None:
+        terrain_from_cells(
+            cells, tp, lattice, sensor=st.sensor, sensor_ground=st.sensor_ground, ego_radius=st.ego_radius
+        )
+
+    pose = cloud.sensor_pose
+    out = {
+        "local_cpu_ms": _timing.measure("local", local, runs, clock=time.process_time).median_ms,
+        "global_cpu_ms": _timing.measure("global", glob, runs, clock=time.process_time).median_ms,
+        "view_cpu_ms": 0.0,
+    }
+    if pose is not None and wants_view(params, pose):
+        out["view_cpu_ms"] = _timing.measure(
+            "view", lambda: FieldOfView.of(xyz, pose), runs, clock=time.process_time
+        ).median_ms
+    return out
 
 
 if __name__ == "__main__":

@@ -1053,21 +1053,15 @@ def continue_planes(
 
 @nb.njit(cache=True, nogil=True)
 def _near_cells(occ: I32, width: int, height: int, reach: int) -> B:
-    # separable: the occupied cells widened along their rows, then those rows along the columns
-    rows = np.zeros(width * height, dtype=np.bool_)
+    near = np.zeros(width * height, dtype=np.bool_)
     for q in range(occ.shape[0]):
         c = occ[q]
         i = c % width
-        row = c - i
-        for ii in range(max(0, i - reach), min(width, i + reach + 1)):
-            rows[row + ii] = True
-    near = np.zeros(width * height, dtype=np.bool_)
-    for j in range(height):
-        row = j * width
+        j = c // width
         for jj in range(max(0, j - reach), min(height, j + reach + 1)):
-            src = jj * width
-            for i in range(width):
-                near[row + i] |= rows[src + i]
+            row = jj * width
+            for ii in range(max(0, i - reach), min(width, i + reach + 1)):
+                near[row + ii] = True
     return near
 
 

@@ -43,24 +43,27 @@ def _bin(dx: float, dy: float, nbins: int) -> int:
 @nb.njit(cache=True, nogil=True)
 def _view_span(xyz: F32, rot: F64, ox: float, oy: float, oz: float, lo: F64, hi: F64) -> None:
     nbins = lo.shape[0]
+    r00, r01, r02 = rot[0, 0], rot[0, 1], rot[0, 2]  # in registers (the stores below may alias rot)
+    r10, r11, r12 = rot[1, 0], rot[1, 1], rot[1, 2]
+    r20, r21, r22 = rot[2, 0], rot[2, 1], rot[2, 2]
     for n in range(xyz.shape[0]):
         px = xyz[n, 0] - ox
         py = xyz[n, 1] - oy
         pz = xyz[n, 2] - oz
         if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
             continue
-        dx = rot[0, 0] * px + rot[1, 0] * py + rot[2, 0] * pz  # Rᵀ (p − o): body axes
-        dy = rot[0, 1] * px + rot[1, 1] * py + rot[2, 1] * pz
-        dz = rot[0, 2] * px + rot[1, 2] * py + rot[2, 2] * pz
+        dx = r00 * px + r10 * py + r20 * pz  # Rᵀ (p − o): body axes
+        dy = r01 * px + r11 * py + r21 * pz
+        dz = r02 * px + r12 * py + r22 * pz
         h = math.sqrt(dx * dx + dy * dy)
         if h < 1e-9:
             continue
         b = _bin(dx, dy, nbins)
         e = dz / h
-        if e < lo[b]:
-            lo[b] = e
-        if e > hi[b]:
-            hi[b] = e
+        a = lo[b]  # select, not branch: the same values (e < lo, e > hi), no mispredictions
+        lo[b] = e if e < a else a
+        c = hi[b]
+        hi[b] = e if e > c else c
 
 
 def view_span(xyz: F32, pose: F64, lo: F64, hi: F64) -> None:
