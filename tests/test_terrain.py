@@ -33,6 +33,7 @@ from cloud2grid.kernels.terrain import (
     slope_envelope,
     step_cells,
     supported_cells,
+    terrain_drops,
 )
 from cloud2grid.methods import get_method
 
@@ -138,6 +139,25 @@ def test_pit_rims_are_the_envelope_drops_with_lower_ground_only_beyond() -> None
     # scan lines farther apart than a cell (a sparse far ring): no rim
     far = pit_rims(pre, zc, low, (100.0, 0.0, 0.1), (1, n), (-0.5, 0.05, 1.5), 0.1, 0.07, 0.03, 0.3, 10)
     assert np.isnan(far).all()
+
+
+def test_drops_do_not_flood_the_plain_the_sensor_stands_on() -> None:
+    # a floor (t = 0) with a 0.5 m platform (columns 10-14) and a 0.6 m deep pit (columns 22-25),
+    # sensor above the floor left of the lattice: the cells right behind the platform's far face
+    # drop from it, but the floor beyond is the sensor's own level, no hole; the pit's floor is
+    rows, cols, s = 10, 30, 0.2
+    t = np.zeros((rows, cols), dtype=np.float32)
+    t[:, 10:15] = 0.5
+    t[:, 22:26] = -0.6
+    ev = np.ones((rows, cols), dtype=np.bool_)
+    count = np.full((rows, cols), 10, dtype=np.int32)
+    depth = terrain_drops(
+        t, ev, count, t + 0.02, t, (0.0, 0.0, s), (rows, cols), (-1.0, 1.0, 1.5), 0.3, 0.2, 0.0, 0.0
+    ).reshape(rows, cols)
+    assert (depth[:, 15] > 0).all()  # the foot of the platform's far face, seen from its top
+    assert (depth[:, 18:21] == 0).all()  # the floor beyond: the sensor's own level
+    assert (depth[:, 22:26] > 0.5).all()  # the pit's floor, below its rim
+    assert (depth[:, :10] == 0).all()
 
 
 def test_supported_cells_between_agreeing_ground_not_across_a_step() -> None:

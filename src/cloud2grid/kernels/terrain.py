@@ -1679,6 +1679,18 @@ def _terrain_drops(
                     ref[q] = t[e]
     # (c) observed ground next to a negative cell and more than max_drop below its edge is part of
     # the same hole (the visible floor of a crater), up to max_hole from where it started
+    # — not into ground within max_drop of the ground the sensor stands on (that of the evidence
+    # cell nearest to it): the plain below a ramp's or a platform's side face is no hole for a
+    # sensor standing on that plain
+    level = np.inf
+    if has_sensor:
+        best = np.inf
+        for c in range(nc):
+            if evidence[c]:
+                d2 = (ox + (c % width + 0.5) * s - sx) ** 2 + (oy + (c // width + 0.5) * s - sy) ** 2
+                if d2 < best:
+                    best = d2
+                    level = t[c] - max_drop
     frontier = np.empty(nc, dtype=np.int32)
     dist = np.full(nc, np.inf, dtype=np.float32)
     nf = 0
@@ -1702,7 +1714,7 @@ def _terrain_drops(
                 if nd > max_hole:
                     continue
                 d = ref[c] - t[q]
-                if d > max_drop:
+                if d > max_drop and t[q] < level:
                     depth[q] = d
                     ref[q] = ref[c]
                     dist[q] = nd
