@@ -643,3 +643,23 @@ def test_no_missing_ground_outside_the_view_behind_occluders_or_at_dropouts(
             ),
         )
         assert _state(lidar_like, 2.8, 0.0) == OCCUPIED
+
+
+def test_no_missing_ground_between_the_rings_of_a_32_beam_lidar() -> None:
+    # flat ground scanned by 32 beams 1.33° apart from 2 m up (HDL-32E): the rings lie 0.8 m
+    # apart at 8 m and 2 m apart at 12 m — the gaps between them are no holes
+    from cloud2grid.frames.presets import PRESETS
+
+    el = np.radians(np.arange(-30.67, -5.0, 1.33))
+    az = np.radians(np.arange(0.0, 360.0, 0.2))
+    e, a = np.meshgrid(el, az)
+    r = 2.0 / np.tan(-e)
+    keep = r < 25.0
+    pts = np.stack([r * np.cos(a), r * np.sin(a), np.zeros_like(r)], axis=-1)[keep].astype(np.float32)
+    pose = np.eye(4)
+    pose[2, 3] = 2.0
+    m = get_method("height")
+    values = PRESETS["velodyne_hdl32"].method_values("height", set(m.params.model_fields))
+    grid = m.run(PointCloud(pts, sensor_pose=pose), m.make_params(values))
+    assert np.count_nonzero(grid.layers["drop"]) == 0
+    assert np.count_nonzero(grid.data == OCCUPIED) == 0

@@ -1560,6 +1560,7 @@ def _terrain_drops(
     # grazing the edge's highest point — a drop deeper than max_drop once that stretch is long
     # enough, provided scan lines lie closer together there than the stretch is long
     if has_sensor and scan_res > 0.0:
+        diagonal = s * math.sqrt(2.0)
         for e in range(nc):
             # the edge: ground evidence, or the last few returns at ground level before the edge
             # (a rim cell the pit's border cuts holds too few to be evidence of its own)
@@ -1580,7 +1581,12 @@ def _terrain_drops(
             # ground — from its highest point: behind something standing on the edge cell (a wall,
             # a partition) the ray starts that much higher and the shadow is no evidence of a drop
             need = (max(top[e] - t[e], 0.0) + max_drop) / graze
-            spacing = de * de * scan_res / max(sz - t[e], 1e-3)
+            # the next scan line's ground point beyond the edge (exact: the first-order
+            # de² · scan_res / height falls short by a sixth at 1.33° and 12 m, so the gap between
+            # two rings read as a hole)
+            lift = max(sz - t[e], 1e-3)
+            beyond = math.atan2(lift, de) - scan_res
+            spacing = lift / math.tan(beyond) - de if beyond > 0.0 else math.inf
             if spacing >= need or need > max_hole:
                 continue
             ux = dx / de
@@ -1618,6 +1624,10 @@ def _terrain_drops(
             need = reach - de
             if need > max_hole:
                 continue
+            # the walk measures the stretch between cell centres, the edge's and the next line's
+            # returns lie anywhere in theirs: within a cell's diagonal of the line spacing only
+            # points deep down at the stretch's end tell a hole from the gap between two lines
+            floor_only = needs_floor or spacing + diagonal >= need
             # the next cells outward hold no point — for a stretch long enough that the ground
             # hidden there lies max_drop down, or up to points that lie that deep (a pit's floor
             # or far wall), within max_hole
@@ -1646,7 +1656,7 @@ def _terrain_drops(
                     fi < 0 or fj < 0 or fi >= width or fj >= height or k > seen
                     or not in_view(hx - sx, hy - sy, t[e] - sz, view_rot, view_lo, view_hi, view_margin)
                 ):  # fmt: skip
-                    ok = k > steps and not needs_floor  # beyond: nothing the sensor looked at
+                    ok = k > steps and not floor_only  # beyond: nothing the sensor looked at
                     break
                 q = int(fj) * width + int(fi)
                 if q == e:
@@ -1656,11 +1666,11 @@ def _terrain_drops(
                         ok = True
                         floor = q
                     else:
-                        ok = k > steps + 1 and not needs_floor
+                        ok = k > steps + 1 and not floor_only
                     break
                 first = False
                 last = k
-                if k > steps + 1 and floor < 0 and k == longest and not needs_floor:
+                if k > steps + 1 and floor < 0 and k == longest and not floor_only:
                     ok = True  # nothing seen up to max_hole
             if not ok or first:
                 continue
