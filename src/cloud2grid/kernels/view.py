@@ -1,11 +1,13 @@
 """Field-of-view kernels: which directions a scan had rays in (arrays in, arrays out).
 
 The sensor's directions are binned by azimuth in its body axes (x forward, y left, z up) with a
-pseudo-angle in [0, 4) — the "diamond angle", increasing with atan2(dy, dx), no trigonometry per
-point — and each bin keeps the lowest and highest elevation (as tan = dz / hypot(dx, dy)) of the
-returns in it. ``view_span`` accumulates a cloud or a chunk (min / max: chunks merge exactly);
-``in_view`` tells whether a world direction lies inside the span — the sensor looked there,
-whether or not a return came back (ground outside a camera's frustum was never looked at).
+pseudo-angle in [0, 4) — the "diamond angle" dy / (|dx| + |dy|) per quadrant, increasing with
+atan2(dy, dx), no trigonometry per point — and each bin keeps the lowest and highest elevation of
+the returns in it, as dz / (|dx| + |dy|) (increasing with the elevation at a given azimuth; the
+same measure is used for the query, so no square root either). ``view_span`` accumulates a cloud or
+a chunk (min / max: chunks merge exactly); ``in_view`` tells whether a world direction lies inside
+the span — the sensor looked there, whether or not a return came back (ground outside a camera's
+frustum was never looked at).
 """
 
 from __future__ import annotations
@@ -23,20 +25,13 @@ F64 = npt.NDArray[np.float64]
 
 
 @nb.njit(cache=True, inline="always")
-def _diamond(dx: float, dy: float) -> float:
-    """Pseudo-angle of (dx, dy) in [0, 4), increasing with atan2(dy, dx) mod 2π."""
+def _bin_of(dx: float, dy: float, inv: float, nbins: int) -> int:
+    """Azimuth bin of (dx, dy), ``inv`` = 1 / (|dx| + |dy|): the diamond angle in [0, 4) scaled."""
     if dy >= 0.0:
-        if dx >= 0.0:
-            return dy / (dx + dy)
-        return 1.0 - dx / (-dx + dy)
-    if dx < 0.0:
-        return 2.0 - dy / (-dx - dy)
-    return 3.0 + dx / (dx - dy)
-
-
-@nb.njit(cache=True, inline="always")
-def _bin(dx: float, dy: float, nbins: int) -> int:
-    b = int(_diamond(dx, dy) * (nbins / 4.0))
+        p = dy * inv if dx >= 0.0 else 1.0 - dx * inv
+    else:
+        p = 2.0 - dy * inv if dx < 0.0 else 3.0 + dx * inv
+    b = int(p * (nbins / 4.0))
     return min(max(b, 0), nbins - 1)
 
 
@@ -50,16 +45,15 @@ def _view_span(xyz: F32, rot: F64, ox: float, oy: float, oz: float, lo: F64, hi:
         px = xyz[n, 0] - ox
         py = xyz[n, 1] - oy
         pz = xyz[n, 2] - oz
-        if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
-            continue
         dx = r00 * px + r10 * py + r20 * pz  # Rᵀ (p − o): body axes
         dy = r01 * px + r11 * py + r21 * pz
         dz = r02 * px + r12 * py + r22 * pz
-        h = math.sqrt(dx * dx + dy * dy)
-        if h < 1e-9:
+        l1 = abs(dx) + abs(dy)
+        if not (l1 > 1e-9 and math.isfinite(l1) and math.isfinite(dz)):  # NaN fails the first test
             continue
-        b = _bin(dx, dy, nbins)
-        e = dz / h
+        inv = 1.0 / l1
+        b = _bin_of(dx, dy, inv, nbins)
+        e = dz * inv
         a = lo[b]  # select, not branch: the same values (e < lo, e > hi), no mispredictions
         lo[b] = e if e < a else a
         c = hi[b]
@@ -88,13 +82,14 @@ def in_view(dx: float, dy: float, dz: float, rot: F64, lo: F64, hi: F64, margin:
     bx = rot[0, 0] * dx + rot[1, 0] * dy + rot[2, 0] * dz
     by = rot[0, 1] * dx + rot[1, 1] * dy + rot[2, 1] * dz
     bz = rot[0, 2] * dx + rot[1, 2] * dy + rot[2, 2] * dz
-    h = math.sqrt(bx * bx + by * by)
-    if h < 1e-9:
+    l1 = abs(bx) + abs(by)
+    if l1 < 1e-9:
         return False
-    b = _bin(bx, by, nbins)
+    b = _bin_of(bx, by, 1.0 / l1, nbins)
     left = (b + nbins - 1) % nbins
     right = (b + 1) % nbins
     if not (lo[b] <= hi[b] and lo[left] <= hi[left] and lo[right] <= hi[right]):
         return False
-    el = math.atan(bz / h)
+    # elevations as angles over the L1 "radius" (a monotonic stand-in within a bin)
+    el = math.atan(bz / l1)
     return math.atan(lo[b]) + margin <= el <= math.atan(hi[b]) - margin

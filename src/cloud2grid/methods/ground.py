@@ -211,7 +211,9 @@ def fit_ground(cloud: PointCloud, params: GroundedParams, keep: npt.NDArray[np.b
         ego_radius=st.ego_radius,
     )  # fmt: skip
     pose = cloud.sensor_pose
-    view = FieldOfView.of(cloud.xyz, pose) if pose is not None and wants_view(params, pose) else None
+    view = (
+        FieldOfView.of(cloud.xyz, pose, lazy=True) if pose is not None and wants_view(params, pose) else None
+    )
     return ground_model_of(terrain, params, st, view)
 
 
@@ -276,7 +278,7 @@ def negative_cells(
         None if sensor is None else (float(sensor[0]), float(sensor[1]), float(sensor[2])),
         params.max_drop, rise + tp.tolerance, math.radians(tp.scan_resolution), params.min_range,
         tp.max_hole, math.inf if params.max_range is None else params.max_range,
-        None if model.view is None else (model.view.rotation, model.view.lo, model.view.hi, model.view.margin),
+        None if model.view is None else (model.view.rotation, *model.view.spans(), model.view.margin),
         tp.hole_needs_floor,
     )  # fmt: skip
     own = np.nan_to_num(_on_grid(ter, depth.reshape(ter.shape), spec, mode=0), nan=0.0)
