@@ -1,6 +1,6 @@
 """Terrain estimation time beside Patchwork++'s estimateGround on the same points, single thread.
 
-    python bench/bench_terrain.py [--runs 20] [--markdown out.md]
+    python bench/bench_terrain.py [--runs 20] [--markdown out.md] [--readme]
 
 Scans as the presets prepare them (floor-aligned, ego radius removed): SemanticKITTI seq 01 #0
 (90k points), the VLS-128 street scan cut to the 120k points nearest the sensor, a VGA depth
@@ -8,7 +8,9 @@ frame (TUM, 248k valid pixels) and a Kinect PCD (254k). Medians over ``--runs`` 
 warm-up; the machine is shared, so compare the ratio column (and the CPU-time columns: process
 time, one thread). The stage columns (CPU) split ``fit_ground``: LOCAL (lattice bounds + binning,
 cell statistics, patch planes: ``terrain_cells``), GLOBAL (``terrain_from_cells``), the field of
-view (``FieldOfView.of``, for the missing-ground test) — the rest is CLASSIFY and the ground model.
+view (``FieldOfView.of``, for the missing-ground test: taken on that test's first use, not part of
+``fit_ground``) — the rest is CLASSIFY and the ground model. ``--readme`` rewrites the README's
+terrain table and the issue-11 targets under it (between ``<!-- bench:terrain -->`` markers).
 """
 
 from __future__ import annotations
@@ -53,6 +55,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=20)
     ap.add_argument("--markdown", type=Path)
+    ap.add_argument("--readme", action="store_true", help="also rewrite the README's terrain table")
     args = ap.parse_args()
     try:
         import pypatchworkpp as pw
@@ -115,11 +118,36 @@ def main() -> int:
             f"{r.get('patchwork_ms', nan):.1f} | {r.get('patchwork_cpu_ms', nan):.1f} | {r.get('ratio', nan):.2f} |"
         )
     lines.append(f"\nload average {' / '.join(f'{v:.2f}' for v in os.getloadavg())} at the end")
+    lines.append("")
+    lines += _targets(rows)
     text = "\n".join(lines) + "\n"
     print(text)
     if args.markdown:
         args.markdown.write_text(text)
+    if args.readme:
+        from run_all import README, replace_section
+
+        README.write_text(replace_section(README.read_text(), "terrain", text))
+        print(f"rewrote the terrain table of {README}")
     return 0
+
+
+#: issue 11 §7: single-thread terrain estimation time per kind of scan, ms
+TARGETS = {"lidar": 8.0, "vga": 3.0}
+
+
+def _targets(rows: list[dict[str, Any]]) -> list[str]:
+    """The issue's targets against the CPU medians (one thread: the wall time of a quiet core)."""
+    out = []
+    for r in rows:
+        kind = "vga" if "VGA" in r["scan"] else "lidar"
+        limit = TARGETS[kind]
+        ok = r["terrain_cpu_ms"] <= limit
+        out.append(
+            f"- {r['scan']}: {r['terrain_cpu_ms']:.1f} ms CPU (wall {r['terrain_ms']:.1f}) against ≤ {limit:g} ms — "
+            + ("met" if ok else "**not met**")
+        )
+    return out
 
 
 def _stages(cloud: Any, params: Any, keep: Any, runs: int) -> dict[str, float]:
