@@ -590,27 +590,34 @@ def _narrow_dip(zlow: F32, zc: F32, i: int, j: int, width: int, height: int, dep
     return high >= 3 and 4 * high >= 3 * n
 
 
+@nb.njit(cache=True, inline="always")
+def _neighbour_lows(zlow: F32, i: int, j: int, width: int, height: int) -> tuple[int, float, float]:
+    """(count, lowest, highest) of the finite lows among the 8 neighbours of cell (i, j)."""
+    lowest = np.inf
+    highest = -np.inf
+    count = 0
+    for dj in range(-1, 2):
+        jj = j + dj
+        if jj < 0 or jj >= height:
+            continue
+        for di in range(-1, 2):
+            ii = i + di
+            if ii < 0 or ii >= width or (di == 0 and dj == 0):
+                continue
+            v = zlow[jj * width + ii]
+            if math.isfinite(v):
+                count += 1
+                lowest = min(lowest, v)
+                highest = max(highest, v)
+    return count, lowest, highest
+
+
 @nb.njit(cache=True, nogil=True)
 def _remove_dips(zlow: F32, occ: I32, width: int, height: int, depth: float) -> F32:
     out: F32 = zlow.copy()  # (a slice assignment would compile numba's shape-mismatch error machinery)
     for q in range(occ.shape[0]):
         c = occ[q]
-        i = c % width
-        j = c // width
-        lowest = np.inf
-        count = 0
-        for dj in range(-1, 2):
-            jj = j + dj
-            if jj < 0 or jj >= height:
-                continue
-            for di in range(-1, 2):
-                ii = i + di
-                if ii < 0 or ii >= width or (di == 0 and dj == 0):
-                    continue
-                v = zlow[jj * width + ii]
-                if math.isfinite(v):
-                    count += 1
-                    lowest = min(lowest, v)
+        count, lowest, _highest = _neighbour_lows(zlow, c % width, c // width, width, height)
         if count >= 3 and zlow[c] < lowest - depth:
             out[c] = np.nan
     return out
@@ -704,20 +711,8 @@ def _envelope_reject(
                 count += f
                 lowest = min(lowest, v) if f else lowest
                 highest = max(highest, v) if f else highest
-        else:
-            for dj in range(-1, 2):
-                jj = j + dj
-                if jj < 0 or jj >= height:
-                    continue
-                for di in range(-1, 2):
-                    ii = i + di
-                    if ii < 0 or ii >= width or (di == 0 and dj == 0):
-                        continue
-                    v = zlow[jj * width + ii]
-                    if math.isfinite(v):
-                        count += 1
-                        lowest = min(lowest, v)
-                        highest = max(highest, v)
+        else:  # at the lattice's border
+            count, lowest, highest = _neighbour_lows(zlow, i, j, width, height)
         isolated = count >= 3 and zlow[c] < lowest - depth
         if isolated or (zlow[c] < highest - narrow and _narrow_dip(zlow, zc, i, j, width, height, narrow)):
             t[c] = inf
