@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from _readme import publish
 from cloud2grid.core.extras import MissingDependencyError, require
 from cloud2grid.pipelines.convert import Converter, load_cloud
 from cloud2grid.pipelines.evaluate import evaluate_file, load_labels
@@ -166,16 +167,9 @@ def main() -> int:
             f"{r['false_free']:.3f} | {r['coverage']:.3f} | {r['terrain_rmse']:.3f} |"
         )
     text = "\n".join(lines) + "\n"
-    print(text)
-    if args.markdown:
-        args.markdown.write_text(text)
+    publish(text, "accuracy", markdown=args.markdown, readme=args.readme)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2, default=str))
-    if args.readme:
-        from run_all import README, replace_section
-
-        README.write_text(replace_section(README.read_text(), "accuracy", text))
-        print(f"rewrote the accuracy table of {README}")
     return 0
 
 

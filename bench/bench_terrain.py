@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 import _timing
+from _readme import publish
 from cloud2grid.frames.terrain import _lattice, terrain_cells, terrain_from_cells
 from cloud2grid.frames.view import FieldOfView
 from cloud2grid.methods.base import range_mask
@@ -121,14 +122,7 @@ def main() -> int:
     lines.append("")
     lines += _targets(rows)
     text = "\n".join(lines) + "\n"
-    print(text)
-    if args.markdown:
-        args.markdown.write_text(text)
-    if args.readme:
-        from run_all import README, replace_section
-
-        README.write_text(replace_section(README.read_text(), "terrain", text))
-        print(f"rewrote the terrain table of {README}")
+    publish(text, "terrain", markdown=args.markdown, readme=args.readme)
     return 0
 
 

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 import _timing  # noqa: F401  (single-thread environment first)
+from _readme import README, replace_section
 from _timing import Timing, measure
 from cloud2grid import PointCloud
 from cloud2grid.core.extras import MissingDependencyError, require
@@ -162,7 +163,6 @@ def markdown(rows: list[dict[str, Any]], missing: list[str], runs: int) -> str:
     return "\n".join(lines) + "\n"
 
 
-README = Path(__file__).resolve().parents[1] / "README.md"
 #: the parts of the run (and README sections): targets (+ their profile), every method, first runs
 SECTIONS = ("targets", "all", "coldstart")
 
@@ -170,16 +170,6 @@ SECTIONS = ("targets", "all", "coldstart")
 def _load() -> str:
     path = Path("/proc/loadavg")
     return " ".join(path.read_text().split()[:3]) if path.exists() else "?"
-
-
-def replace_section(text: str, name: str, body: str) -> str:
-    """``text`` with the part between ``<!-- bench:NAME -->`` and ``<!-- /bench:NAME -->`` replaced."""
-    begin, end = f"<!-- bench:{name} -->", f"<!-- /bench:{name} -->"
-    if begin not in text or end not in text:
-        raise SystemExit(f"README.md has no {begin} … {end} section")
-    head, rest = text.split(begin, 1)
-    _, tail = rest.split(end, 1)
-    return f"{head}{begin}\n{body.rstrip()}\n{end}{tail}"
 
 
 def main() -> int:

@@ -15,6 +15,7 @@ import argparse
 import sys
 from typing import Any
 
+from _readme import publish
 from cloud2grid.methods.base import range_mask
 from cloud2grid.pipelines.convert import Converter
 from cloud2grid.synthetic.terrain import REGIONS, camera_pose, score_regions, terrain_scene
@@ -64,12 +65,7 @@ def main() -> int:
         lines.append(f"| {LABELS.get(r.name, r.name)}, {STATES[r.name]} | {cells[0]} | {cells[1]} |")
     note = f"\n(noise draw{'s' if len(args.seeds) > 1 else ''} {seeds}{'; the lowest share of them' if len(args.seeds) > 1 else ''}; bold: below {TARGET:.0%})\n"
     text = "\n".join(lines) + "\n" + note
-    print(text)
-    if args.readme:
-        from run_all import README, replace_section
-
-        README.write_text(replace_section(README.read_text(), "scene", text))
-        print(f"rewrote the scene table of {README}")
+    publish(text, "scene", readme=args.readme)
     return 0
 
 
