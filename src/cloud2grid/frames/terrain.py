@@ -108,7 +108,6 @@ from cloud2grid.kernels.terrain import (
     near_cells,
     patch_planes,
     pit_rims,
-    plane_grade,
     plane_outliers,
     point_outliers,
     remove_dips,
@@ -586,15 +585,13 @@ def terrain_from_cells(
     sens = _sensor(sensor)
     # other cells' lows say it stands on something: zc[~(zlow - env <= tolerance)] = NaN with env the
     # slope envelope of the lows without their dips (one kernel)
-    pre = zc.copy() if sens is not None and p.scan_resolution > 0 else None
     envelope_reject(zc, zlow, occ, shape, p.outlier_depth, grad * s, p.tolerance, p.clearance)
     rim: F32 | None = None
-    if pre is not None and sens is not None:  # the envelope's drops that are a pit's rim, not a lid
+    if sens is not None and p.scan_resolution > 0:  # the envelope's drops that are a pit's rim, not a lid
         rim = pit_rims(
-            pre, zc, zlow, lattice, shape, sens, p.scan_resolution, grad * s, p.tolerance, p.outlier_depth,
-            math.ceil(p.max_hole / s),
+            cells.candidate, zc, zlow, lattice, shape, sens, p.scan_resolution, grad * s, p.tolerance,
+            p.outlier_depth, math.ceil(p.max_hole / s),
         )  # fmt: skip
-        del pre
     opened: F32 | None = None
     if p.object_window > 0:  # roofs and canopies wider than the envelope's slope lets it see
         lows = remove_dips(zlow, occ, shape, p.outlier_depth)
@@ -608,27 +605,25 @@ def terrain_from_cells(
             rim[objects] = np.nan
         del objects, grade1, lows
     n_cells = shape[0] * shape[1]
-    nband_cell = cells.nband.astype(np.float32)
-    outlier_cell = np.zeros(n_cells, dtype=np.bool_)
     near = near_cells(occ, shape, p.reach)
     if sens is not None:
         seed = math.nan if sensor_ground is None else float(sensor_ground)
-        grade = plane_grade(gx, gy)  # np.hypot(gx, gy), without libm's slow calls on the NaNs
         t, conf, evidence, outlier_cell = grow_from_sensor(
-            zc, grade, zlow, nband_cell, near, lattice, shape,
+            zc, gx, gy, zlow, cells.nband, near, lattice, shape,
             sens, seed, max(0, math.ceil(ego_radius / s)), grad * s,
             math.tan(math.radians(p.gap_slope)), p.max_step, p.tolerance, p.full_count, p.fill_decay,
             p.outlier_depth, ego_radius, math.ceil(p.bridge / s), rim,
         )  # fmt: skip
-        del grade
         continue_planes(
-            t, conf, evidence, outlier_cell, cells.candidate, gx, gy, nband_cell, shape, s, p.tolerance,
+            t, conf, evidence, outlier_cell, cells.candidate, gx, gy, cells.nband, shape, s, p.tolerance,
             grad * s, p.full_count, p.own_count,
         )  # fmt: skip
     else:
         t = zc.copy()
         evidence = np.isfinite(t)
+        nband_cell = cells.nband.astype(np.float32)
         conf = np.where(evidence, np.minimum(1.0, nband_cell / p.full_count), 0.0).astype(np.float32)
+        outlier_cell = np.zeros(n_cells, dtype=np.bool_)
     fill_outward(t, conf, zlow, near, shape, p.fill_decay, p.tolerance, n_cells)
     if opened is not None:  # no ground without evidence below the lowest surface
         with np.errstate(invalid="ignore"):

@@ -979,7 +979,7 @@ def supported_cells(
 
 @nb.njit(cache=True, nogil=True)
 def _continue_planes(
-    t: F32, conf: F32, evidence: B, outlier: B, cand: F32, gx: F32, gy: F32, nband: F32, width: int,
+    t: F32, conf: F32, evidence: B, outlier: B, cand: F32, gx: F32, gy: F32, nband: I32, width: int,
     height: int, s: float, tol: float, rise: float, full_count: float, min_count: float,
 ) -> int:  # fmt: skip
     accepted = 0
@@ -1024,7 +1024,7 @@ def _continue_planes(
 
 
 def continue_planes(
-    t: F32, conf: F32, evidence: B, outlier: B, cand: F32, gx: F32, gy: F32, nband: F32,
+    t: F32, conf: F32, evidence: B, outlier: B, cand: F32, gx: F32, gy: F32, nband: I32,
     shape: tuple[int, int], cell_size: float, tol: float, rise: float, full_count: float,
     min_count: int,
 ) -> int:  # fmt: skip
@@ -1046,22 +1046,44 @@ def continue_planes(
     return n
 
 
+@nb.njit(cache=True, inline="always")
+def _mark_rows(near: B, width: int, height: int, j: int, lo: int, hi: int, reach: int) -> None:
+    """near[jj, lo:hi + 1] = True for the rows jj within ``reach`` of row j."""
+    for jj in range(max(0, j - reach), min(height, j + reach + 1)):
+        row = jj * width
+        for ii in range(lo, hi + 1):
+            near[row + ii] = True
+
+
 @nb.njit(cache=True, nogil=True)
 def _near_cells(occ: I32, width: int, height: int, reach: int) -> B:
     near = np.zeros(width * height, dtype=np.bool_)
+    # occ ascending: the windows of the occupied cells of one row that overlap or touch merge into
+    # one span of columns, marked once in each of the 2 reach + 1 rows around it
+    j = -1
+    lo = 0
+    hi = -1
     for q in range(occ.shape[0]):
         c = occ[q]
         i = c % width
-        j = c // width
-        for jj in range(max(0, j - reach), min(height, j + reach + 1)):
-            row = jj * width
-            for ii in range(max(0, i - reach), min(width, i + reach + 1)):
-                near[row + ii] = True
+        jc = c // width
+        a = max(0, i - reach)
+        b = min(width - 1, i + reach)
+        if jc == j and lo <= a <= hi + 1:
+            hi = max(hi, b)
+            continue
+        if j >= 0:
+            _mark_rows(near, width, height, j, lo, hi, reach)
+        j = jc
+        lo = a
+        hi = b
+    if j >= 0:
+        _mark_rows(near, width, height, j, lo, hi, reach)
     return near
 
 
 def near_cells(occ: I32, shape: tuple[int, int], reach: int) -> B:
-    """(cells,) True within ``reach`` cells (Chebyshev) of an occupied cell."""
+    """(cells,) True within ``reach`` cells (Chebyshev) of an occupied cell (``occ``: flat cells, ascending)."""
     h, w = shape
     return _near_cells(occ, int(w), int(h), int(reach))
 
@@ -1121,7 +1143,7 @@ def _ray_blocked(
 
 @nb.njit(cache=True, nogil=True)
 def _grow_from_sensor(
-    zc: F32, grade: F32, zlow: F32, nband_cell: F32, near: B, width: int, height: int, ox: float, oy: float,
+    zc: F32, gx: F32, gy: F32, zlow: F32, nband_cell: I32, near: B, width: int, height: int, ox: float, oy: float,
     s: float, sx: float, sy: float, sz: float, seed: float, seed_radius: int, rise: float,
     gap_rise: float, step: float, tolerance: float, full_count: float, decay: float,
     outlier_depth: float, skip: float, bridge: int, rim: F32,
@@ -1230,7 +1252,11 @@ def _grow_from_sensor(
                 # or a hedge top is level)
                 far = gap_rise * max(g - s, 0.0)
                 if x:
-                    gr = grade[c] if math.isfinite(grade[c]) else 0.0
+                    a = gx[c]
+                    b = gy[c]
+                    # the candidate plane's grade: float32 hypot, as np.hypot (0 where no plane)
+                    gr = np.float32(math.hypot(a, b)) if (math.isfinite(a) and math.isfinite(b)) else 0.0
+                    gr = gr if math.isfinite(gr) else 0.0
                     up = tolerance + step + max(far, gr * g)
                 else:
                     up = tolerance + rise + far
@@ -1270,7 +1296,7 @@ def _grow_from_sensor(
 
 
 def grow_from_sensor(
-    zc: F32, grade: F32, zlow: F32, nband_cell: F32, near: B, lattice: tuple[float, float, float],
+    zc: F32, gx: F32, gy: F32, zlow: F32, nband_cell: I32, near: B, lattice: tuple[float, float, float],
     shape: tuple[int, int], sensor: tuple[float, float, float], seed: float, seed_radius: int,
     rise: float, gap_rise: float, step: float, tolerance: float, full_count: float, decay: float,
     outlier_depth: float, skip: float, bridge: int, rim: F32 | None = None,
@@ -1285,7 +1311,8 @@ def grow_from_sensor(
     ``step`` (m) instead of ``rise`` when that stretch held points of something standing on the
     ground (a box side, a curb face, a hedge): the terrain climbs no higher than a step across an
     obstacle unless the candidate's own ``grade`` (tan of its plane's slope) times the stretch
-    explains the rise (a ramp past a rough cell). Lower candidates are accepted (the ground may drop) unless the robust low lies more
+    explains the rise (a ramp past a rough cell; ``grade`` = hypot of the cell's plane gradient ``gx``,
+    ``gy``, m/m, 0 where it has none). Lower candidates are accepted (the ground may drop) unless the robust low lies more
     than ``outlier_depth`` below the prediction on a line of sight that passes below observed
     ground (from ``skip`` m out): then the cell is an *outlier* cell (reflections, multipath) and
     keeps the prediction. ``rim`` (``pit_rims``; NaN / None = none): the candidates the slope
@@ -1301,7 +1328,7 @@ def grow_from_sensor(
     ox, oy, s = lattice
     h, w = shape
     return _grow_from_sensor(
-        zc, grade, zlow, nband_cell, near, int(w), int(h), float(ox), float(oy), float(s),
+        zc, gx, gy, zlow, nband_cell, near, int(w), int(h), float(ox), float(oy), float(s),
         float(sensor[0]), float(sensor[1]), float(sensor[2]), float(seed), int(seed_radius),
         float(rise), float(gap_rise), float(step), float(tolerance), float(full_count), float(decay),
         float(outlier_depth), float(skip), int(bridge),
