@@ -32,6 +32,7 @@ from cloud2grid.kernels.terrain import (
     remove_dips,
     slope_envelope,
     step_cells,
+    stream_statistics,
     supported_cells,
     terrain_drops,
 )
@@ -77,6 +78,33 @@ def test_robust_low_ignores_an_isolated_return_below_the_rest() -> None:
     # a lone cell far below three neighbours is a dip the envelope must not follow
     z = np.array([0.0, 0.0, 0.0, -2.0], np.float32)
     assert np.isnan(remove_dips(z, np.arange(4, dtype=np.int32), (2, 2), 0.3)[3])
+
+
+@pytest.mark.parametrize("offset", [(0, 0), (2, 1)])
+def test_streamed_statistics_are_the_sorted_ones_bit_for_bit(offset: tuple[int, int]) -> None:
+    """``stream_statistics`` (no sorted copy) gives ``bin_points`` + ``cell_statistics`` exactly —
+    float64 moments included — also in cells whose lowest point is an isolated return (the robust
+    low is another point) and for a window of the lattice; its runs hold every point once."""
+    n = 4000
+    xy = RNG.uniform(0.0, 2.0, (n, 2))
+    z = 0.02 * RNG.standard_normal(n) + 0.3 * (xy[:, 0] > 1.2)
+    z[RNG.choice(n, 30, replace=False)] -= 0.8  # strays below the rest
+    pts = np.column_stack([xy, z]).astype(np.float32)
+    pts[::97, 2] = np.nan
+    keep = RNG.uniform(size=n) > 0.1
+    lattice, shape = (0.0, 0.0, 0.25), (6, 5)
+    args = (0.05, 0.2, 2, 1.0, offset)
+    _, start, _, sx = bin_points(pts, keep, lattice, shape, offset)
+    ref = cell_statistics(sx, start, lattice, shape, *args)
+    run, run_cell, count, *got = stream_statistics(pts, keep, lattice, shape, *args)
+    assert np.array_equal(count, np.diff(start))
+    for a, b in zip(ref, got, strict=True):
+        assert a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True)
+    lowest = np.array([sx[start[c] : start[c + 1], 2].min() for c in ref[2]])
+    assert (ref[0][ref[2]] > lowest).sum() >= 3  # cells whose lowest point is no robust low
+    lens = np.diff(run)
+    used = run_cell >= 0
+    assert lens.sum() == n and np.array_equal(np.bincount(run_cell[used], lens[used], 30), count)
 
 
 def test_slope_envelope_is_the_highest_slope_limited_surface_below_the_points() -> None:

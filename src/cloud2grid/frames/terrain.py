@@ -6,7 +6,8 @@ embankments, ramps and rough ground the ground is where the cloud says it is.
 How (``cloud2grid.kernels.terrain`` has one kernel per step):
 
 * **Cell statistics.** The points are binned on a square lattice of ``cell_size``
-  (counting sort). Per cell: the *robust low* — the lowest height with at least
+  (counting sort; on a lattice of few cells for its points — a depth frame — two streaming
+  passes over them instead, with identical results). Per cell: the *robust low* — the lowest height with at least
   ``min_consistent - 1`` other points within ``gap`` above it (an isolated return below
   the rest does not count) — the points in the ground ``band`` above it and their plane
   moments, and the points standing on it (between the band and ``clearance``).
@@ -97,6 +98,7 @@ from cloud2grid.kernels.points import finite_bounds
 from cloud2grid.kernels.terrain import (
     bilinear,
     bin_points,
+    bin_runs,
     binned_outliers,
     cell_statistics,
     continue_planes,
@@ -111,6 +113,8 @@ from cloud2grid.kernels.terrain import (
     plane_outliers,
     point_outliers,
     remove_dips,
+    run_outliers,
+    stream_statistics,
     supported_cells,
 )
 
@@ -132,6 +136,11 @@ Lattice = tuple[float, float, float]
 
 #: lattice cells around a window whose points the LOCAL stage needs (``terrain_halo``)
 TERRAIN_HALO = 1
+
+#: the LOCAL stage streams over the points (``kernels.terrain.stream_statistics``: per-cell
+#: accumulators, no sorted copy of the points) when they are at least this many per lattice cell
+#: (a VGA depth frame on 0.1 m cells: ~70; a LiDAR scan on 0.4 m cells: 1-7, sorted: measured faster)
+STREAM_POINTS_PER_CELL = 16
 
 
 class TerrainParams(BaseModel):
@@ -459,9 +468,11 @@ class TerrainCells:
     gx: F32
     gy: F32
 
-    #: (start, order) of ``bin_points`` — how the LOCAL stage sorted the points it read — for the
-    #: CLASSIFY stage on the same points (``estimate_terrain``); not a statistic (crop / paste drop it)
+    #: how the LOCAL stage binned the points it read, for the CLASSIFY stage on the same points
+    #: (``estimate_terrain``); not a statistic (crop / paste drop it): ``bin_points``' (start,
+    #: order) when it sorted them, else ``stream_statistics``' runs (run, run_cell) in ``runs``
     binning: tuple[I32, I32] | None = field(default=None, repr=False)
+    runs: tuple[I32, I32] | None = field(default=None, repr=False)
 
     FIELDS: ClassVar[tuple[str, ...]] = ("count", "low", "top", "nband", "candidate", "gx", "gy")
 
@@ -535,10 +546,22 @@ def terrain_cells(
     off = (i0, j0)
     wshape = (rows, cols)
     s = p.cell_size
-    _cell, start, order, sorted_xyz = bin_points(pts, use, lattice, wshape, off)
-    zlow, zmax, occ, slot, nband, nabove, mom = cell_statistics(
-        sorted_xyz, start, lattice, wshape, p.gap, p.band_height(), p.min_consistent, p.clearance, off
-    )
+    stats = (p.gap, p.band_height(), p.min_consistent, p.clearance)
+    sorted_xyz: F32 | None = None
+    binning: tuple[I32, I32] | None = None
+    runs: tuple[I32, I32] | None = None
+    if rows * cols * STREAM_POINTS_PER_CELL <= len(pts):  # accumulators in cache: no sorted copy
+        run, run_cell, count, zlow, zmax, occ, slot, nband, nabove, mom = stream_statistics(
+            pts, use, lattice, wshape, *stats, off
+        )
+        runs = (run, run_cell)
+    else:
+        _cell, start, order, sorted_xyz = bin_points(pts, use, lattice, wshape, off)
+        zlow, zmax, occ, slot, nband, nabove, mom = cell_statistics(
+            sorted_xyz, start, lattice, wshape, *stats, off
+        )
+        count = np.diff(start).astype(np.int32, copy=False)
+        binning = (start, order)
     sens = _sensor(sensor)
     zc, gx, gy = patch_planes(
         zlow, occ, slot, nband, nabove, mom, wshape, s, p.ridge, p.max_rms,
@@ -547,6 +570,9 @@ def terrain_cells(
     )  # fmt: skip
     face = max(p.max_step / 2, 1.5 * p.max_rms)  # off-plane distance that makes a face, m
     if p.max_step > 0:
+        if runs is not None:  # plane_outliers reads the candidates' points only
+            start, sorted_xyz = bin_runs(pts, *runs, count, np.isfinite(zc))
+        assert sorted_xyz is not None
         plane_outliers(
             sorted_xyz, start, zc, gx, gy, zlow, lattice, wshape, p.band_height(), face, p.ridge,
             p.max_rms, sens, p.range_noise, off,
@@ -554,8 +580,7 @@ def terrain_cells(
     n_cells = rows * cols
     nband_cell = np.zeros(n_cells, dtype=np.int32)
     nband_cell[occ] = nband
-    count = np.diff(start).astype(np.int32, copy=False)
-    return TerrainCells(off, wshape, count, zlow, zmax, nband_cell, zc, gx, gy, binning=(start, order))
+    return TerrainCells(off, wshape, count, zlow, zmax, nband_cell, zc, gx, gy, binning=binning, runs=runs)
 
 
 def terrain_from_cells(
@@ -687,9 +712,8 @@ def estimate_terrain(
         cells, p, lattice, sensor=sensor, sensor_ground=sensor_ground, ego_radius=ego_radius
     )
     # CLASSIFY (``Terrain.outliers_of``) from the LOCAL stage's binning: only the flagged cells' points
+    t, flagged, depth = ter.height, ter.outlier_cells, ter.outlier_depth
+    if cells.runs is not None:
+        return replace(ter, outliers=run_outliers(pts, *cells.runs, t, flagged, depth))
     assert cells.binning is not None
-    start, order = cells.binning
-    return replace(
-        ter,
-        outliers=binned_outliers(pts, start, order, ter.height, ter.outlier_cells, ter.outlier_depth),
-    )
+    return replace(ter, outliers=binned_outliers(pts, *cells.binning, t, flagged, depth))

@@ -8,7 +8,8 @@ Heights are metres along +z. ``cloud2grid.frames.terrain`` ties the steps togeth
    low* (the lowest height with ``min_consistent - 1`` more points within ``gap`` above it, so
    an isolated return below the rest does not count), the moments of the *ground band* (the
    points up to ``band`` above the robust low) and the count of points standing above the
-   band (up to ``clear``).
+   band (up to ``clear``). ``stream_statistics`` gives the same without sorting (lattices of few
+   cells for their points).
 2. ``patch_planes`` — a plane fitted to the band points of each cell's 3 × 3 patch (or of the
    cell alone when it holds enough points): a cell is a *ground candidate* when the plane
    fits (rms residual), is not too steep and little stands on the patch; its candidate height
@@ -46,6 +47,7 @@ __all__ = [
     "accumulate_ground_cells",
     "bilinear",
     "bin_points",
+    "bin_runs",
     "binned_outliers",
     "cell_statistics",
     "classify_points",
@@ -66,9 +68,11 @@ __all__ = [
     "point_outliers",
     "reduce_on_terrain",
     "remove_dips",
+    "run_outliers",
     "slope_envelope",
     "step_cells",
     "step_edges",
+    "stream_statistics",
     "supported_cells",
     "terrain_drops",
 ]
@@ -312,6 +316,261 @@ def cell_statistics(
     return _cell_statistics(
         sorted_xyz, start, float(ox), float(oy), float(s), int(offset[0]), int(offset[1]), int(w), int(h),
         float(gap), float(band), int(min_consistent), float(clear),
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, inline="always")
+def _robust_low(low: F32, nlow: int, gap: float, min_consistent: int) -> float:
+    """The robust low from a cell's ``nlow`` lowest heights ``low`` (sorted): the lowest with
+    ``min_consistent - 1`` more within ``gap`` above it, else the lowest."""
+    need = min(min_consistent, nlow)
+    z0 = low[0]
+    for r in range(nlow - need + 1):
+        if low[r + need - 1] - low[r] <= gap:
+            z0 = low[r]
+            break
+    return float(z0)
+
+
+@nb.njit(cache=True, nogil=True)
+def _stream_statistics(
+    xyz: F32, keep: B, ox: float, oy: float, s: float, i0: int, j0: int, width: int, height: int,
+    gap: float, band: float, min_consistent: int, clear: float,
+) -> tuple[I32, I32, I32, F32, F32, I32, I32, I32, I32, F64]:  # fmt: skip
+    n = xyz.shape[0]
+    nc = width * height
+    inv_s = 1.0 / s
+    run = np.empty(n + 1, dtype=np.int32)  # first point of each run of points in one cell
+    run_cell = np.empty(n + 1, dtype=np.int32)
+    count = np.zeros(nc, dtype=np.int32)
+    zmin = np.full(nc, np.inf, dtype=np.float32)
+    zmax = np.full(nc, -np.inf, dtype=np.float32)
+    nr = 0
+    prev = -2
+    for k in range(n):  # pass 1: cell runs, count, lowest and highest point
+        c = -1
+        if keep[k]:
+            c = _cell_of(xyz[k, 0], xyz[k, 1], xyz[k, 2], ox, oy, inv_s, i0, j0, width, height)
+        run[nr] = k  # committed when a run starts here (no branch)
+        run_cell[nr] = c
+        nr += c != prev
+        prev = c
+        if c < 0:
+            continue
+        z = xyz[k, 2]
+        count[c] += 1
+        zmin[c] = min(zmin[c], z)
+        zmax[c] = max(zmax[c], z)
+    run[nr] = n
+    slot = np.full(nc, -1, dtype=np.int32)
+    m = 0
+    for c in range(nc):
+        if count[c] > 0:
+            m += 1
+    occ = np.empty(m, dtype=np.int32)
+    cxy = np.empty((m, 2), dtype=np.float64)
+    z0s = np.empty(m, dtype=np.float32)
+    q = 0
+    for c in range(nc):
+        if count[c] == 0:
+            zmin[c] = np.nan
+            zmax[c] = np.nan
+            continue
+        occ[q] = c
+        slot[c] = q
+        z0s[q] = zmin[c]
+        cxy[q, 0] = ox + ((c % width + i0) + 0.5) * s
+        cxy[q, 1] = oy + ((c // width + j0) + 0.5) * s
+        q += 1
+    near = np.zeros(m, dtype=np.int32)
+    nband = np.zeros(m, dtype=np.int32)
+    nabove = np.zeros(m, dtype=np.int32)
+    mom = np.zeros((m, 9), dtype=np.float64)  # Σu Σv Σd Σuu Σuv Σvv Σud Σvd Σdd
+    for r in range(nr):  # pass 2: band moments above the lowest point, as if it were the robust low
+        c = run_cell[r]
+        if c < 0:
+            continue
+        q = slot[c]
+        _run_moments(
+            xyz,
+            run[r],
+            run[r + 1],
+            z0s[q],
+            cxy[q, 0],
+            cxy[q, 1],
+            gap,
+            band,
+            clear,
+            mom,
+            q,
+            near,
+            nband,
+            nabove,
+        )
+    # the lowest point is the robust low where min_consistent - 1 more lie within gap above it
+    # (the K_LOW lowest then pass the test at r = 0); the cells where they do not (an isolated
+    # return below the rest) get the exact statistics from their own points, in input order
+    redo = np.full(nc, -1, dtype=np.int32)
+    nredo = 0
+    for q in range(m):
+        if near[q] < min(min_consistent, count[occ[q]], K_LOW):
+            redo[occ[q]] = nredo
+            nredo += 1
+    if nredo > 0:
+        low = np.full((nredo, K_LOW), np.inf, dtype=np.float32)
+        for r in range(nr):
+            c = run_cell[r]
+            if c < 0 or redo[c] < 0:
+                continue
+            e = redo[c]
+            for k in range(run[r], run[r + 1]):
+                z = xyz[k, 2]
+                if z < low[e, K_LOW - 1]:
+                    for t in range(K_LOW):
+                        v = low[e, t]
+                        sw = z < v
+                        low[e, t] = z if sw else v
+                        z = v if sw else z
+        for c in range(nc):
+            if redo[c] >= 0:
+                q = slot[c]
+                z0s[q] = _robust_low(low[redo[c]], min(count[c], K_LOW), gap, min_consistent)
+                zmin[c] = z0s[q]
+                mom[q, :] = 0.0
+                nband[q] = 0
+                nabove[q] = 0
+        for r in range(nr):
+            c = run_cell[r]
+            if c < 0 or redo[c] < 0:
+                continue
+            q = slot[c]
+            _run_moments(
+                xyz,
+                run[r],
+                run[r + 1],
+                z0s[q],
+                cxy[q, 0],
+                cxy[q, 1],
+                gap,
+                band,
+                clear,
+                mom,
+                q,
+                near,
+                nband,
+                nabove,
+            )
+    return run[: nr + 1], run_cell[:nr], count, zmin, zmax, occ, slot, nband, nabove, mom
+
+
+@nb.njit(cache=True, inline="always")
+def _run_moments(
+    xyz: F32, a: int, b: int, z0: float, cx: float, cy: float, gap: float, band: float, clear: float,
+    mom: F64, q: int, near: I32, nband: I32, nabove: I32,
+) -> None:  # fmt: skip
+    """Add points a..b-1 (one cell's, slot q) to the cell's band moments above z0 (float32)."""
+    m0 = mom[q, 0]
+    m1 = mom[q, 1]
+    m2 = mom[q, 2]
+    m3 = mom[q, 3]
+    m4 = mom[q, 4]
+    m5 = mom[q, 5]
+    m6 = mom[q, 6]
+    m7 = mom[q, 7]
+    m8 = mom[q, 8]
+    nn = 0
+    nb_ = 0
+    na = 0
+    for k in range(a, b):
+        d = xyz[k, 2] - z0
+        if d < 0.0:
+            continue
+        nn += d <= gap
+        if d <= band:
+            u = xyz[k, 0] - cx
+            v = xyz[k, 1] - cy
+            m0 += u
+            m1 += v
+            m2 += d
+            m3 += u * u
+            m4 += u * v
+            m5 += v * v
+            m6 += u * d
+            m7 += v * d
+            m8 += d * d
+            nb_ += 1
+        elif d <= clear:
+            na += 1
+    mom[q, 0] = m0
+    mom[q, 1] = m1
+    mom[q, 2] = m2
+    mom[q, 3] = m3
+    mom[q, 4] = m4
+    mom[q, 5] = m5
+    mom[q, 6] = m6
+    mom[q, 7] = m7
+    mom[q, 8] = m8
+    near[q] += nn
+    nband[q] += nb_
+    nabove[q] += na
+
+
+def stream_statistics(
+    xyz: F32, keep: B, lattice: tuple[float, float, float], shape: tuple[int, int],
+    gap: float, band: float, min_consistent: int, clear: float, offset: tuple[int, int] = (0, 0),
+) -> tuple[I32, I32, I32, F32, F32, I32, I32, I32, I32, F64]:  # fmt: skip
+    """``cell_statistics`` without sorting the points (for a lattice window small enough that
+    per-cell accumulators stay in cache): one pass over the points in input order for the runs
+    of consecutive points in one cell, counts and extremes, one over the runs for the band
+    moments above each cell's lowest point — taken again, from the cell's own points, for the
+    few cells whose robust low is not the lowest point (an isolated return below the rest).
+    Every cell's sums run over its points in the same order as on the sorted points (the sort
+    is stable): the results are identical. An organized frame (a depth image) has long runs.
+
+    Returns ``run`` (R + 1,) int32: points ``run[r]:run[r + 1]`` (input order) lie in cell
+    ``run_cell[r]`` (R,) (−1: unused points), ``count`` (cells,) int32 points per cell, then
+    ``cell_statistics``' ``zlow``, ``zmax``, ``occ``, ``slot``, ``nband``, ``nabove``, ``mom``
+    (heights and moments in m).
+    """
+    ox, oy, s = lattice
+    h, w = shape
+    return _stream_statistics(
+        np.ascontiguousarray(xyz, dtype=np.float32), np.ascontiguousarray(keep, dtype=np.bool_),
+        float(ox), float(oy), float(s), int(offset[0]), int(offset[1]), int(w), int(h),
+        float(gap), float(band), int(min_consistent), float(clear),
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, nogil=True)
+def _bin_runs(xyz: F32, run: I32, run_cell: I32, count: I32, want: B) -> tuple[I32, F32]:
+    nc = count.shape[0]
+    start = np.zeros(nc + 1, dtype=np.int32)
+    for c in range(nc):
+        start[c + 1] = start[c] + (count[c] if want[c] else 0)
+    out = np.empty((start[nc], 3), dtype=np.float32)
+    pos = start[:nc].copy()
+    for r in range(run_cell.shape[0]):
+        c = run_cell[r]
+        if c < 0 or not want[c]:
+            continue
+        p = pos[c]
+        for k in range(run[r], run[r + 1]):
+            out[p, 0] = xyz[k, 0]
+            out[p, 1] = xyz[k, 1]
+            out[p, 2] = xyz[k, 2]
+            p += 1
+        pos[c] = p
+    return start, out
+
+
+def bin_runs(xyz: F32, run: I32, run_cell: I32, count: I32, want: B) -> tuple[I32, F32]:
+    """``bin_points``' ``start`` and ``sorted_xyz`` for only the cells ``want`` (cells,) picks, from
+    ``stream_statistics``' runs (``run``, ``run_cell``) and points per cell ``count``: the other
+    cells are empty (``start[c] == start[c + 1]``). For a kernel that reads the points of some
+    cells only (``plane_outliers``: the candidates')."""
+    return _bin_runs(
+        np.ascontiguousarray(xyz, dtype=np.float32), run, run_cell, count,
+        np.ascontiguousarray(want, dtype=np.bool_),
     )  # fmt: skip
 
 
@@ -1855,6 +2114,30 @@ def binned_outliers(
     (N,) True where a point of a flagged cell lies more than ``depth`` below its height ``t``."""
     return _binned_outliers(
         int(xyz.shape[0]), start, order, xyz, np.ascontiguousarray(t, dtype=np.float32).ravel(),
+        np.ascontiguousarray(outlier_cell, np.bool_).ravel(), float(depth),
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, nogil=True)
+def _run_outliers(n: int, run: I32, run_cell: I32, xyz: F32, t: F32, outlier_cell: B, depth: float) -> B:
+    out = np.zeros(n, dtype=np.bool_)
+    d = np.float32(depth)
+    for r in range(run_cell.shape[0]):
+        c = run_cell[r]
+        if c < 0 or not outlier_cell[c]:
+            continue
+        lim = t[c] - d
+        for k in range(run[r], run[r + 1]):
+            if xyz[k, 2] < lim:
+                out[k] = True
+    return out
+
+
+def run_outliers(xyz: F32, run: I32, run_cell: I32, t: F32, outlier_cell: B, depth: float) -> B:
+    """``binned_outliers`` from ``stream_statistics``' runs of points in one cell (``run``,
+    ``run_cell``) on the whole lattice, visiting only the flagged cells' runs."""
+    return _run_outliers(
+        int(xyz.shape[0]), run, run_cell, xyz, np.ascontiguousarray(t, dtype=np.float32).ravel(),
         np.ascontiguousarray(outlier_cell, np.bool_).ravel(), float(depth),
     )  # fmt: skip
 
