@@ -239,6 +239,7 @@ def _cell_statistics(
     nband = np.zeros(m, dtype=np.int32)
     nabove = np.zeros(m, dtype=np.int32)
     mom = np.zeros((m, 9), dtype=np.float64)  # Σu Σv Σd Σuu Σuv Σvv Σud Σvd Σdd
+    near = np.zeros(m, dtype=np.int32)
     low = np.empty(K_LOW, dtype=np.float32)
     q = 0
     for c in range(nc):
@@ -248,51 +249,39 @@ def _cell_statistics(
             continue
         occ[q] = c
         slot[c] = q
-        for r in range(K_LOW):
-            low[r] = np.inf
-        top = -np.inf
-        for p in range(a, b):  # the K_LOW lowest heights, sorted (+inf beyond the cell's points)
+        z0 = pts[a, 2]
+        top = z0
+        for p in range(a + 1, b):
             z = pts[p, 2]
+            z0 = min(z0, z)
             top = max(top, z)
-            if z < low[K_LOW - 1]:
-                # insert after the values it equals (stable), the last one falls off: compare and
-                # exchange down the row, no data-dependent branch (points sorted by image row come
-                # in falling height on walls: every one is inserted)
-                for r in range(K_LOW):
-                    v = low[r]
-                    sw = z < v
-                    low[r] = z if sw else v
-                    z = v if sw else z
-        nlow = min(b - a, K_LOW)
-        need = min(min_consistent, nlow)
-        z0 = low[0]
-        for r in range(nlow - need + 1):
-            if low[r + need - 1] - low[r] <= gap:
-                z0 = low[r]
-                break
-        zlow[c] = z0
-        zmax[c] = top
         cx = ox + ((c % width + i0) + 0.5) * s
         cy = oy + ((c // width + j0) + 0.5) * s
-        for p in range(a, b):
-            d = pts[p, 2] - z0
-            if d < 0.0:
-                continue
-            if d <= band:
-                u = pts[p, 0] - cx
-                v = pts[p, 1] - cy
-                mom[q, 0] += u
-                mom[q, 1] += v
-                mom[q, 2] += d
-                mom[q, 3] += u * u
-                mom[q, 4] += u * v
-                mom[q, 5] += v * v
-                mom[q, 6] += u * d
-                mom[q, 7] += v * d
-                mom[q, 8] += d * d
-                nband[q] += 1
-            elif d <= clear:
-                nabove[q] += 1
+        # the band moments above the lowest point: right where it is the robust low (with
+        # min_consistent - 1 more within gap above it), else taken again above the robust low
+        _run_moments(pts, a, b, z0, cx, cy, gap, band, clear, mom, q, near, nband, nabove)
+        if near[q] < min(min_consistent, b - a, K_LOW):
+            for r in range(K_LOW):
+                low[r] = np.inf
+            for p in range(a, b):  # the K_LOW lowest heights, sorted (+inf beyond the cell's points)
+                z = pts[p, 2]
+                if z < low[K_LOW - 1]:
+                    # insert after the values it equals (stable), the last one falls off: compare
+                    # and exchange down the row, no data-dependent branch
+                    for r in range(K_LOW):
+                        v = low[r]
+                        sw = z < v
+                        low[r] = z if sw else v
+                        z = v if sw else z
+            zr = _robust_low(low, min(b - a, K_LOW), gap, min_consistent)
+            if zr != z0:
+                z0 = zr
+                mom[q, :] = 0.0
+                nband[q] = 0
+                nabove[q] = 0
+                _run_moments(pts, a, b, z0, cx, cy, gap, band, clear, mom, q, near, nband, nabove)
+        zlow[c] = z0
+        zmax[c] = top
         q += 1
     return zlow, zmax, occ, slot, nband, nabove, mom
 

@@ -225,6 +225,17 @@ def plane_fits(terrain: Terrain, z: float, params: GroundedParams) -> bool:
         return True
     dev = np.abs(terrain.height[ev] - np.float32(z))
     limit = max(2.0 * params.terrain.tolerance, params.max_step / 2.0)
+    # np.percentile(dev, 95) (linear between the order statistics around 0.95 (n - 1)) <= limit,
+    # decided by counting (np.percentile's own sort costs ~0.1 ms a frame) unless the limit lies
+    # between those order statistics; counted against the limit in float64 and float32 alike
+    idx = 0.95 * (len(dev) - 1)
+    lo, hi = math.floor(idx - 1e-6), min(math.ceil(idx + 1e-6), len(dev) - 1)
+    d64 = dev.astype(np.float64)
+    lims = (limit, float(np.float32(limit)))
+    if np.count_nonzero(d64 <= min(lims)) >= hi + 1:
+        return True
+    if np.count_nonzero(d64 <= max(lims)) <= lo:
+        return False
     return bool(np.percentile(dev, 95) <= limit)
 
 
