@@ -473,6 +473,9 @@ class TerrainCells:
     #: order) when it sorted them, else ``stream_statistics``' runs (run, run_cell) in ``runs``
     binning: tuple[I32, I32] | None = field(default=None, repr=False)
     runs: tuple[I32, I32] | None = field(default=None, repr=False)
+    #: the occupied cells (``count > 0``, ascending) as the LOCAL stage found them, for the GLOBAL stage;
+    #: not a statistic either (crop drops it, paste clears it)
+    occupied: I32 | None = field(default=None, repr=False)
 
     FIELDS: ClassVar[tuple[str, ...]] = ("count", "low", "top", "nband", "candidate", "gx", "gy")
 
@@ -506,6 +509,7 @@ class TerrainCells:
             raise ValueError(f"window {(*part.offset, cols, rows)} is not inside {(*self.offset, w, h)}")
         for f in self.FIELDS:
             getattr(self, f).reshape(h, w)[b : b + rows, a : a + cols] = getattr(part, f).reshape(rows, cols)
+        self.occupied = None
 
 
 def _sensor(sensor: npt.ArrayLike | None) -> tuple[float, float, float] | None:
@@ -580,7 +584,9 @@ def terrain_cells(
     n_cells = rows * cols
     nband_cell = np.zeros(n_cells, dtype=np.int32)
     nband_cell[occ] = nband
-    return TerrainCells(off, wshape, count, zlow, zmax, nband_cell, zc, gx, gy, binning=binning, runs=runs)
+    return TerrainCells(
+        off, wshape, count, zlow, zmax, nband_cell, zc, gx, gy, binning=binning, runs=runs, occupied=occ
+    )
 
 
 def terrain_from_cells(
@@ -605,7 +611,7 @@ def terrain_from_cells(
     zlow = cells.low
     zc = cells.candidate.copy()
     gx, gy = cells.gx, cells.gy
-    occ = np.flatnonzero(cells.count > 0).astype(np.int32)
+    occ = cells.occupied if cells.occupied is not None else np.flatnonzero(cells.count > 0).astype(np.int32)
     grad = math.tan(math.radians(p.max_slope))
     sens = _sensor(sensor)
     # other cells' lows say it stands on something: zc[~(zlow - env <= tolerance)] = NaN with env the

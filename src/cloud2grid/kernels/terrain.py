@@ -879,6 +879,63 @@ def remove_dips(zlow: F32, occ: I32, shape: tuple[int, int], depth: float) -> F3
 
 
 @nb.njit(cache=True, inline="always")
+def _chamfer_rows(t: F32, a: int, b: int, d: int, width: int, r: np.float32, diag: np.float32) -> None:
+    """One chamfer step of two lattice rows at once: row ``a`` from the finished row ``b`` (its
+    neighbour row on the side the pass comes from), then row ``d`` (the next row) from row ``a``,
+    one cell behind it (it needs ``a``'s cell beyond its own), columns in the direction ``+1`` for the
+    forward pass, so that the two serial chains along the rows overlap. Row offsets into ``t``;
+    width >= 3. Exactly ``_chamfer_row(a, b)`` then ``_chamfer_row(d, a)``."""
+    last = width - 1
+    va = min(t[a], t[b] + r, t[b + 1] + diag)
+    t[a] = va
+    ua = min(t[a + 1], t[b + 1] + r, t[b] + diag, t[b + 2] + diag)
+    va = min(ua, va + r)
+    t[a + 1] = va
+    vd = min(t[d], t[a] + r, t[a + 1] + diag)
+    t[d] = vd
+    for i in range(2, last):
+        ua = min(t[a + i], t[b + i] + r, t[b + i - 1] + diag, t[b + i + 1] + diag)
+        va = min(ua, va + r)
+        t[a + i] = va
+        k = i - 1
+        ud = min(t[d + k], t[a + k] + r, t[a + k - 1] + diag, t[a + k + 1] + diag)
+        vd = min(ud, vd + r)
+        t[d + k] = vd
+    t[a + last] = min(t[a + last], t[b + last] + r, t[b + last - 1] + diag, va + r)
+    k = last - 1
+    ud = min(t[d + k], t[a + k] + r, t[a + k - 1] + diag, t[a + k + 1] + diag)
+    vd = min(ud, vd + r)
+    t[d + k] = vd
+    t[d + last] = min(t[d + last], t[a + last] + r, t[a + last - 1] + diag, vd + r)
+
+
+@nb.njit(cache=True, inline="always")
+def _chamfer_rows_back(t: F32, a: int, b: int, d: int, width: int, r: np.float32, diag: np.float32) -> None:
+    """``_chamfer_rows`` for the backward pass: columns right to left, ``d`` one cell behind ``a``."""
+    last = width - 1
+    va = min(t[a + last], t[b + last] + r, t[b + last - 1] + diag)
+    t[a + last] = va
+    ua = min(t[a + last - 1], t[b + last - 1] + r, t[b + last - 2] + diag, t[b + last] + diag)
+    va = min(ua, va + r)
+    t[a + last - 1] = va
+    vd = min(t[d + last], t[a + last] + r, t[a + last - 1] + diag)
+    t[d + last] = vd
+    for i in range(last - 2, 0, -1):
+        ua = min(t[a + i], t[b + i] + r, t[b + i - 1] + diag, t[b + i + 1] + diag)
+        va = min(ua, va + r)
+        t[a + i] = va
+        k = i + 1
+        ud = min(t[d + k], t[a + k] + r, t[a + k - 1] + diag, t[a + k + 1] + diag)
+        vd = min(ud, vd + r)
+        t[d + k] = vd
+    t[a] = min(t[a], t[b] + r, t[b + 1] + diag, va + r)
+    ud = min(t[d + 1], t[a + 1] + r, t[a] + diag, t[a + 2] + diag)
+    vd = min(ud, vd + r)
+    t[d + 1] = vd
+    t[d] = min(t[d], t[a] + r, t[a + 1] + diag, vd + r)
+
+
+@nb.njit(cache=True, inline="always")
 def _chamfer(t: F32, width: int, height: int, rise: float) -> None:
     """In place: the two chamfer passes of ``slope_envelope`` (t: +inf where no height). Each row
     takes the minimum of its own value, the finished row before it (+ rise, + √2 rise diagonally)
@@ -891,7 +948,11 @@ def _chamfer(t: F32, width: int, height: int, rise: float) -> None:
     for i in range(1, width):  # the first row: the left neighbour only
         v = min(t[i], v + r)
         t[i] = v
-    for j in range(1, height):  # forward
+    j2 = 1
+    while width >= 3 and j2 + 1 < height:  # forward, two rows at a time (same operations)
+        _chamfer_rows(t, j2 * width, (j2 - 1) * width, (j2 + 1) * width, width, r, diag)
+        j2 += 2
+    for j in range(j2, height):  # forward, the row left
         row = j * width
         b = row - width
         if width == 1:
@@ -908,7 +969,11 @@ def _chamfer(t: F32, width: int, height: int, rise: float) -> None:
     for i in range(width - 2, -1, -1):  # the last row: the right neighbour only
         v = min(t[row + i], v + r)
         t[row + i] = v
-    for j in range(height - 2, -1, -1):  # backward
+    j2 = height - 2
+    while width >= 3 and j2 - 1 >= 0:  # backward, two rows at a time
+        _chamfer_rows_back(t, j2 * width, (j2 + 1) * width, (j2 - 1) * width, width, r, diag)
+        j2 -= 2
+    for j in range(j2, -1, -1):  # backward, the row left
         row = j * width
         a = row + width
         if width == 1:
@@ -967,8 +1032,7 @@ def _envelope_reject(
     _chamfer(t, width, height, rise)
     nan = np.float32(np.nan)
     for c in range(nc):  # numpy's zc[~(zlow - env <= tol)] = nan, in float32
-        if not (zlow[c] - t[c] <= tol):
-            zc[c] = nan
+        zc[c] = zc[c] if zlow[c] - t[c] <= tol else nan  # (a select: vectorized)
 
 
 def slope_envelope(z: F32, shape: tuple[int, int], rise: float) -> F32:
