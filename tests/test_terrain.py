@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+import cloud2grid.frames.terrain as terrain_module
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import ConfigError
 from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN
@@ -224,6 +225,53 @@ def test_supported_cells_between_agreeing_ground_not_across_a_step() -> None:
     step[face] = 0.5 * (step[face - 1] + step[face + 1])
     out = supported_cells(step, ev2, conf, gx, gy, nband, (rows, cols), s, 0.5, 0.08, 2, 5)
     assert not out[face] and out[side]
+
+
+def _noisy_hillside(step: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """A 15° hillside 6-8 m from a depth camera 1.5 m up, some 5 points per 0.1 m cell, depth noise
+    0.002 x range² along the rays (7-13 cm); ``step`` m higher beyond y = 0 (a curb up the hill)."""
+    rng = np.random.default_rng(seed)
+    sensor = np.array([0.0, 0.0, 1.5])
+    x, y = np.meshgrid(np.arange(6.0, 8.0, 0.045), np.arange(-1.0, 1.0, 0.045), indexing="ij")
+    x = x.ravel() + rng.uniform(-0.02, 0.02, x.size)
+    y = y.ravel() + rng.uniform(-0.02, 0.02, y.size)
+    z = np.tan(np.radians(15.0)) * (x - 6.0) + np.where(y > 0.0, step, 0.0)
+    ray = np.stack([x, y, z], axis=1) - sensor
+    r = np.linalg.norm(ray, axis=1, keepdims=True)
+    return (sensor + ray * (1.0 + 0.002 * r * rng.normal(size=r.shape))).astype(np.float32), sensor
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_pooled_step_test_tells_a_noisy_slope_from_a_step_as_high_as_the_noise(
+    seed: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Per cell the depth noise (7-13 cm) hides a 0.15 m step; pooled over 5 x 5 cells the slope's
+    windows fit one plane within the noise (their planes within 2 cm of the truth) and no window
+    across the step does. Both LOCAL paths (points sorted by cell, streamed in runs) read the same
+    points."""
+    p = TerrainParams(cell_size=0.1, tolerance=0.03, gap=0.03, max_rms=0.015, own_count=30, clearance=1.0,
+                      range_noise=0.002)  # fmt: skip
+    lattice, shape = terrain_lattice((6.0, -1.0, 8.0, 1.0), 0.1)
+    j, i = np.mgrid[0 : shape[0], 0 : shape[1]]
+    cx, cy = 6.05 + 0.1 * i.ravel(), -0.95 + 0.1 * j.ravel()
+    inner = (cx > 6.3) & (cx < 7.7)
+    for step in (0.0, 0.15):
+        pts, sensor = _noisy_hillside(step, seed)
+        level = terrain_cells(pts, p, lattice, shape, sensor=sensor).level
+        truth = np.tan(np.radians(15.0)) * (cx - 6.0) + np.where(cy > 0.0, step, 0.0)
+        apart = inner & (np.abs(cy) > 0.35) & (np.abs(cy) < 0.7)  # no window reaches the step
+        assert np.isfinite(level[apart]).mean() >= 0.95
+        assert np.nanmax(np.abs(level[apart] - truth[apart])) < 0.02
+        across = inner & (np.abs(cy) < 0.1)
+        assert np.isfinite(level[across]).mean() == (1.0 if step == 0.0 else 0.0)
+        # without range noise (LiDAR) there is no pooled test
+        bare = terrain_cells(pts, p.model_copy(update={"range_noise": 0.0}), lattice, shape, sensor=sensor)
+        assert not np.isfinite(bare.level).any()
+        with monkeypatch.context() as m:
+            m.setattr(terrain_module, "STREAM_POINTS_PER_CELL", 0)
+            streamed = terrain_cells(pts, p, lattice, shape, sensor=sensor)
+        assert streamed.runs is not None
+        assert np.array_equal(streamed.level, level, equal_nan=True)
 
 
 def test_continue_planes_takes_back_a_ramp_cell_not_a_lid() -> None:

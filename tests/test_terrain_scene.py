@@ -34,12 +34,9 @@ SHORTFALLS: dict[tuple[str, str, str], str] = {
         "camera",
         "height",
         "hillside",
-    ): "0.80: 6-8 m away the depth noise (0.002 x depth²) hides the ground planes",
-    ("camera", "slope", "hillside"): "0.80 (same)",
-    ("camera", "fogg", "hillside"): "0.80 (same)",
-    ("camera", "height", "ramp"): "0.57 (same noise, and the ramp's sides)",
-    ("camera", "slope", "ramp"): "0.57 (same)",
-    ("camera", "fogg", "ramp"): "0.57 (same)",
+    ): "0.935: cells beside the rocks (their windows hold a rock) and sparse far cells stay unsupported",
+    ("camera", "slope", "hillside"): "0.931 (same)",
+    ("camera", "fogg", "hillside"): "0.931 (same)",
 }
 
 _RESULTS: dict[tuple[str, str], dict[str, tuple[float, int, int]]] = {}

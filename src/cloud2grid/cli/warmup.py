@@ -93,12 +93,16 @@ def _terrain() -> None:
         _run(method, lidar, ground_model="terrain", terrain=als, require_ground_evidence=False, **extra)
     # the missing-ground test with the scan's field of view (every preset sets scan lines)
     _run("height", frame, ground_model="terrain", terrain={"scan_resolution": 0.11})
+    # depth cameras (range_noise): the pooled step test and its repeated plane continuation
+    _run("height", frame, ground_model="terrain", terrain={"range_noise": 0.002, "cell_size": 0.1})
     from cloud2grid.frames.terrain import TerrainParams, estimate_terrain
     from cloud2grid.kernels.terrain import lattice_bands, point_outliers
 
     lattice_bands(lidar.xyz, lidar.finite_mask(), (-5.0, -5.0, 0.4), (25, 25), 8)  # a stream's partition
     for cell in (0.4, 0.02):  # both LOCAL paths: streamed (few cells per point) and sorted (many)
         estimate_terrain(frame.xyz, TerrainParams(cell_size=cell), keep=frame.finite_mask(), sensor=(0, 0, 1))
+        noisy = TerrainParams(cell_size=cell, range_noise=0.002)  # the pooled step test on either path
+        estimate_terrain(frame.xyz, noisy, keep=frame.finite_mask(), sensor=(0, 0, 1))
     # impossible returns below the terrain (a street scan's reflections: the scenes above have none)
     flagged = np.ones((25, 25), dtype=np.bool_)
     point_outliers(

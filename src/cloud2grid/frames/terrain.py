@@ -18,6 +18,16 @@ How (``cloud2grid.kernels.terrain`` has one kernel per step):
   (variance and purity: GroundGrid's ground test). A patch that fails is refitted without
   the neighbours far off its plane (a rock or a wall foot beside bare ground); points far
   below a candidate's plane mark a face (the cell is no candidate).
+* **Pooled step test** (``range_noise`` > 0: depth cameras). Far from a depth camera a cell holds
+  a couple of points and the depth noise (``range_noise`` × range², along the ray) is larger than
+  a curb: no per-cell test tells bare ground from a step. Pooled over a cell's window of
+  (2 ``pool_radius`` + 1)² cells (some 50 points) it can: a plane fitted to the points' depth
+  along the ray (the noise's direction) leaves an rms residual of the noise on a slope or a ramp,
+  and more on a step, a rock or a box (tested where the noise exceeds ``max_rms``: nearer, the
+  cell's own tests see through it). Where it leaves at most ``pool_ratio`` × the noise, the
+  window's plane is the cell's candidate, and its height at the cell centre (its *level*) stands
+  for the cell's noisy robust low in the slope envelope; the pooled planes continue one another
+  cell by cell up a ramp beside its side face (``continue_planes``, repeated).
 * **Slope-limited envelope.** The highest surface below every robust low that rises no
   faster than ``max_slope`` (two raster passes; isolated dips removed first — a low more than
   ``outlier_depth`` below all its neighbours, or more than ``clearance`` below three quarters of
@@ -112,6 +122,7 @@ from cloud2grid.kernels.terrain import (
     pit_rims,
     plane_outliers,
     point_outliers,
+    pooled_ground,
     remove_dips,
     run_outliers,
     stream_statistics,
@@ -136,6 +147,8 @@ Lattice = tuple[float, float, float]
 
 #: lattice cells around a window whose points the LOCAL stage needs (``terrain_halo``)
 TERRAIN_HALO = 1
+#: the pooled step test judges a window on at least this many points
+POOL_MIN_POINTS = 12.0
 
 #: the LOCAL stage streams over the points (``kernels.terrain.stream_statistics``: per-cell
 #: accumulators, no sorted copy of the points) when they are at least this many per lattice cell
@@ -248,6 +261,19 @@ class TerrainParams(BaseModel):
         ge=0,
         description="noise that grows with the square of the range (depth cameras), m per m² of range: "
         "added to max_rms, and 3 x it is the least obstacle height at that range; 0 = none",
+    )
+    pool_radius: int = Field(
+        2,
+        ge=1,
+        description="with range_noise: a cell's ground candidate is the plane of its window of "
+        "(2 pool_radius + 1)² cells when their points lie on it within the depth noise (the pooled step "
+        "test), cells",
+    )
+    pool_ratio: float = Field(
+        1.0,
+        gt=0,
+        description="the pooled step test's window is one surface when its rms residual along the rays is at "
+        "most this × range_noise × range²",
     )
     outlier_depth: float = Field(
         0.3,
@@ -439,8 +465,9 @@ def terrain_halo(params: TerrainParams) -> int:
     its own points, its candidate (patch plane + own-point check) the statistics of its 8
     neighbours. The stage run on a window's points plus this ring gives the window's interior
     cells exactly as on the whole cloud."""
-    del params  # the patch is 3 x 3 whatever the parameters
-    return TERRAIN_HALO
+    if params.range_noise > 0:  # the pooled step test's window
+        return max(TERRAIN_HALO, params.pool_radius)
+    return TERRAIN_HALO  # the patch is 3 x 3 whatever the parameters
 
 
 @dataclass
@@ -456,6 +483,8 @@ class TerrainCells:
         candidate: the cell's bare-ground candidate height at its centre, m (patch plane,
             checked against the cell's own points); NaN where the cell is no candidate.
         gx, gy: the candidate plane's gradient, m/m (NaN likewise).
+        level: the cell's ground level where the pooled step test (``range_noise`` > 0) found its window
+            one surface, m (NaN elsewhere): the slope envelope takes it for the cell's noisy robust low.
     """
 
     offset: tuple[int, int]
@@ -467,6 +496,7 @@ class TerrainCells:
     candidate: F32
     gx: F32
     gy: F32
+    level: F32
 
     #: how the LOCAL stage binned the points it read, for the CLASSIFY stage on the same points
     #: (``estimate_terrain``); not a statistic (crop / paste drop it): ``bin_points``' (start,
@@ -477,7 +507,7 @@ class TerrainCells:
     #: not a statistic either (crop drops it, paste clears it)
     occupied: I32 | None = field(default=None, repr=False)
 
-    FIELDS: ClassVar[tuple[str, ...]] = ("count", "low", "top", "nband", "candidate", "gx", "gy")
+    FIELDS: ClassVar[tuple[str, ...]] = ("count", "low", "top", "nband", "candidate", "gx", "gy", "level")
 
     @classmethod
     def empty(cls, shape: tuple[int, int], offset: tuple[int, int] = (0, 0)) -> TerrainCells:
@@ -485,7 +515,9 @@ class TerrainCells:
         n = shape[0] * shape[1]
         nan = np.full(n, np.nan, dtype=np.float32)
         zero = np.zeros(n, dtype=np.int32)
-        return cls(offset, shape, zero, nan, nan.copy(), zero.copy(), nan.copy(), nan.copy(), nan.copy())
+        return cls(
+            offset, shape, zero, nan, nan.copy(), zero.copy(), nan.copy(), nan.copy(), nan.copy(), nan.copy()
+        )
 
     def crop(self, i0: int, j0: int, cols: int, rows: int) -> TerrainCells:
         """The cells of the sub-window at lattice (i0, j0) of ``cols`` x ``rows`` cells (inside this one)."""
@@ -581,11 +613,31 @@ def terrain_cells(
             sorted_xyz, start, zc, gx, gy, zlow, lattice, wshape, p.band_height(), face, p.ridge,
             p.max_rms, sens, p.range_noise, off,
         )  # fmt: skip
+    if p.range_noise > 0 and sens is not None:  # depth noise: the pooled step test's planes where it passes
+        level = pooled_ground(
+            zlow, zc, gx, gy, lattice, wshape, p.clearance, p.pool_radius, p.pool_ratio, POOL_MIN_POINTS,
+            (2 * p.pool_radius + 1) ** 2 // 3 + 1, math.tan(math.radians(p.max_slope)), sens, p.range_noise,
+            p.max_rms, off, sorted_xyz=sorted_xyz, start=start, xyz=pts, runs=runs, count=count,
+        )  # fmt: skip
+    else:
+        level = np.full(rows * cols, np.nan, dtype=np.float32)
     n_cells = rows * cols
     nband_cell = np.zeros(n_cells, dtype=np.int32)
     nband_cell[occ] = nband
     return TerrainCells(
-        off, wshape, count, zlow, zmax, nband_cell, zc, gx, gy, binning=binning, runs=runs, occupied=occ
+        off,
+        wshape,
+        count,
+        zlow,
+        zmax,
+        nband_cell,
+        zc,
+        gx,
+        gy,
+        level,
+        binning=binning,
+        runs=runs,
+        occupied=occ,
     )
 
 
@@ -616,7 +668,10 @@ def terrain_from_cells(
     sens = _sensor(sensor)
     # other cells' lows say it stands on something: zc[~(zlow - env <= tolerance)] = NaN with env the
     # slope envelope of the lows without their dips (one kernel)
-    envelope_reject(zc, zlow, occ, shape, p.outlier_depth, grad * s, p.tolerance, p.clearance)
+    # the pooled step test's ground level stands for a noisy robust low (depth cameras)
+    env_low = zlow if p.range_noise <= 0 else np.where(np.isfinite(cells.level), cells.level, zlow)
+    envelope_reject(zc, env_low, occ, shape, p.outlier_depth, grad * s, p.tolerance, p.clearance)
+    del env_low
     rim: F32 | None = None
     if sens is not None and p.scan_resolution > 0:  # the envelope's drops that are a pit's rim, not a lid
         rim = pit_rims(
@@ -649,6 +704,16 @@ def terrain_from_cells(
             t, conf, evidence, outlier_cell, cells.candidate, gx, gy, cells.nband, shape, s, p.tolerance,
             grad * s, p.full_count, p.own_count,
         )  # fmt: skip
+        if p.range_noise > 0 and np.isfinite(cells.level).any():
+            # the pooled planes (some 50 points each: their gradients hold) continue from cell to cell
+            # up a ramp beside its side face, however sparse each cell
+            pooled = np.where(np.isfinite(cells.level), cells.candidate, np.nan).astype(np.float32)
+            for _ in range(max(shape)):
+                if not continue_planes(
+                    t, conf, evidence, outlier_cell, pooled, gx, gy, cells.nband, shape, s, p.tolerance,
+                    grad * s, p.full_count, 0,
+                ):  # fmt: skip
+                    break
     else:
         t = zc.copy()
         evidence = np.isfinite(t)
