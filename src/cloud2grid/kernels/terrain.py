@@ -886,19 +886,25 @@ def _pooled_ground(
             for p in range(start[c], start[c + 1], stride):
                 _pool_add(mom, c, pts[p, 0], pts[p, 1], pts[p, 2], cx, cy, z0, clear)
     else:  # the points in input order, in runs of one cell (stream_statistics): the same points
-        seen = np.zeros(nc, dtype=np.int32)
+        ahead = np.zeros(nc, dtype=np.int32)  # points of the cell before its next sample
         for r in range(run_cell.shape[0]):
             c = run_cell[r]
-            if c < 0 or not need[c] or not math.isfinite(zlow[c]):
+            if c < 0 or not need[c]:
+                continue
+            a = run[r] + ahead[c]
+            b = run[r + 1]
+            if a >= b:
+                ahead[c] = a - b
                 continue
             z0 = zlow[c]
             cx = ox + ((c % width + i0) + 0.5) * s
             cy = oy + ((c // width + j0) + 0.5) * s
             stride = max((count[c] + POOL_SAMPLE - 1) // POOL_SAMPLE, 1)
-            first = (stride - seen[c] % stride) % stride
-            for p in range(run[r] + first, run[r + 1], stride):
+            p = a
+            while p < b:
                 _pool_add(mom, c, pts[p, 0], pts[p, 1], pts[p, 2], cx, cy, z0, clear)
-            seen[c] += run[r + 1] - run[r]
+                p += stride
+            ahead[c] = p - b
     for c in range(nc):
         if not test[c] or mom[c, 0] == 0.0:
             continue
