@@ -117,17 +117,36 @@ def _cell_of(
 
 
 @nb.njit(cache=True, nogil=True)
+def _cells(
+    xyz: F32, keep: B, ox: float, oy: float, inv_s: float, i0: int, j0: int, width: int, height: int
+) -> I32:  # fmt: skip
+    """``_cell_of`` of every point (−1 where not ``keep``), written without branches so that it
+    vectorizes (~3x the scalar loop): the same comparisons — int(gx) >= i0 is gx >= i0 for
+    gx >= 0 — and the clamp changes no kept point's int(gx)."""
+    n = xyz.shape[0]
+    flat = xyz.reshape(-1)
+    cell = np.empty(n, dtype=np.int32)
+    lo_i = np.float64(i0)
+    lo_j = np.float64(j0)
+    hi_i = np.float64(i0 + width)
+    hi_j = np.float64(j0 + height)
+    for k in range(n):
+        gx = (np.float64(flat[3 * k]) - ox) * inv_s
+        gy = (np.float64(flat[3 * k + 1]) - oy) * inv_s
+        z = flat[3 * k + 2]
+        ok = keep[k] & (gx >= lo_i) & (gy >= lo_j) & (gx < hi_i) & (gy < hi_j) & (abs(z) < np.inf)
+        gx = min(max(gx, lo_i), hi_i - 1.0)
+        gy = min(max(gy, lo_j), hi_j - 1.0)
+        c = (np.int32(gy) - np.int32(j0)) * np.int32(width) + (np.int32(gx) - np.int32(i0))
+        cell[k] = c if ok else np.int32(-1)
+    return cell
+
+
+@nb.njit(cache=True, nogil=True)
 def _lattice_cells(
     xyz: F32, keep: B, ox: float, oy: float, inv_s: float, i0: int, j0: int, width: int, height: int
 ) -> I32:  # fmt: skip
-    n = xyz.shape[0]
-    cell = np.empty(n, dtype=np.int32)
-    for k in range(n):
-        c = -1
-        if keep[k]:
-            c = _cell_of(xyz[k, 0], xyz[k, 1], xyz[k, 2], ox, oy, inv_s, i0, j0, width, height)
-        cell[k] = c
-    return cell
+    return _cells(xyz, keep, ox, oy, inv_s, i0, j0, width, height)
 
 
 def lattice_cells(
@@ -180,15 +199,12 @@ def _bin_points(
 ) -> tuple[I32, I32, I32, F32]:  # fmt: skip
     n = xyz.shape[0]
     nc = width * height
-    cell = np.empty(n, dtype=np.int32)
+    cell = _cells(xyz, keep, ox, oy, inv_s, i0, j0, width, height)
     start = np.zeros(nc + 1, dtype=np.int32)
     for k in range(n):
-        c = -1
-        if keep[k]:
-            c = _cell_of(xyz[k, 0], xyz[k, 1], xyz[k, 2], ox, oy, inv_s, i0, j0, width, height)
-            if c >= 0:
-                start[c + 1] += 1
-        cell[k] = c
+        c = cell[k]
+        if c >= 0:
+            start[c + 1] += 1
     for c in range(nc):
         start[c + 1] += start[c]
     order = np.empty(start[nc], dtype=np.int32)
@@ -339,10 +355,9 @@ def _stream_statistics(
     zmax = np.full(nc, -np.inf, dtype=np.float32)
     nr = 0
     prev = -2
+    cell = _cells(xyz, keep, ox, oy, inv_s, i0, j0, width, height)
     for k in range(n):  # pass 1: cell runs, count, lowest and highest point
-        c = -1
-        if keep[k]:
-            c = _cell_of(xyz[k, 0], xyz[k, 1], xyz[k, 2], ox, oy, inv_s, i0, j0, width, height)
+        c = cell[k]
         run[nr] = k  # committed when a run starts here (no branch)
         run_cell[nr] = c
         nr += c != prev
