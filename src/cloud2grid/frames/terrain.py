@@ -611,7 +611,7 @@ def terrain_cells(
         assert sorted_xyz is not None
         plane_outliers(
             sorted_xyz, start, zc, gx, gy, zlow, lattice, wshape, p.band_height(), face, p.ridge,
-            p.max_rms, sens, p.range_noise, off,
+            p.max_rms, sens, p.range_noise, off, occ,
         )  # fmt: skip
     if p.range_noise > 0 and sens is not None:  # depth noise: the pooled step test's planes where it passes
         level = pooled_ground(
@@ -676,7 +676,7 @@ def terrain_from_cells(
     if sens is not None and p.scan_resolution > 0:  # the envelope's drops that are a pit's rim, not a lid
         rim = pit_rims(
             cells.candidate, zc, zlow, lattice, shape, sens, p.scan_resolution, grad * s, p.tolerance,
-            p.outlier_depth, math.ceil(p.max_hole / s),
+            p.outlier_depth, math.ceil(p.max_hole / s), occ,
         )  # fmt: skip
     opened: F32 | None = None
     if p.object_window > 0:  # roofs and canopies wider than the envelope's slope lets it see
@@ -702,7 +702,7 @@ def terrain_from_cells(
         )  # fmt: skip
         continue_planes(
             t, conf, evidence, outlier_cell, cells.candidate, gx, gy, cells.nband, shape, s, p.tolerance,
-            grad * s, p.full_count, p.own_count,
+            grad * s, p.full_count, p.own_count, occ,
         )  # fmt: skip
         if p.range_noise > 0 and np.isfinite(cells.level).any():
             # the pooled planes (some 50 points each: their gradients hold) continue from cell to cell
@@ -727,7 +727,7 @@ def terrain_from_cells(
         t[below] = opened[below]
     support = supported_cells(
         t, evidence, conf, gx, gy, cells.nband, shape, s, p.support_confidence, p.tolerance,
-        p.support_neighbours, p.own_count,
+        p.support_neighbours, p.own_count, occ,
     )  # fmt: skip
     rows, cols = shape
     return Terrain(

@@ -739,12 +739,13 @@ def patch_planes(
 def _plane_outliers(
     pts: F32, start: I32, zc: F32, gx: F32, gy: F32, zlow: F32, ox: float, oy: float, s: float,
     i0: int, j0: int, width: int, height: int, band: float, max_dev0: float, ridge: float,
-    max_rms0: float, sensor: F64, range_noise: float,
+    max_rms0: float, sensor: F64, range_noise: float, cells: I32,
 ) -> int:  # fmt: skip
     rejected = 0
     acc = np.zeros((1, 10), dtype=np.float64)
     use = np.ones(1, dtype=np.bool_)
-    for c in range(width * height):
+    for r in range(cells.shape[0]):  # (each cell on its own points: any order)
+        c = cells[r]
         z = zc[c]
         if not math.isfinite(z):
             continue
@@ -819,20 +820,23 @@ def plane_outliers(
     sorted_xyz: F32, start: I32, zc: F32, gx: F32, gy: F32, zlow: F32, lattice: tuple[float, float, float],
     shape: tuple[int, int], band: float, max_dev: float, ridge: float, max_rms: float,
     sensor: tuple[float, float, float] | None = None, range_noise: float = 0.0,
-    offset: tuple[int, int] = (0, 0),
+    offset: tuple[int, int] = (0, 0), cells: I32 | None = None,
 ) -> int:  # fmt: skip
     """In place: check each candidate cell's own ground-band points against its plane (``zc`` at
     the centre, gradient ``gx``, ``gy``). Points more than ``max_dev`` m below it (at least
     max(2, 10 %)) mean the surface goes down a face inside the cell — a curb, a pit's rim — and the
     candidate is dropped; points only above it stand on the ground (a rock's edge): the plane is
     refitted without them when the rest are at least half (and three) and fit within ``max_rms``.
-    Cells of the lattice window of ``shape`` at ``offset``. Returns the number of cells dropped."""
+    Cells of the lattice window of ``shape`` at ``offset``; ``cells`` (int32 flat cells): the only ones
+    that may hold a candidate (e.g. the occupied ones), default all. Returns the number of cells dropped."""
     ox, oy, s = lattice
     h, w = shape
+    look = np.arange(h * w, dtype=np.int32) if cells is None else np.ascontiguousarray(cells, np.int32)
     where = np.empty(0) if sensor is None else np.asarray(sensor, dtype=np.float64)
     n: int = _plane_outliers(
         sorted_xyz, start, zc, gx, gy, zlow, float(ox), float(oy), float(s), int(offset[0]), int(offset[1]),
         int(w), int(h), float(band), float(max_dev), float(ridge), float(max_rms), where, float(range_noise),
+        look,
     )  # fmt: skip
     return n
 
@@ -1310,11 +1314,12 @@ def envelope_reject(
 @nb.njit(cache=True, nogil=True)
 def _pit_rims(
     pre: F32, zc: F32, zlow: F32, width: int, height: int, ox: float, oy: float, s: float, sx: float,
-    sy: float, sz: float, scan_res: float, rise: float, tol: float, depth: float, radius: int,
+    sy: float, sz: float, scan_res: float, rise: float, tol: float, depth: float, radius: int, cells: I32,
 ) -> F32:  # fmt: skip
     nc = width * height
     rim = np.full(nc, np.nan, dtype=np.float32)
-    for c in range(nc):
+    for r in range(cells.shape[0]):  # (each cell on its own: any order)
+        c = cells[r]
         z = pre[c]
         if not math.isfinite(z) or math.isfinite(zc[c]):
             continue  # no candidate, or the envelope kept it
@@ -1350,19 +1355,22 @@ def _pit_rims(
 def pit_rims(
     pre: F32, zc: F32, zlow: F32, lattice: tuple[float, float, float], shape: tuple[int, int],
     sensor: tuple[float, float, float], scan_resolution: float, rise: float, tolerance: float, depth: float,
-    radius: int,
+    radius: int, cells: I32 | None = None,
 ) -> F32:  # fmt: skip
     """(cells,) the candidate ``pre`` of the cells the slope envelope dropped (``zc`` NaN) only
     because of lower ground BEYOND them seen from the sensor — lows within ``radius`` cells that
     pull the envelope (rising ``rise`` per cell) more than ``tolerance`` under the cell's low, at
     least one more than ``depth`` below its candidate, none on the sensor's side: the rim of a pit
     or a drop edge, not something standing on the ground (whose lower ground lies before it too);
-    NaN elsewhere."""
+    NaN elsewhere. ``cells`` (int32 flat cells): the only cells with a candidate ``pre`` (e.g. the
+    occupied ones); default all."""
     ox, oy, s = lattice
     h, w = shape
+    where = np.arange(h * w, dtype=np.int32) if cells is None else np.ascontiguousarray(cells, np.int32)
     return _pit_rims(
         pre, zc, zlow, int(w), int(h), float(ox), float(oy), float(s), float(sensor[0]), float(sensor[1]),
         float(sensor[2]), math.radians(scan_resolution), float(rise), float(tolerance), float(depth), int(radius),
+        where,
     )  # fmt: skip
 
 
@@ -1470,7 +1478,7 @@ def lowest_surface(
 @nb.njit(cache=True, nogil=True)
 def _supported_cells(
     t: F32, evidence: B, conf: F32, gx: F32, gy: F32, nband: I32, width: int, height: int, s: float,
-    min_conf: float, tol: float, min_agree: int, sparse: int,
+    min_conf: float, tol: float, min_agree: int, sparse: int, cells: I32,
 ) -> B:  # fmt: skip
     nc = width * height
     out = np.empty(nc, dtype=np.bool_)
@@ -1478,20 +1486,29 @@ def _supported_cells(
         out[c] = evidence[c]
     if min_agree <= 0:
         return out
-    # the neighbours a cell may count (confident evidence with a plane), counted first: only cells
-    # with at least min_agree of them are looked at
+    # the neighbours a cell may count (confident evidence with a plane), counted first: a cell is
+    # looked at once, when its count reaches min_agree (each cell's test is its own: any order)
     votes = np.zeros(nc, dtype=np.uint8)
-    for p in range(nc):
+    isv = np.zeros(nc, dtype=np.bool_)  # the voters
+    look = np.empty(min(nc, 9 * cells.shape[0]), dtype=np.int32)
+    nl = 0
+    for r in range(cells.shape[0]):
+        p = cells[r]
         if not evidence[p] or conf[p] < min_conf or not (math.isfinite(gx[p]) and math.isfinite(gy[p])):
             continue
+        isv[p] = True
         i = p % width
         j = p // width
         for jj in range(max(0, j - 1), min(height, j + 2)):
             for ii in range(max(0, i - 1), min(width, i + 2)):
-                votes[jj * width + ii] += 1
-    for c in range(nc):
-        if votes[c] < min_agree:  # (an evidence cell counted itself, but is never looked at)
-            continue
+                q = jj * width + ii
+                v = votes[q] + 1
+                votes[q] = v
+                if v == min_agree:
+                    look[nl] = q
+                    nl += 1
+    for r in range(nl):
+        c = look[r]  # (an evidence cell counted itself, but is never looked at)
         if evidence[c] or nband[c] >= sparse or not math.isfinite(t[c]):
             continue  # a well-sampled cell that failed on its own points is no ground
         i = c % width
@@ -1502,12 +1519,10 @@ def _supported_cells(
         for jj in range(max(0, j - 1), min(height, j + 2)):
             for ii in range(max(0, i - 1), min(width, i + 2)):
                 p = jj * width + ii
-                if p == c or not evidence[p] or conf[p] < min_conf:
+                if not isv[p]:
                     continue
                 a = gx[p]
                 b = gy[p]
-                if not (math.isfinite(a) and math.isfinite(b)):
-                    continue
                 z = t[p] + (a * (i - ii) + b * (j - jj)) * s  # the neighbour's plane at this centre
                 lo = min(lo, z)
                 hi = max(hi, z)
@@ -1519,7 +1534,7 @@ def _supported_cells(
 
 def supported_cells(
     t: F32, evidence: B, conf: F32, gx: F32, gy: F32, nband: I32, shape: tuple[int, int], cell_size: float,
-    min_conf: float, tol: float, min_agree: int, sparse: int,
+    min_conf: float, tol: float, min_agree: int, sparse: int, cells: I32 | None = None,
 ) -> B:  # fmt: skip
     """(cells,) the cells whose ground counts as observed: the ground-evidence cells, and a sparse
     cell (fewer than ``sparse`` ground-band points, ``nband``) without evidence of its own where at least ``min_agree`` of its 8 neighbours hold ground
@@ -1528,24 +1543,29 @@ def supported_cells(
     sparse ground between well-observed ground (a far road cell whose few returns fit no plane
     alone), but not a cell between two levels (a curb face, where the road's and the sidewalk's
     planes disagree). A cell with ``sparse`` band points or more that failed on its own points is
-    no ground (dense data that fits no ground plane). ``min_agree`` 0: the evidence alone."""
+    no ground (dense data that fits no ground plane). ``min_agree`` 0: the evidence alone.
+    ``cells`` (int32 flat cells): the only cells that may hold evidence (e.g. the occupied ones);
+    default all."""
     h, w = shape
+    ev = np.ascontiguousarray(evidence, np.bool_).ravel()
+    where = np.flatnonzero(ev).astype(np.int32) if cells is None else np.ascontiguousarray(cells, np.int32)
     return _supported_cells(
-        np.ascontiguousarray(t, np.float32).ravel(), np.ascontiguousarray(evidence, np.bool_).ravel(),
+        np.ascontiguousarray(t, np.float32).ravel(), ev,
         np.ascontiguousarray(conf, np.float32).ravel(), np.ascontiguousarray(gx, np.float32).ravel(),
         np.ascontiguousarray(gy, np.float32).ravel(), np.ascontiguousarray(nband, np.int32).ravel(), int(w),
-        int(h), float(cell_size), float(min_conf), float(tol), int(min_agree), int(sparse),
+        int(h), float(cell_size), float(min_conf), float(tol), int(min_agree), int(sparse), where,
     )  # fmt: skip
 
 
 @nb.njit(cache=True, nogil=True)
 def _continue_planes(
     t: F32, conf: F32, evidence: B, outlier: B, cand: F32, gx: F32, gy: F32, nband: I32, width: int,
-    height: int, s: float, tol: float, rise: float, full_count: float, min_count: float,
+    height: int, s: float, tol: float, rise: float, full_count: float, min_count: float, cells: I32,
 ) -> int:  # fmt: skip
     accepted = 0
     seen = evidence.copy()  # the neighbours' evidence before this pass: no chain of accepted cells
-    for c in range(width * height):
+    for r in range(cells.shape[0]):  # (each cell against ``seen`` only: any order)
+        c = cells[r]
         z = cand[c]
         if seen[c] or outlier[c] or nband[c] < min_count or not math.isfinite(z):
             continue
@@ -1587,7 +1607,7 @@ def _continue_planes(
 def continue_planes(
     t: F32, conf: F32, evidence: B, outlier: B, cand: F32, gx: F32, gy: F32, nband: I32,
     shape: tuple[int, int], cell_size: float, tol: float, rise: float, full_count: float,
-    min_count: int,
+    min_count: int, cells: I32 | None = None,
 ) -> int:  # fmt: skip
     """In place: a sloped candidate (``cand``, plane gradient ``gx``, ``gy``: rising more than ``tol``
     across the cell; the cell's own, before the slope envelope) with at least ``min_count``
@@ -1598,11 +1618,13 @@ def continue_planes(
     step's top, the rim of a pit) stay rejected. A cell standing more than ``tol`` + ``rise`` (m per
     cell step) above a neighbour with evidence stays out (the slope limit), and so do outlier cells.
     Confidence as for evidence (``nband / full_count``). One pass against the evidence before it
-    (no chains); returns the number of cells accepted."""
+    (no chains); returns the number of cells accepted. ``cells`` (int32 flat cells): the only cells
+    that may hold a candidate (e.g. the occupied ones); default all."""
     h, w = shape
+    where = np.arange(h * w, dtype=np.int32) if cells is None else np.ascontiguousarray(cells, np.int32)
     n: int = _continue_planes(
         t, conf, evidence, outlier, cand, gx, gy, nband, int(w), int(h), float(cell_size), float(tol),
-        float(rise), float(full_count), float(min_count),
+        float(rise), float(full_count), float(min_count), where,
     )  # fmt: skip
     return n
 
