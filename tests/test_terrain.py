@@ -246,8 +246,8 @@ def test_pooled_step_test_tells_a_noisy_slope_from_a_step_as_high_as_the_noise(
     seed: int, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Per cell the depth noise (7-13 cm) hides a 0.15 m step; pooled over 5 x 5 cells the slope's
-    windows fit one plane within the noise (their planes within 2 cm of the truth) and no window
-    across the step does. Both LOCAL paths (points sorted by cell, streamed in runs) read the same
+    windows fit one plane within the noise (their planes within 3 cm of the truth) and no window
+    across the step does, shifted ones included. Both LOCAL paths (points sorted by cell, streamed in runs) read the same
     points."""
     p = TerrainParams(cell_size=0.1, tolerance=0.03, gap=0.03, max_rms=0.015, own_count=30, clearance=1.0,
                       range_noise=0.002)  # fmt: skip
@@ -261,9 +261,13 @@ def test_pooled_step_test_tells_a_noisy_slope_from_a_step_as_high_as_the_noise(
         truth = np.tan(np.radians(15.0)) * (cx - 6.0) + np.where(cy > 0.0, step, 0.0)
         apart = inner & (np.abs(cy) > 0.35) & (np.abs(cy) < 0.7)  # no window reaches the step
         assert np.isfinite(level[apart]).mean() >= 0.95
-        assert np.nanmax(np.abs(level[apart] - truth[apart])) < 0.02
+        # (3 cm: a cell whose own window failed by chance takes a shifted window's plane, one cell out)
+        assert np.nanmax(np.abs(level[apart] - truth[apart])) < 0.03
         across = inner & (np.abs(cy) < 0.1)
-        assert np.isfinite(level[across]).mean() == (1.0 if step == 0.0 else 0.0)
+        if step == 0.0:
+            assert np.isfinite(level[across]).all()
+        else:  # no own window across the step is one surface; by chance a shifted one may be (1 in 28)
+            assert np.isfinite(level[across]).mean() <= 0.1
         # without range noise (LiDAR) there is no pooled test
         bare = terrain_cells(pts, p.model_copy(update={"range_noise": 0.0}), lattice, shape, sensor=sensor)
         assert not np.isfinite(bare.level).any()
@@ -272,6 +276,46 @@ def test_pooled_step_test_tells_a_noisy_slope_from_a_step_as_high_as_the_noise(
             streamed = terrain_cells(pts, p, lattice, shape, sensor=sensor)
         assert streamed.runs is not None
         assert np.array_equal(streamed.level, level, equal_nan=True)
+
+
+def _noisy_ground_with_rock(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Level ground 6-8 m from a depth camera 1.5 m up (some 5 points per 0.1 m cell, depth noise
+    0.002 x range² along the rays: 8-13 cm) with a 0.3 m rock on the 2 x 2 cells at x 6.9-7.1, y ±0.1."""
+    rng = np.random.default_rng(seed)
+    sensor = np.array([0.0, 0.0, 1.5])
+    x, y = np.meshgrid(np.arange(6.0, 8.0, 0.045), np.arange(-1.0, 1.0, 0.045), indexing="ij")
+    x = x.ravel() + rng.uniform(-0.02, 0.02, x.size)
+    y = y.ravel() + rng.uniform(-0.02, 0.02, y.size)
+    z = np.where((np.abs(x - 7.0) < 0.1) & (np.abs(y) < 0.1), 0.3, 0.0)
+    ray = np.stack([x, y, z], axis=1) - sensor
+    r = np.linalg.norm(ray, axis=1, keepdims=True)
+    return (sensor + ray * (1.0 + 0.002 * r * rng.normal(size=r.shape))).astype(np.float32), sensor
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_shifted_pooled_windows_give_the_ground_beside_a_rock_its_plane(seed: int) -> None:
+    """Two cells from a rock every 5 x 5 window centred on the cell holds it (not one surface); the
+    window shifted one cell away from the rock does not: with pool_shift 1 the cell takes its plane
+    (within 3 cm of the ground), with 0 it has none. The rock's cells and the cells next to it, whose
+    shifted windows all hold the rock, get no level either way."""
+    p = TerrainParams(cell_size=0.1, tolerance=0.03, gap=0.03, max_rms=0.015, own_count=30, clearance=1.0,
+                      range_noise=0.002)  # fmt: skip
+    lattice, shape = terrain_lattice((6.0, -1.0, 8.0, 1.0), 0.1)
+    j, i = np.mgrid[0 : shape[0], 0 : shape[1]]
+    # Chebyshev distance in cells from the rock's cells (i 9-10, j 9-10)
+    d = np.maximum(np.maximum(9 - i, i - 10), np.maximum(9 - j, j - 10)).clip(min=0).ravel()
+    pts, sensor = _noisy_ground_with_rock(seed)
+    fixed = terrain_cells(pts, p.model_copy(update={"pool_shift": 0}), lattice, shape, sensor=sensor).level
+    level = terrain_cells(pts, p, lattice, shape, sensor=sensor).level
+    assert p.pool_shift == 1
+    assert not np.isfinite(fixed[d <= 2]).any() and not np.isfinite(level[d <= 1]).any()
+    # (a shifted window must fit within 0.9 x the noise: some of the few beside the rock's flank do not)
+    ring = d == 2
+    assert np.isfinite(level[ring]).mean() >= 0.5
+    assert np.nanmax(np.abs(level[ring])) < 0.03
+    # a cell whose own window is one surface keeps its plane
+    own = np.isfinite(fixed)
+    assert np.array_equal(level[own], fixed[own])
 
 
 def test_continue_planes_takes_back_a_ramp_cell_not_a_lid() -> None:

@@ -30,13 +30,6 @@ SHORTFALLS: dict[tuple[str, str, str], str] = {
     ): "0.64: the face is seen by one ring at grazing angles, the sidewalk top 0.2 m on",
     ("lidar", "slope", "curb"): "0.66 (same reason)",
     ("lidar", "fogg", "curb"): "0.64 (same reason)",
-    (
-        "camera",
-        "height",
-        "hillside",
-    ): "0.935: cells beside the rocks (their windows hold a rock) and sparse far cells stay unsupported",
-    ("camera", "slope", "hillside"): "0.931 (same)",
-    ("camera", "fogg", "hillside"): "0.931 (same)",
 }
 
 _RESULTS: dict[tuple[str, str], dict[str, tuple[float, int, int]]] = {}

@@ -26,8 +26,12 @@ How (``cloud2grid.kernels.terrain`` has one kernel per step):
   and more on a step, a rock or a box (tested where the noise exceeds ``max_rms``: nearer, the
   cell's own tests see through it). Where it leaves at most ``pool_ratio`` × the noise, the
   window's plane is the cell's candidate, and its height at the cell centre (its *level*) stands
-  for the cell's noisy robust low in the slope envelope; the pooled planes continue one another
-  cell by cell up a ramp beside its side face (``continue_planes``, repeated).
+  for the cell's noisy robust low in the slope envelope. A cell whose window is not one surface (a
+  rock beside it) takes the best window centred up to ``pool_shift`` cells away that is (within
+  ``pool_shift_ratio`` × the noise), when its own points lie on that plane within
+  ``pool_own_sigmas`` × their height noise (the range noise projected on the plane's normal). The
+  pooled planes continue one another cell by cell up a ramp beside its side face
+  (``continue_planes``, repeated).
 * **Slope-limited envelope.** The highest surface below every robust low that rises no
   faster than ``max_slope`` (two raster passes; isolated dips removed first — a low more than
   ``outlier_depth`` below all its neighbours, or more than ``clearance`` below three quarters of
@@ -275,6 +279,26 @@ class TerrainParams(BaseModel):
         description="the pooled step test's window is one surface when its rms residual along the rays is at "
         "most this × range_noise × range²",
     )
+    pool_shift: int = Field(
+        1,
+        ge=0,
+        description="with range_noise: a cell whose window is not one surface (a rock or a box in it) takes "
+        "the plane of a window centred up to this many cells away that is (it still holds the cell), when the "
+        "cell's own points lie on it; 0 = its own window only, cells",
+    )
+    pool_shift_ratio: float = Field(
+        0.9,
+        gt=0,
+        description="a shifted window is one surface when its rms residual along the rays is at most this × "
+        "range_noise × range² (stricter than pool_ratio: the best of (2 pool_shift + 1)² windows is taken)",
+    )
+    pool_own_sigmas: float = Field(
+        2.0,
+        gt=0,
+        description="a cell takes a shifted window's plane when its own points' rms offset from it is at most "
+        "this × their height noise off the plane (range_noise × range² along the ray, projected on the plane's "
+        "normal)",
+    )
     outlier_depth: float = Field(
         0.3,
         gt=0,
@@ -465,8 +489,8 @@ def terrain_halo(params: TerrainParams) -> int:
     its own points, its candidate (patch plane + own-point check) the statistics of its 8
     neighbours. The stage run on a window's points plus this ring gives the window's interior
     cells exactly as on the whole cloud."""
-    if params.range_noise > 0:  # the pooled step test's window
-        return max(TERRAIN_HALO, params.pool_radius)
+    if params.range_noise > 0:  # the pooled step test's windows, shifted up to pool_shift
+        return max(TERRAIN_HALO, params.pool_radius + params.pool_shift)
     return TERRAIN_HALO  # the patch is 3 x 3 whatever the parameters
 
 
@@ -617,7 +641,8 @@ def terrain_cells(
         level = pooled_ground(
             zlow, zc, gx, gy, lattice, wshape, p.clearance, p.pool_radius, p.pool_ratio, POOL_MIN_POINTS,
             (2 * p.pool_radius + 1) ** 2 // 3 + 1, math.tan(math.radians(p.max_slope)), sens, p.range_noise,
-            p.max_rms, off, sorted_xyz=sorted_xyz, start=start, xyz=pts, runs=runs, count=count,
+            p.max_rms, off, p.pool_shift, p.pool_shift_ratio, p.pool_own_sigmas, sorted_xyz=sorted_xyz,
+            start=start, xyz=pts, runs=runs, count=count,
         )  # fmt: skip
     else:
         level = np.full(rows * cols, np.nan, dtype=np.float32)
