@@ -22,15 +22,7 @@ from cloud2grid.pipelines.convert import Converter
 from cloud2grid.synthetic.terrain import REGIONS, camera_pose, score_regions, terrain_scene
 
 #: (sensor, method, region) → measured share of right cells, where it is below 95 %
-SHORTFALLS: dict[tuple[str, str, str], str] = {
-    (
-        "lidar",
-        "height",
-        "curb",
-    ): "0.64: the face is seen by one ring at grazing angles, the sidewalk top 0.2 m on",
-    ("lidar", "slope", "curb"): "0.66 (same reason)",
-    ("lidar", "fogg", "curb"): "0.64 (same reason)",
-}
+SHORTFALLS: dict[tuple[str, str, str], str] = {}
 
 _RESULTS: dict[tuple[str, str], dict[str, tuple[float, int, int]]] = {}
 _SCENES: dict[str, Any] = {}

@@ -88,7 +88,7 @@ def _terrain() -> None:
     for method in ("height", "slope", "fogg"):
         extra: dict[str, Any] = {"min_cluster_size": 5} if method == "fogg" else {}
         _run(method, frame, ground_model="auto", **extra)  # camera presets: the floor plane or the terrain
-        _run(method, lidar, ground_model="terrain", **extra)  # LiDAR presets
+        _run(method, lidar, ground_model="terrain", scan_faces=True, **extra)  # LiDAR presets
         als = {"object_window": 0.3, "cell_size": 0.05}  # the airborne preset's lowest-surface filter
         _run(method, lidar, ground_model="terrain", terrain=als, require_ground_evidence=False, **extra)
     # the missing-ground test with the scan's field of view (every preset sets scan lines)
@@ -96,8 +96,10 @@ def _terrain() -> None:
     # depth cameras (range_noise): the pooled step test and its repeated plane continuation
     _run("height", frame, ground_model="terrain", terrain={"range_noise": 0.002, "cell_size": 0.1})
     from cloud2grid.frames.terrain import TerrainParams, estimate_terrain
+    from cloud2grid.kernels.faces import scan_faces
     from cloud2grid.kernels.terrain import lattice_bands, point_outliers
 
+    scan_faces(lidar.xyz, lidar.finite_mask(), (0.0, 0.0, 1.0), 0.08)  # curbs from the scan's beams
     lattice_bands(lidar.xyz, lidar.finite_mask(), (-5.0, -5.0, 0.4), (25, 25), 8)  # a stream's partition
     for cell in (0.4, 0.02):  # both LOCAL paths: streamed (few cells per point) and sorted (many)
         estimate_terrain(frame.xyz, TerrainParams(cell_size=cell), keep=frame.finite_mask(), sensor=(0, 0, 1))

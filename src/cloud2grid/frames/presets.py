@@ -129,7 +129,10 @@ _LIDAR_PARAMS = {"resolution": 0.1}
 
 def _lidar_methods(scan_resolution: float, max_range: float) -> dict[str, Mapping[str, Any]]:
     """Every method on the terrain at LiDAR spacing (0.1–1 m between points)."""
-    ground = {"ground_model": "terrain", "terrain": {"scan_resolution": scan_resolution}, "max_step": 0.1}
+    ground = {
+        "ground_model": "terrain", "terrain": {"scan_resolution": scan_resolution}, "max_step": 0.1,
+        "scan_faces": True,
+    }  # fmt: skip
     return {
         "height": {"min_obstacle_height": 0.1, "max_obstacle_height": 2.0, **ground},
         "slope": {

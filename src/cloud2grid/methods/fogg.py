@@ -640,15 +640,14 @@ def run_fogg(cloud: PointCloud, params: FoggParams, spec: GridSpec | None = None
         idx = cell_indices(cloud.xyz, *grid.raster())
         seen = (counts.ground + counts.obstacle + counts.noise).ravel() > 0
         drop = negative_cells(model, grid, params, seen)
-        extra = (drop > 0) | steps_on_grid(model, grid, cloud.xyz, idx, labels, params.max_step)
+        h = model.height_above(cloud.xyz)
+        extra = (drop > 0) | steps_on_grid(model, grid, cloud.xyz, idx, labels, params.max_step, h)
     data, layers, steps, t_raster = fogg_cells(
         grid, params, counts.ground, counts.obstacle, counts.noise, fc.polygons, fc.origin, fc.known, extra
     )
     if model is not None:
         counted = (labels == PointLabel.GROUND) | (labels == PointLabel.OBSTACLE)
-        layers.update(
-            ground_layers(model, grid, idx, model.height_above(cloud.xyz), counted, params.max_step, drop)
-        )
+        layers.update(ground_layers(model, grid, idx, h, counted, params.max_step, drop))
     t5 = time.perf_counter()
 
     if params.noise == "unknown":

@@ -37,10 +37,12 @@ from pydantic import Field
 
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.grid import GridSpec
+from cloud2grid.core.labels import PointLabel
 from cloud2grid.frames.prepare import GROUND_FRAME
 from cloud2grid.frames.terrain import Terrain, TerrainParams, estimate_terrain
 from cloud2grid.frames.view import FieldOfView
 from cloud2grid.kernels.binning import scatter_max
+from cloud2grid.kernels.faces import scan_faces
 from cloud2grid.kernels.terrain import (
     accumulate_ground_cells,
     classify_points,
@@ -56,6 +58,7 @@ __all__ = [
     "GroundModel",
     "GroundedParams",
     "TerrainSettings",
+    "face_cells",
     "fit_ground",
     "ground_layers",
     "ground_layers_from",
@@ -108,6 +111,14 @@ class GroundedParams(MethodParams):
         description="ground_model: terrain — points over cells where no bare ground was seen are obstacles "
         "(a cell is free only where the ground itself was observed)",
     )
+    scan_faces: bool = Field(
+        False,
+        description="ground_model: terrain, spinning LiDAR scans with a sensor position — the scan-line face "
+        "test: returns on a steep face at least 0.8 x max_step tall under a level top seen at its edge (curbs, "
+        "steps), found from the beams' structure among the returns within 3 x max_step of the terrain (two "
+        "beams at the same horizontal range, and a beam grazing the face along it; kernels.faces), make their "
+        "cells step cells; a height stream collects those returns for it (up to 8 M, else goes without)",
+    )
 
 
 @dataclass(frozen=True)
@@ -129,6 +140,8 @@ class GroundModel:
     sensor: npt.NDArray[np.float64] | None
     range_noise: float = 0.0
     view: FieldOfView | None = None
+    #: the scan-line face test is on (``GroundedParams.scan_faces``, ``face_cells``)
+    scan_faces: bool = False
 
     def height_above(self, xyz: F32) -> F32:
         """(N,) height of each point above the ground, m (NaN where the terrain is unknown)."""
@@ -185,7 +198,8 @@ def ground_model_of(
     if params.ground_model == "auto" and settings.aligned and plane_fits(terrain, 0.0, params):
         return GroundModel("plane", 0.0, None, sensor)
     ground_z = float(getattr(params, "ground_z", 0.0))
-    return GroundModel("terrain", ground_z, terrain, sensor, settings.params.range_noise, view)
+    faces = params.scan_faces and sensor is not None
+    return GroundModel("terrain", ground_z, terrain, sensor, settings.params.range_noise, view, faces)
 
 
 def wants_view(params: GroundedParams, pose: npt.NDArray[np.float64] | None) -> bool:
@@ -410,16 +424,49 @@ def reduce_labelled(
 
 def steps_on_grid(
     model: GroundModel, spec: GridSpec, xyz: F32, idx: npt.NDArray[np.int64], labels: npt.NDArray[np.uint8],
-    max_step: float,
+    max_step: float, heights: F32 | None = None,
 ) -> npt.NDArray[np.bool_]:  # fmt: skip
     """(height, width) map cells standing at least ``max_step`` above the ground-labelled cells
-    beside them, beyond the terrain's slope (``kernels.terrain.step_cells``); all False for the
-    plane model."""
+    beside them, beyond the terrain's slope (``kernels.terrain.step_cells``), and the scan-line
+    faces (``face_cells``; ``heights``: the points' heights above the terrain, m, taken when not
+    given); all False for the plane model."""
     if model.terrain is None:
         return np.zeros(spec.shape, dtype=np.bool_)
     cells = GroundCells.start(spec.n_cells, model)
     cells.add(model, xyz, idx, labels)
-    return steps_from_cells(model, spec, cells, max_step)
+    steps = steps_from_cells(model, spec, cells, max_step)
+    if model.scan_faces:
+        counted = (labels == PointLabel.GROUND) | (labels == PointLabel.OBSTACLE)
+        h = model.height_above(xyz) if heights is None else heights
+        steps |= face_cells(model, spec, xyz, idx, counted, h, max_step)
+    return steps
+
+
+#: the scan-line face test looks at the returns within this many ``max_step`` of the terrain: the
+#: ground's own steps (a taller face stands above ``min_obstacle_height`` anyway)
+FACE_BAND = 3.0
+
+
+def face_cells(
+    model: GroundModel, spec: GridSpec, xyz: F32, idx: npt.NDArray[np.int64], use: npt.NDArray[np.bool_],
+    heights: F32, max_step: float,
+) -> npt.NDArray[np.bool_]:  # fmt: skip
+    """(height, width) map cells holding a return on a steep face at least 0.8 × ``max_step`` m
+    tall under a level top, found from the scan's beams (``kernels.faces.scan_faces``) among the
+    points ``use`` (the ground and obstacle returns) within FACE_BAND × ``max_step`` of the terrain
+    (``heights``, m) — a curb grazed by one beam, whose points alone look like a gentle rise. All
+    False unless ``model.scan_faces`` (a terrain and a sensor)."""
+    out = np.zeros(spec.n_cells, dtype=np.bool_)
+    if not model.scan_faces or model.terrain is None or model.sensor is None:
+        return out.reshape(spec.shape)
+    band = np.float32(FACE_BAND * max_step)
+    with np.errstate(invalid="ignore"):
+        near = use & (np.abs(heights) <= band)
+    s = model.sensor
+    face = scan_faces(xyz, near, (float(s[0]), float(s[1]), float(s[2])), 0.8 * max_step)
+    sel = face & (idx >= 0)
+    out[idx[sel]] = True
+    return out.reshape(spec.shape)
 
 
 def steps_from_cells(

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -35,6 +35,7 @@ from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import ConfigError
 from cloud2grid.core.grid import FREE, OCCUPIED, UNKNOWN, GridSpec, OccupancyGrid
 from cloud2grid.core.labels import PointLabel
+from cloud2grid.kernels.binning import cell_indices
 from cloud2grid.kernels.height import HEIGHT_LABELS, accumulate_height
 from cloud2grid.methods.base import (
     CellReduction,
@@ -46,9 +47,11 @@ from cloud2grid.methods.base import (
     range_mask,
 )
 from cloud2grid.methods.ground import (
+    FACE_BAND,
     GroundCells,
     GroundedParams,
     GroundModel,
+    face_cells,
     fit_ground,
     ground_layers_from,
     negative_cells,
@@ -239,6 +242,17 @@ class TerrainHeightStats:
     points: int = 0
     outliers: int = 0
     out_of_range: int = 0
+    #: the ground and obstacle returns in input order and their heights above the terrain, for
+    #: the scan-line face test at the end (``GroundModel.scan_faces``); ``face_points`` -1 once
+    #: more than FACE_POINTS came
+    faces: list[npt.NDArray[np.float32]] = field(default_factory=list)
+    face_heights: list[npt.NDArray[np.float32]] = field(default_factory=list)
+    face_points: int = 0
+
+
+#: the scan-line face test collects at most this many returns (a scan; a stream of a bigger
+#: cloud with a sensor position goes without it)
+FACE_POINTS = 8_000_000
 
 
 #: labels whose points count as obstacles in a cell (NEGATIVE: below the terrain, a hole)
@@ -271,10 +285,28 @@ def _add_terrain(
     labels: npt.NDArray[np.uint8] | None,
 ) -> None:
     """``in_range`` None: no range limits (every finite point is in range: the kernel tests finiteness)."""
+    faces = model.scan_faces and stats.face_points >= 0
+    heights = None
+    if faces:
+        labels = np.empty(len(cloud), dtype=np.uint8) if labels is None else labels
+        heights = np.empty(len(cloud), dtype=np.float32)
     outliers, out_of_range = reduce_labelled(
         stats.cells, model, cloud.xyz, in_range, spec, params.min_obstacle_height, params.max_obstacle_height,
-        params, stats.per_label, labels,
+        params, stats.per_label, labels, heights,
     )  # fmt: skip
+    if heights is not None and labels is not None:
+        with np.errstate(invalid="ignore"):  # the face test's band (methods.ground.face_cells)
+            near = np.abs(heights) <= np.float32(FACE_BAND * params.max_step)
+        sel = ((labels == PointLabel.GROUND) | (labels == PointLabel.OBSTACLE)) & near
+        n = int(np.count_nonzero(sel))
+        if stats.face_points + n > FACE_POINTS:
+            stats.faces.clear()
+            stats.face_heights.clear()
+            stats.face_points = -1
+        elif n:
+            stats.faces.append(cloud.xyz[sel])
+            stats.face_heights.append(heights[sel])
+            stats.face_points += n
     stats.outliers += outliers
     stats.points += len(cloud)
     stats.out_of_range += out_of_range
@@ -291,6 +323,13 @@ def finish_terrain_height(
     n_obstacle, n_ground = cells.n_obstacle, cells.n_ground
     drop = negative_cells(model, spec, params, cells.with_points)
     steps = steps_from_cells(model, spec, cells, params.max_step).ravel()
+    if stats.face_points > 0:  # the scan-line faces of the collected ground and obstacle returns
+        pts = np.concatenate(stats.faces)
+        use = np.ones(len(pts), dtype=np.bool_)
+        h = np.concatenate(stats.face_heights)
+        steps |= face_cells(
+            model, spec, pts, cell_indices(pts, *spec.raster()), use, h, params.max_step
+        ).ravel()
     data = np.full(n, UNKNOWN, dtype=np.int8)
     data[n_ground > 0] = FREE
     data[(n_obstacle >= params.min_obstacle_points) | (drop.ravel() > 0) | steps] = OCCUPIED

@@ -320,10 +320,10 @@ def run_slope(cloud: PointCloud, params: SlopeParams, spec: GridSpec | None = No
         assert idx is not None
         drop = negative_cells(model, spec, params, np.bincount(idx[idx >= 0], minlength=spec.n_cells) > 0)
         data[drop.ravel() > 0] = OCCUPIED
-        steps = steps_on_grid(model, spec, cloud.xyz, idx, labels, params.max_step) if step_on else None
+        h = model.height_above(cloud.xyz)
+        steps = steps_on_grid(model, spec, cloud.xyz, idx, labels, params.max_step, h) if step_on else None
         if steps is not None:
             data[steps.ravel()] = OCCUPIED
-        h = model.height_above(cloud.xyz)
         counted = (labels == PointLabel.GROUND) | (labels == PointLabel.OBSTACLE)
         layers.update(ground_layers(model, spec, idx, h, counted, params.max_step, drop))
         if steps is not None:
