@@ -198,16 +198,14 @@ def _cell_statistics(
         occ[q] = c
         slot[c] = q
         z0 = pts[a, 2]
-        top = z0
         for p in range(a + 1, b):
-            z = pts[p, 2]
-            z0 = min(z0, z)
-            top = max(top, z)
+            z0 = min(z0, pts[p, 2])
+        zmax[c] = pts[a, 2]  # the highest point: _run_moments
         cx = ox + ((c % width + i0) + 0.5) * s
         cy = oy + ((c // width + j0) + 0.5) * s
         # the band moments above the lowest point: right where it is the robust low (with
         # min_consistent - 1 more within gap above it), else taken again above the robust low
-        _run_moments(pts, a, b, z0, cx, cy, gap, band, clear, mom, q, near, nband, nabove)
+        _run_moments(pts, a, b, z0, cx, cy, gap, band, clear, mom, q, near, nband, nabove, zmax, c)
         if near[q] < min(min_consistent, b - a, K_LOW):
             for r in range(K_LOW):
                 low[r] = np.inf
@@ -227,9 +225,8 @@ def _cell_statistics(
                 mom[q, :] = 0.0
                 nband[q] = 0
                 nabove[q] = 0
-                _run_moments(pts, a, b, z0, cx, cy, gap, band, clear, mom, q, near, nband, nabove)
+                _run_moments(pts, a, b, z0, cx, cy, gap, band, clear, mom, q, near, nband, nabove, zmax, c)
         zlow[c] = z0
-        zmax[c] = top
         q += 1
     return zlow, zmax, occ, slot, nband, nabove, mom
 
@@ -285,7 +282,7 @@ def _stream_statistics(
     nr = 0
     prev = -2
     cell = _cells(xyz, keep, ox, oy, inv_s, i0, j0, width, height)
-    for k in range(n):  # pass 1: cell runs, count, lowest and highest point
+    for k in range(n):  # pass 1: cell runs and lowest point
         c = cell[k]
         run[nr] = k  # committed when a run starts here (no branch)
         run_cell[nr] = c
@@ -293,22 +290,19 @@ def _stream_statistics(
         prev = c
         if c < 0:
             continue
-        z = xyz[k, 2]
-        count[c] += 1
-        zmin[c] = min(zmin[c], z)
-        zmax[c] = max(zmax[c], z)
+        zmin[c] = min(zmin[c], xyz[k, 2])
     run[nr] = n
     slot = np.full(nc, -1, dtype=np.int32)
     m = 0
     for c in range(nc):
-        if count[c] > 0:
+        if zmin[c] < np.inf:
             m += 1
     occ = np.empty(m, dtype=np.int32)
     cxy = np.empty((m, 2), dtype=np.float64)
     z0s = np.empty(m, dtype=np.float32)
     q = 0
     for c in range(nc):
-        if count[c] == 0:
+        if zmin[c] == np.inf:
             zmin[c] = np.nan
             zmax[c] = np.nan
             continue
@@ -322,11 +316,12 @@ def _stream_statistics(
     nband = np.zeros(m, dtype=np.int32)
     nabove = np.zeros(m, dtype=np.int32)
     mom = np.zeros((m, 9), dtype=np.float64)  # Σu Σv Σd Σuu Σuv Σvv Σud Σvd Σdd
-    for r in range(nr):  # pass 2: band moments above the lowest point, as if it were the robust low
-        c = run_cell[r]
+    for r in range(nr):  # pass 2: counts, highest point, band moments above the lowest point (as if
+        c = run_cell[r]  # it were the robust low)
         if c < 0:
             continue
         q = slot[c]
+        count[c] += run[r + 1] - run[r]
         _run_moments(
             xyz,
             run[r],
@@ -342,6 +337,8 @@ def _stream_statistics(
             near,
             nband,
             nabove,
+            zmax,
+            c,
         )
     # the lowest point is the robust low where min_consistent - 1 more lie within gap above it
     # (the K_LOW lowest then pass the test at r = 0); the cells where they do not (an isolated
@@ -395,6 +392,8 @@ def _stream_statistics(
                 near,
                 nband,
                 nabove,
+                zmax,
+                c,
             )
     return run[: nr + 1], run_cell[:nr], count, zmin, zmax, occ, slot, nband, nabove, mom
 
@@ -402,9 +401,10 @@ def _stream_statistics(
 @nb.njit(cache=True, inline="always")
 def _run_moments(
     xyz: F32, a: int, b: int, z0: float, cx: float, cy: float, gap: float, band: float, clear: float,
-    mom: F64, q: int, near: I32, nband: I32, nabove: I32,
+    mom: F64, q: int, near: I32, nband: I32, nabove: I32, zmax: F32, c: int,
 ) -> None:  # fmt: skip
-    """Add points a..b-1 (one cell's, slot q) to the cell's band moments above z0 (float32)."""
+    """Add points a..b-1 (one cell's: c, slot q) to the cell's band moments above z0 (float32)
+    and its highest point ``zmax[c]``."""
     m0 = mom[q, 0]
     m1 = mom[q, 1]
     m2 = mom[q, 2]
@@ -417,8 +417,11 @@ def _run_moments(
     nn = 0
     nb_ = 0
     na = 0
+    top = zmax[c]
     for k in range(a, b):
-        d = xyz[k, 2] - z0
+        z = xyz[k, 2]
+        top = max(top, z)
+        d = z - z0
         if d < 0.0:
             continue
         nn += d <= gap
@@ -449,6 +452,7 @@ def _run_moments(
     near[q] += nn
     nband[q] += nb_
     nabove[q] += na
+    zmax[c] = top
 
 
 def stream_statistics(
