@@ -14,7 +14,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["finite_bounds", "finite_rows", "outside_box", "range_bounds"]
+__all__ = ["finite_bounds", "finite_rows", "outside_box", "range_bounds", "range_rows"]
 
 _EXP = np.int32(0x7F800000)  # float32 exponent bits: all set = inf or NaN
 _LOW31 = np.int32(0x7FFFFFFF)
@@ -107,6 +107,42 @@ def finite_bounds(
     m = np.ascontiguousarray(mask, dtype=np.bool_) if mask is not None else np.empty(0, np.bool_)
     flat = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1)
     return _float_bounds(*_bounds(flat, flat.view(np.int32), m, use, _NO_RANGE))
+
+
+@nb.njit(cache=True, nogil=True)
+def _range_rows(
+    flat: npt.NDArray[np.float32], bits: npt.NDArray[np.int32], limits: npt.NDArray[np.float64]
+) -> npt.NDArray[np.bool_]:
+    ox = np.float32(limits[0])
+    oy = np.float32(limits[1])
+    oz = np.float32(limits[2])
+    rmin2 = np.float32(limits[3])
+    rmax2 = np.float32(limits[4])
+    n = flat.shape[0] // 3
+    out = np.empty(n, dtype=np.bool_)
+    for k in range(n):
+        dx = flat[3 * k] - ox
+        dy = flat[3 * k + 1] - oy
+        dz = flat[3 * k + 2] - oz
+        r2 = dx * dx + dy * dy + dz * dz
+        out[k] = (
+            ((bits[3 * k] & _EXP) != _EXP)
+            & ((bits[3 * k + 1] & _EXP) != _EXP)
+            & ((bits[3 * k + 2] & _EXP) != _EXP)
+            & (r2 >= rmin2)
+            & (r2 <= rmax2)
+        )
+    return out
+
+
+def range_rows(
+    xyz: npt.NDArray[np.float32], origin: npt.NDArray[np.float64] | None, range_min: float, range_max: float
+) -> npt.NDArray[np.bool_]:
+    """(N,) True for the finite rows whose float32 distance from ``origin`` (frame origin if None)
+    lies in [range_min, range_max] (m; 0 and inf = no limit): the rows ``range_bounds`` bounds,
+    in one branch-free pass."""
+    flat = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1)
+    return _range_rows(flat, flat.view(np.int32), range_limits(origin, range_min, range_max))
 
 
 def range_limits(

@@ -253,17 +253,10 @@ def range_mask(cloud: PointCloud, params: MethodParams) -> npt.NDArray[np.bool_]
 
     The sensor origin is ``cloud.sensor_origin``, or the frame origin when unknown.
     """
-    finite = cloud.finite_mask()
-    if params.min_range <= 0 and params.max_range is None:
-        return finite
-    origin = cloud.sensor_origin
-    d = cloud.xyz - (np.zeros(3, np.float32) if origin is None else origin.astype(np.float32))
-    with np.errstate(invalid="ignore"):
-        r2: npt.NDArray[np.float32] = np.einsum("ij,ij->i", d, d)
-        keep: npt.NDArray[np.bool_] = finite & (r2 >= np.float32(params.min_range) ** 2)
-        if params.max_range is not None:
-            keep &= r2 <= np.float32(params.max_range) ** 2
-    return keep
+    from cloud2grid.kernels.points import range_rows
+
+    hi = math.inf if params.max_range is None else params.max_range
+    return range_rows(cloud.xyz, cloud.sensor_origin, params.min_range, hi)
 
 
 def fit_grid(
