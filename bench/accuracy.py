@@ -34,7 +34,7 @@ from _readme import publish
 from cloud2grid.core.extras import MissingDependencyError, require
 from cloud2grid.pipelines.convert import Converter, load_cloud
 from cloud2grid.pipelines.evaluate import evaluate_file, load_labels
-from cloud2grid.pipelines.scoring import ground_truth_grid, labelled_ground, point_classes, score_grid
+from cloud2grid.pipelines.scoring import classes_of, ground_truth_grid, labelled_ground, score_grid
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
@@ -102,7 +102,7 @@ def patchwork(ds: dict[str, Any], path: Path, labels: Path | None) -> list[dict[
         "height", params={"resolution": ds["resolution"]}, source={"preset": ds["preset"]}
     )
     raw, cloud, _ = load_cloud(path, conv, strict=False)
-    classes = point_classes(load_labels(labels, raw, ds["label_map"]), ds["label_map"])
+    classes = classes_of(cloud, load_labels(labels, raw, ds["label_map"]), ds["label_map"])
     xyz = cloud.xyz.astype(np.float64)
     als = ds["preset"] == "als"
     fin = np.isfinite(xyz).all(axis=1)

@@ -32,11 +32,12 @@ import numpy as np
 import numpy.typing as npt
 
 import _timing  # noqa: F401  (single thread before numpy / numba start)
+from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.grid import GridSpec
 from cloud2grid.frames.terrain import Terrain, TerrainParams, estimate_terrain
 from cloud2grid.kernels.binning import cell_indices
 from cloud2grid.kernels.terrain import classify_points
-from cloud2grid.pipelines.scoring import point_classes, score_grid
+from cloud2grid.pipelines.scoring import classes_of, point_classes, score_grid
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 FT = 0.3048  # international foot, m
@@ -316,8 +317,9 @@ def las(runs: int, out: Path) -> list[dict[str, Any]]:
         c = _read(DATA / "als" / fname)
         xyz = c.xyz.astype(np.float64) * unit
         xyz -= np.floor(xyz.min(axis=0))
-        classes = point_classes(c.fields["classification"], "asprs")
-        keep = classes >= 0
+        cls = c.fields["classification"]
+        classes = classes_of(PointCloud(xyz.astype(np.float32)), cls, "asprs")
+        keep = ~np.isin(cls, [7, 18])  # every return but noise: unclassified ones are scored by height
         rows += eval_labelled(f"{fname.split('_')[1]}-LAS(m)", xyz.astype(np.float32), classes, keep, ALS, "als",
                               1.0, None, None, 0.0, runs, out, 1.73)  # fmt: skip
     return rows

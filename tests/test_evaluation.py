@@ -13,7 +13,13 @@ from typer.testing import CliRunner
 from cloud2grid import GridSpec, PointCloud, PointLabel
 from cloud2grid.cli import app
 from cloud2grid.core.errors import ConfigError
-from cloud2grid.pipelines.scoring import ground_truth_grid, point_classes, score_grid, score_points
+from cloud2grid.pipelines.scoring import (
+    classes_of,
+    ground_truth_grid,
+    point_classes,
+    score_grid,
+    score_points,
+)
 from tests.scenes import floor_box_wall_overhang
 
 runner = CliRunner()
@@ -46,10 +52,34 @@ def test_label_maps() -> None:
     np.testing.assert_array_equal(point_classes(raw, "semantickitti"), [1, 1, 1, 1, 1, 1, -1, -1, 0, 0, 0])
     learn = np.array([[9], [10], [11], [12], [17], [0], [1], [14]], np.int32)
     np.testing.assert_array_equal(point_classes(learn, "semantickitti-learning"), [1, 1, 1, 1, 1, -1, 0, 0])
-    np.testing.assert_array_equal(point_classes(np.array([2, 7, 18, 1, 6]), "asprs"), [1, -1, -1, 0, 0])
+    np.testing.assert_array_equal(
+        point_classes(np.array([2, 7, 18, 1, 6, 0]), "asprs"), [1, -1, -1, -1, 0, -1]
+    )
+    unc = point_classes(np.array([2, 1, 0, 6]), "asprs", keep_unclassified=True)
+    np.testing.assert_array_equal(unc, [1, -2, -2, 0])
     np.testing.assert_array_equal(point_classes(np.array([0, 1, 1], np.uint8), "mask"), [0, 1, 1])
     with pytest.raises(ConfigError, match="unknown label map 'nope'"):
         point_classes(raw, "nope")
+
+
+def test_unclassified_las_points_are_settled_by_their_height_above_the_labelled_ground() -> None:
+    """ASPRS 0/1 say nothing of ground (a partly classified tile leaves most bare ground in
+    class 1): a class-1 point is non-ground only where it stands more than 0.3 m above the surface
+    of the class-2 points, else ignored; classified points keep their class."""
+    g = np.array([[x, y, 0.1 * x] for x in range(4) for y in range(4)], np.float32)  # a 0.1 slope
+    probe = np.array(
+        [[1.5, 1.5, 0.15 + 0.05], [1.5, 1.5, 0.15 + 0.29], [1.5, 1.5, 0.15 + 0.31], [2.5, 0.5, 0.25 + 2.0],
+         [2.5, 0.5, 0.25 + 0.1]],
+        np.float32,
+    )  # fmt: skip
+    cloud = PointCloud(np.vstack([g, probe]))
+    labels = np.array([2] * len(g) + [1, 0, 1, 1, 6])
+    classes = classes_of(cloud, labels, "asprs")
+    np.testing.assert_array_equal(classes[: len(g)], 1)
+    np.testing.assert_array_equal(classes[len(g) :], [-1, -1, 0, 0, 0])
+    # no ground labelled at all: nothing to stand above, every unclassified point is ignored
+    only = classes_of(PointCloud(probe), np.ones(len(probe), int), "asprs")
+    np.testing.assert_array_equal(only, -1)
 
 
 def test_ground_truth_grid_with_band_and_ignored_points() -> None:

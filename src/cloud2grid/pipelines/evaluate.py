@@ -18,9 +18,9 @@ from cloud2grid.core.errors import (
 )
 from cloud2grid.pipelines.config import resolve_config
 from cloud2grid.pipelines.scoring import (
+    classes_of,
     ground_truth_grid,
     labelled_ground,
-    point_classes,
     score_grid,
     score_points,
     terrain_rmse,
@@ -100,7 +100,7 @@ def evaluate_file(
             else ""
         )
         raise InputError(f"{len(lab)} labels for {len(cloud)} points{dropped}", labels or input_path)
-    classes = point_classes(lab, label_map)
+    classes = classes_of(cloud, lab, label_map)
     if map_path is not None:
         grid = read_map(map_path)
         point_scores = None

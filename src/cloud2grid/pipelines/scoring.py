@@ -8,6 +8,12 @@ above the ground, as the methods do: above ``ground_z`` (the plane, in the cloud
 z-up frame, m), or — for methods on the terrain model — above the *labelled ground
 surface* (``labelled_ground``: linear interpolation between the ground-labelled points),
 so that a tree 5 m above a hillside is not an obstacle because the hill rises 4 m.
+
+Some classes say nothing of ground: ASPRS 0 (never classified) and 1 (unclassified) hold, in
+partly classified LAS files, most of the bare ground (Autzen's sample: 57 % of its class-1 points
+lie within 0.1 m of the surface of its class-2 points). ``classes_of`` settles such a point by its
+height: non-ground where it stands more than ``UNCLASSIFIED_CLEARANCE`` above the labelled ground
+surface, else ignored (neither ground nor obstacle evidence).
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from cloud2grid.kernels.binning import cell_indices
 __all__ = [
     "LABEL_MAPS",
     "LabelMap",
+    "classes_of",
     "ground_truth_grid",
     "labelled_ground",
     "point_classes",
@@ -36,6 +43,10 @@ __all__ = [
 ]
 
 GROUND, NON_GROUND, IGNORE = 1, 0, -1
+#: ``point_classes(..., keep_unclassified=True)``: a class that says nothing of ground
+UNCLASSIFIED = -2
+#: an unclassified point standing more than this above the labelled ground surface is non-ground, m
+UNCLASSIFIED_CLEARANCE = 0.3
 
 
 @dataclass(frozen=True)
@@ -47,6 +58,8 @@ class LabelMap:
     ignore: frozenset[int]
     mask: int | None = None  # raw value & mask first (SemanticKITTI: lower 16 bits)
     description: str = ""
+    #: values that say nothing of ground, settled by height (``classes_of``)
+    unclassified: frozenset[int] = frozenset()
 
 
 LABEL_MAPS: dict[str, LabelMap] = {
@@ -72,15 +85,20 @@ LABEL_MAPS: dict[str, LabelMap] = {
             frozenset({2}),
             frozenset({7, 18}),
             None,
-            "ASPRS LAS classes: 2 ground; 7, 18 noise ignored",
+            "ASPRS LAS classes: 2 ground; 7, 18 noise ignored; 0, 1 (never classified, unclassified) "
+            "non-ground only where they stand more than 0.3 m above the ground-labelled surface, else ignored",
+            frozenset({0, 1}),
         ),
         LabelMap("mask", frozenset({1}), frozenset(), None, "0/1 ground mask: 1 = ground"),
     )
 }
 
 
-def point_classes(labels: npt.ArrayLike, label_map: str | LabelMap) -> npt.NDArray[np.int8]:
-    """(N,) int8: 1 ground, 0 non-ground, −1 ignored."""
+def point_classes(
+    labels: npt.ArrayLike, label_map: str | LabelMap, *, keep_unclassified: bool = False
+) -> npt.NDArray[np.int8]:
+    """(N,) int8: 1 ground, 0 non-ground, −1 ignored — and the label map's unclassified values
+    ignored too, or ``UNCLASSIFIED`` (−2) with ``keep_unclassified`` (``classes_of`` settles them)."""
     m = LABEL_MAPS.get(label_map) if isinstance(label_map, str) else label_map
     if m is None:
         raise ConfigError(f"unknown label map {label_map!r}; known: {', '.join(LABEL_MAPS)}")
@@ -98,7 +116,29 @@ def point_classes(labels: npt.ArrayLike, label_map: str | LabelMap) -> npt.NDArr
     out = np.full(values.shape, NON_GROUND, dtype=np.int8)
     out[np.isin(values, list(m.ground))] = GROUND
     out[np.isin(values, list(m.ignore))] = IGNORE
+    if m.unclassified:
+        out[np.isin(values, list(m.unclassified))] = UNCLASSIFIED if keep_unclassified else IGNORE
     return out
+
+
+def classes_of(
+    cloud: PointCloud, labels: npt.ArrayLike, label_map: str | LabelMap,
+    clearance: float = UNCLASSIFIED_CLEARANCE,
+) -> npt.NDArray[np.int8]:  # fmt: skip
+    """(N,) int8 classes of ``cloud``'s points (1 ground, 0 non-ground, −1 ignored), the label map's
+    unclassified values settled by height: non-ground where the point stands more than
+    ``clearance`` m above the labelled ground surface (``labelled_ground``), else ignored."""
+    classes = point_classes(labels, label_map, keep_unclassified=True)
+    unc = classes == UNCLASSIFIED
+    if not unc.any():
+        return classes
+    if len(classes) != len(cloud):
+        raise ConfigError(f"{len(classes)} labels for {len(cloud)} points")
+    surface = labelled_ground(cloud, classes)
+    with np.errstate(invalid="ignore"):
+        standing = cloud.xyz[:, 2].astype(np.float64) - surface > clearance
+    classes[unc] = np.where(standing[unc], NON_GROUND, IGNORE)
+    return classes
 
 
 def ground_truth_grid(
