@@ -136,9 +136,10 @@ def test_classify_voxelize_min_points() -> None:
 
 
 def test_bounds_on_the_integer_order_of_floats() -> None:
-    """finite_bounds / range_bounds reduce float32 bit patterns as integers: negatives, −0.0,
+    """finite_bounds / range_bounds reduce float32 bit patterns as integers (and range_rows keeps
+    the rows range_bounds bounds): negatives, −0.0,
     infinities, NaN rows, a mask and the range limits all as a plain-numpy reference."""
-    from cloud2grid.kernels.points import finite_bounds, finite_rows, range_bounds
+    from cloud2grid.kernels.points import finite_bounds, finite_rows, range_bounds, range_rows
 
     pts = _cloud(5000, seed=3)
     pts[7] = [np.inf, 0.0, 0.0]
@@ -163,10 +164,12 @@ def test_bounds_on_the_integer_order_of_floats() -> None:
     for rmin, rmax in ((1.0, 2.5), (0.0, 1.5), (2.0, np.inf)):
         with np.errstate(invalid="ignore"):
             keep = finite & (r2 >= np.float32(rmin) ** 2) & (r2 <= np.float32(rmax) ** 2)
+        np.testing.assert_array_equal(range_rows(pts, origin, rmin, rmax), keep)
         lo, hi, n = range_bounds(pts, origin, rmin, rmax)
         assert n == keep.sum()
         np.testing.assert_array_equal(lo, pts[keep, :2].min(axis=0))
         np.testing.assert_array_equal(hi, pts[keep, :2].max(axis=0))
+    np.testing.assert_array_equal(range_rows(pts, None, 0.0, np.inf), finite)  # no limits: finite rows
     lo, hi, n = finite_bounds(np.full((4, 3), np.nan, np.float32))
     assert n == 0 and np.all(np.isinf(lo)) and np.all(np.isinf(hi))
 
