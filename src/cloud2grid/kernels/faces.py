@@ -116,6 +116,28 @@ def _steep(z: F32, rho: F32, a: int, b: int, tan_t: float) -> bool:
     return dz >= _DZ_MIN and dr >= -_BACK and dz >= tan_t * abs(dr)
 
 
+@nb.njit(cache=True, inline="always")
+def _next_on_beam(
+    se: F32, start: npt.NDArray[np.int64], nbins: int, home: int, bb: int, step: int, el: float
+) -> tuple[int, int]:
+    """(bin, position in ``se``) of the next return on the beam at elevation ``el`` from azimuth bin
+    ``bb`` in direction ``step`` (±1): the nearest elevation in the next bin that holds one within
+    _EL_TOL; position -1 once the bins without one span more than _GAP or the walk is back at
+    ``home`` (the bin it started from)."""
+    miss = 0
+    while True:
+        bb = (bb + step) % nbins
+        if bb == home:
+            return bb, -1
+        k = _nearest_el(se, start[bb], start[bb + 1], el)
+        if k < 0 or abs(se[k] - el) > _EL_TOL:
+            miss += 1
+            if miss * _BIN > _GAP:
+                return bb, -1
+            continue
+        return bb, k
+
+
 @nb.njit(cache=True)
 def _is_top(
     x: int, xyz: F32, up: npt.NDArray[np.int64], azb: npt.NDArray[np.int32], el: F32, se: F32,
@@ -133,19 +155,11 @@ def _is_top(
     for step in (-1, 1):
         bb = azb[x]
         prev = x
-        miss = 0
         good = 0
         while True:
-            bb = (bb + step) % nbins
-            if bb == azb[x]:
+            bb, k = _next_on_beam(se, start, nbins, azb[x], bb, step, el[prev])
+            if k < 0:
                 break
-            k = _nearest_el(se, start[bb], start[bb + 1], el[prev])
-            if k < 0 or abs(se[k] - el[prev]) > _EL_TOL:
-                miss += 1
-                if miss * _BIN > _GAP:
-                    break
-                continue
-            miss = 0
             c = order[k]
             if math.hypot(xyz[c, 0] - xyz[x, 0], xyz[c, 1] - xyz[x, 1]) > _SPAN:
                 break
@@ -344,18 +358,10 @@ def _faces(xyz: F32, sx: float, sy: float, sz: float, hmin: float) -> B:
             bb = azb[f]
             prev = f
             ztop = z[top_pt]
-            miss = 0
             while True:
-                bb = (bb + step) % nbins
-                if bb == azb[f]:
+                bb, k = _next_on_beam(se, start, nbins, azb[f], bb, step, el[prev])
+                if k < 0:
                     break
-                k = _nearest_el(se, start[bb], start[bb + 1], el[prev])
-                if k < 0 or abs(se[k] - el[prev]) > _EL_TOL:
-                    miss += 1
-                    if miss * _BIN > _GAP:
-                        break
-                    continue
-                miss = 0
                 c = order[k]
                 uc = up[c]
                 if uc < 0 or abs(z[uc] - ztop) > _TOP_TOL:
