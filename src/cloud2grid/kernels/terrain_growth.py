@@ -8,14 +8,14 @@ import math
 import numba as nb
 import numpy as np
 
-from cloud2grid.kernels._arrays import F32, I32, B
+from cloud2grid.kernels._arrays import F32, I32, U8, B
 
 __all__ = ["fill_outward", "grow_from_sensor", "plane_grade", "step_cells", "step_edges"]
 
 
 @nb.njit(cache=True, inline="always")
 def _ray_blocked(
-    t: F32, evidence: B, width: int, height: int, ox: float, oy: float, s: float,
+    t: F32, flag: U8, width: int, height: int, ox: float, oy: float, s: float,
     sx: float, sy: float, sz: float, px: float, py: float, pz: float, ground: float,
     tolerance: float, skip: float,
 ) -> bool:  # fmt: skip
@@ -37,10 +37,18 @@ def _ray_blocked(
         fj = math.floor((py - uy * d - oy) / s)
         if 0 <= fi < width and 0 <= fj < height:
             q = int(fj) * width + int(fi)
-            if evidence[q] and t[q] > pz + rise * d + tolerance:
+            if (flag[q] & _EVIDENCE) and t[q] > pz + rise * d + tolerance:
                 return True
         d += s
     return False
+
+
+#: ``_grow_from_sensor``'s per-cell flag bits
+_NEAR = 1
+_DONE = 2
+_CROSSED = 4
+_EVIDENCE = 8
+_OUTLIER = 16
 
 
 @nb.njit(cache=True, nogil=True)
@@ -54,10 +62,12 @@ def _grow_from_sensor(
     t = np.full(nc, np.nan, dtype=np.float32)
     conf = np.zeros(nc, dtype=np.float32)
     gap = np.full(nc, np.inf, dtype=np.float32)  # metres since the last ground evidence
-    crossed = np.zeros(nc, dtype=np.bool_)  # that stretch holds points of something standing there
-    done = np.zeros(nc, dtype=np.bool_)
-    evidence = np.zeros(nc, dtype=np.bool_)
-    outlier = np.zeros(nc, dtype=np.bool_)
+    # a cell's flags in one byte (a ring walks the lattice's columns: one array to look at, not
+    # one per flag): near, done, crossed (the stretch since the last evidence holds points of
+    # something standing there), evidence, outlier
+    flag = np.empty(nc, dtype=np.uint8)
+    for c in range(nc):
+        flag[c] = _NEAR if near[c] else 0
     si = math.floor((sx - ox) / s)
     sj = math.floor((sy - oy) / s)
     if math.isfinite(seed):  # the ground under the sensor, where the vehicle hides it
@@ -67,7 +77,7 @@ def _grow_from_sensor(
                 t[c] = seed
                 conf[c] = 0.5
                 gap[c] = 0.0
-                done[c] = True
+                flag[c] |= _DONE
     diag = s * 1.4142135
     rmax = max(si, width - 1 - si, sj, height - 1 - sj)
     for r in range(0, rmax + 1):
@@ -83,7 +93,7 @@ def _grow_from_sensor(
                     i += inc
                     continue
                 c = j * width + i
-                if done[c] or not near[c]:
+                if flag[c] & (_DONE | _NEAR) != _NEAR:
                     i += inc
                     continue
                 wsum = 0.0
@@ -101,20 +111,22 @@ def _grow_from_sensor(
                         if ii < 0 or ii >= width:
                             continue
                         q = row + ii
-                        if not done[q]:
+                        fq = flag[q]
+                        if not fq & _DONE:
                             continue
+                        cq = conf[q]
                         if di != 0 and dj != 0:
                             d = diag
-                            w = 0.7071 * (conf[q] + 1e-3)
+                            w = 0.7071 * (cq + 1e-3)
                         else:
                             d = s
-                            w = conf[q] + 1e-3
+                            w = cq + 1e-3
                         wsum += w
                         zsum += w * t[q]
-                        csum += w * conf[q]
+                        csum += w * cq
                         if gap[q] + d < g:
                             g = gap[q] + d
-                            x = crossed[q]
+                            x = (fq & _CROSSED) != 0
                 if wsum <= 0.0 and bridge > 0:  # across the empty stretch back towards the sensor
                     cx = ox + (i + 0.5) * s
                     cy = oy + (j + 0.5) * s
@@ -130,12 +142,12 @@ def _grow_from_sensor(
                             if fi < 0 or fj < 0 or fi >= width or fj >= height:
                                 break
                             q = int(fj) * width + int(fi)
-                            if done[q]:
+                            if flag[q] & _DONE:
                                 wsum = conf[q] + 1e-3
                                 zsum = wsum * t[q]
                                 csum = wsum * conf[q]
                                 g = gap[q] + k * s
-                                x = crossed[q]
+                                x = (flag[q] & _CROSSED) != 0
                                 break
                 z = zc[c]
                 if wsum <= 0.0:  # nothing known before this cell: its evidence starts a front
@@ -143,8 +155,7 @@ def _grow_from_sensor(
                         t[c] = z
                         conf[c] = min(1.0, nband_cell[c] / full_count)
                         gap[c] = 0.0
-                        evidence[c] = True
-                        done[c] = True
+                        flag[c] |= _EVIDENCE | _DONE
                     i += inc
                     continue
                 pred = zsum / wsum
@@ -171,29 +182,38 @@ def _grow_from_sensor(
                         z = zr
                         ok = True
                 zl = zlow[c]
+                out = False
                 if zl < pred - outlier_depth:
                     # far below the ground grown so far: possible only if the line of sight allows
                     cx = ox + (i + 0.5) * s
                     cy = oy + (j + 0.5) * s
                     if _ray_blocked(
-                        t, evidence, width, height, ox, oy, s, sx, sy, sz, cx, cy, zl, pred,
+                        t, flag, width, height, ox, oy, s, sx, sy, sz, cx, cy, zl, pred,
                         tolerance, skip,
                     ):  # fmt: skip
-                        outlier[c] = True
+                        out = True
                         ok = False
                 if ok:
                     t[c] = z
                     conf[c] = min(1.0, nband_cell[c] / full_count)
                     gap[c] = 0.0
-                    crossed[c] = False
-                    evidence[c] = True
+                    flag[c] = (flag[c] & ~_CROSSED) | _EVIDENCE | _DONE
                 else:
                     t[c] = pred
                     conf[c] = decay * csum / wsum
                     gap[c] = g
-                    crossed[c] = x or (math.isfinite(zl) and not outlier[c])
-                done[c] = True
+                    f = flag[c] | _DONE | (_OUTLIER if out else 0)
+                    if x or (math.isfinite(zl) and not out):
+                        f |= _CROSSED
+                    else:
+                        f &= ~_CROSSED
+                    flag[c] = f
                 i += inc
+    evidence = np.empty(nc, dtype=np.bool_)
+    outlier = np.empty(nc, dtype=np.bool_)
+    for c in range(nc):
+        evidence[c] = (flag[c] & _EVIDENCE) != 0
+        outlier[c] = (flag[c] & _OUTLIER) != 0
     return t, conf, evidence, outlier
 
 
