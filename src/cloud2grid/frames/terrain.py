@@ -616,7 +616,7 @@ def terrain_cells(
         )
         runs = (run, run_cell)
     else:
-        _cell, start, order, sorted_xyz = bin_points(pts, use, lattice, wshape, off)
+        start, order, sorted_xyz = bin_points(pts, use, lattice, wshape, off)[1:]  # not the points' cells
         zlow, zmax, occ, slot, nband, nabove, mom = cell_statistics(
             sorted_xyz, start, lattice, wshape, *stats, off
         )
@@ -628,6 +628,7 @@ def terrain_cells(
         math.tan(math.radians(p.max_slope)), p.max_impurity, p.own_count,
         max(p.max_step / 2, 2 * p.max_rms), lattice[:2], sens, p.range_noise, off,
     )  # fmt: skip
+    del slot, nabove, mom  # the peak of fresh memory stays low (a page fault per fresh 4 kB page)
     face = max(p.max_step / 2, 1.5 * p.max_rms)  # off-plane distance that makes a face, m
     if p.max_step > 0:
         if runs is not None:  # plane_outliers reads the candidates' points only
@@ -646,6 +647,7 @@ def terrain_cells(
         )  # fmt: skip
     else:
         level = np.full(rows * cols, np.nan, dtype=np.float32)
+    del sorted_xyz
     n_cells = rows * cols
     nband_cell = np.zeros(n_cells, dtype=np.int32)
     nband_cell[occ] = nband
@@ -745,7 +747,9 @@ def terrain_from_cells(
         nband_cell = cells.nband.astype(np.float32)
         conf = np.where(evidence, np.minimum(1.0, nband_cell / p.full_count), 0.0).astype(np.float32)
         outlier_cell = np.zeros(n_cells, dtype=np.bool_)
+    del zc, rim  # fewer live lattices at the peak (the result's own): fewer fresh pages
     fill_outward(t, conf, zlow, near, shape, p.fill_decay, p.tolerance, n_cells)
+    del near
     if opened is not None:  # no ground without evidence below the lowest surface
         with np.errstate(invalid="ignore"):
             below = ~evidence & (t < opened)
