@@ -122,6 +122,7 @@ from cloud2grid.kernels.terrain import (
     grow_from_sensor,
     lowest_surface,
     near_cells,
+    off_plane_cells,
     patch_planes,
     pit_rims,
     plane_outliers,
@@ -631,8 +632,11 @@ def terrain_cells(
     del slot, nabove, mom  # the peak of fresh memory stays low (a page fault per fresh 4 kB page)
     face = max(p.max_step / 2, 1.5 * p.max_rms)  # off-plane distance that makes a face, m
     if p.max_step > 0:
-        if runs is not None:  # plane_outliers reads the candidates' points only
-            start, sorted_xyz = bin_runs(pts, *runs, count, np.isfinite(zc))
+        if runs is not None:  # plane_outliers reads only the points of the candidates it changes
+            off_plane = off_plane_cells(pts, *runs, zc, gx, gy, zlow, lattice, wshape, p.band_height(), face, sens,
+                                        p.range_noise, off)  # fmt: skip
+            start, sorted_xyz = bin_runs(pts, *runs, count, off_plane)
+            del off_plane
         assert sorted_xyz is not None
         plane_outliers(
             sorted_xyz, start, zc, gx, gy, zlow, lattice, wshape, p.band_height(), face, p.ridge,

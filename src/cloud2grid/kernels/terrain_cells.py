@@ -18,6 +18,7 @@ __all__ = [
     "cell_statistics",
     "lattice_bands",
     "lattice_cells",
+    "off_plane_cells",
     "patch_planes",
     "plane_outliers",
     "stream_statistics",
@@ -511,6 +512,70 @@ def bin_runs(xyz: F32, run: I32, run_cell: I32, count: I32, want: B) -> tuple[I3
     return _bin_runs(
         np.ascontiguousarray(xyz, dtype=np.float32), run, run_cell, count,
         np.ascontiguousarray(want, dtype=np.bool_),
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, nogil=True)
+def _off_plane_cells(
+    xyz: F32, run: I32, run_cell: I32, zc: F32, gx: F32, gy: F32, zlow: F32, ox: float, oy: float,
+    s: float, i0: int, j0: int, width: int, band: float, max_dev0: float, sensor: F64,
+    range_noise: float,
+) -> B:  # fmt: skip
+    nc = zc.shape[0]
+    dev = np.full(nc, np.nan)  # max_dev of each candidate cell (NaN: no candidate), as _plane_outliers
+    centre = np.empty((nc, 2))
+    for c in range(nc):
+        if math.isfinite(zc[c]):
+            cx = ox + ((c % width + i0) + 0.5) * s
+            cy = oy + ((c // width + j0) + 0.5) * s
+            centre[c, 0] = cx
+            centre[c, 1] = cy
+            z0 = zlow[c]
+            noise = 0.0
+            if sensor.shape[0] == 3:
+                noise = range_noise * ((cx - sensor[0]) ** 2 + (cy - sensor[1]) ** 2 + (z0 - sensor[2]) ** 2)
+            dev[c] = max_dev0 + 3.0 * noise
+    off = np.zeros(nc, dtype=np.bool_)
+    for r in range(run_cell.shape[0]):
+        c = run_cell[r]
+        if c < 0 or off[c]:
+            continue
+        max_dev = dev[c]
+        if not math.isfinite(max_dev):
+            continue
+        z = zc[c]
+        z0 = zlow[c]
+        a = gx[c]
+        b = gy[c]
+        cx = centre[c, 0]
+        cy = centre[c, 1]
+        for p in range(run[r], run[r + 1]):
+            d = xyz[p, 2] - z0
+            if d < 0.0 or d > band:
+                continue
+            e = xyz[p, 2] - (z + a * (xyz[p, 0] - cx) + b * (xyz[p, 1] - cy))
+            if e > max_dev or e < -max_dev:
+                off[c] = True
+                break
+    return off
+
+
+def off_plane_cells(
+    xyz: F32, run: I32, run_cell: I32, zc: F32, gx: F32, gy: F32, zlow: F32,
+    lattice: tuple[float, float, float], shape: tuple[int, int], band: float, max_dev: float,
+    sensor: tuple[float, float, float] | None = None, range_noise: float = 0.0,
+    offset: tuple[int, int] = (0, 0),
+) -> B:  # fmt: skip
+    """(cells,) the candidate cells (finite ``zc``) with a ground-band point more than ``max_dev`` m
+    off their plane — the only ones ``plane_outliers`` changes — from the points in input order and
+    ``stream_statistics``' runs (``run``, ``run_cell``): one pass, no copy of the points (the
+    deviation exactly as ``plane_outliers`` takes it)."""
+    ox, oy, s = lattice
+    where = np.empty(0) if sensor is None else np.asarray(sensor, dtype=np.float64)
+    return _off_plane_cells(
+        np.ascontiguousarray(xyz, dtype=np.float32), run, run_cell, zc, gx, gy, zlow, float(ox), float(oy),
+        float(s), int(offset[0]), int(offset[1]), int(shape[1]), float(band), float(max_dev), where,
+        float(range_noise),
     )  # fmt: skip
 
 
