@@ -634,12 +634,16 @@ def _patch_planes(
     gyo = np.full(nc, np.nan, dtype=np.float32)
     acc = np.zeros((9, 10), dtype=np.float64)
     use = np.zeros(9, dtype=np.bool_)
+    j = 0
+    row0 = -width  # the first cell of row j
     for q0 in range(occ.shape[0]):
         if nband[q0] == 0 or nabove[q0] > max_impurity * nband[q0]:
             continue  # nothing to fit, or something stands on the cell itself
         c = occ[q0]
-        i = c % width
-        j = c // width
+        if not row0 <= c < row0 + width:  # a new row (occ ascending: once per row, no division per cell)
+            j = c // width
+            row0 = j * width
+        i = c - row0
         z0 = zlow[c]
         noise = 0.0
         if sensor.shape[0] == 3:  # range noise grows with the square of the range (depth cameras)

@@ -214,10 +214,14 @@ def _envelope_reject(
     for c in range(nc):
         v = zlow[c]
         t[c] = v if math.isfinite(v) else inf
+    j = 0
+    row0 = -width  # the first cell of row j
     for q in range(occ.shape[0]):  # remove_dips, into the envelope's input
         c = occ[q]
-        i = c % width
-        j = c // width
+        if not row0 <= c < row0 + width:  # a new row (occ ascending: once per row, no division per cell)
+            j = c // width
+            row0 = j * width
+        i = c - row0
         lowest = np.inf
         highest = -np.inf
         count = 0
@@ -444,13 +448,17 @@ def _supported_cells(
     isv = np.zeros(nc, dtype=np.bool_)  # the voters
     look = np.empty(min(nc, 9 * cells.shape[0]), dtype=np.int32)
     nl = 0
+    j = 0
+    row0 = -width  # the first cell of row j
     for r in range(cells.shape[0]):
         p = cells[r]
         if not evidence[p] or conf[p] < min_conf or not (math.isfinite(gx[p]) and math.isfinite(gy[p])):
             continue
         isv[p] = True
-        i = p % width
-        j = p // width
+        if not row0 <= p < row0 + width:  # a new row (cells ascending: no division per cell)
+            j = p // width
+            row0 = j * width
+        i = p - row0
         for jj in range(max(0, j - 1), min(height, j + 2)):
             for ii in range(max(0, i - 1), min(width, i + 2)):
                 q = jj * width + ii
