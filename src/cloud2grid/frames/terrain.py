@@ -633,14 +633,16 @@ def terrain_cells(
     face = max(p.max_step / 2, 1.5 * p.max_rms)  # off-plane distance that makes a face, m
     if p.max_step > 0:
         if runs is not None:  # plane_outliers reads only the points of the candidates it changes
-            off_plane = off_plane_cells(pts, *runs, zc, gx, gy, zlow, lattice, wshape, p.band_height(), face, sens,
-                                        p.range_noise, off)  # fmt: skip
+            off_plane = off_plane_cells(
+                pts, *runs, zc, gx, gy, zlow, zmax, lattice, wshape, p.band_height(), face, sens,
+                p.range_noise, off,
+            )  # fmt: skip
             start, sorted_xyz = bin_runs(pts, *runs, count, off_plane)
             del off_plane
         assert sorted_xyz is not None
         plane_outliers(
             sorted_xyz, start, zc, gx, gy, zlow, lattice, wshape, p.band_height(), face, p.ridge,
-            p.max_rms, sens, p.range_noise, off, occ,
+            p.max_rms, sens, p.range_noise, off, occ, zmax,
         )  # fmt: skip
     if p.range_noise > 0 and sens is not None:  # depth noise: the pooled step test's planes where it passes
         level = pooled_ground(

@@ -515,10 +515,25 @@ def bin_runs(xyz: F32, run: I32, run_cell: I32, count: I32, want: B) -> tuple[I3
     )  # fmt: skip
 
 
+@nb.njit(cache=True, inline="always")
+def _on_plane(
+    z: float, a: float, b: float, z0: float, top: float, band: float, s: float, max_dev: float
+) -> bool:
+    """No ground-band point of the cell can lie more than ``max_dev`` off its plane (height ``z`` at
+    the centre, gradient ``a``, ``b``): the band's points lie from the low ``z0`` to ``z0 + band``
+    and the highest point ``top``, the plane within ±(|a| + |b|) s / 2 of ``z`` over the cell — with
+    a millimetre (and a millionth) to spare for the rounding of the exact test, which it spares."""
+    tol = 1e-3 + 1e-6 * abs(z0)
+    spread = (abs(a) + abs(b)) * (0.5 * s + 1e-3)
+    high = min(z0 + band, top) - (z - spread)
+    low = z0 - (z + spread)
+    return high < max_dev - tol and low > -max_dev + tol
+
+
 @nb.njit(cache=True, nogil=True)
 def _off_plane_cells(
-    xyz: F32, run: I32, run_cell: I32, zc: F32, gx: F32, gy: F32, zlow: F32, ox: float, oy: float,
-    s: float, i0: int, j0: int, width: int, band: float, max_dev0: float, sensor: F64,
+    xyz: F32, run: I32, run_cell: I32, zc: F32, gx: F32, gy: F32, zlow: F32, top: F32, ox: float,
+    oy: float, s: float, i0: int, j0: int, width: int, band: float, max_dev0: float, sensor: F64,
     range_noise: float,
 ) -> B:  # fmt: skip
     nc = zc.shape[0]
@@ -534,7 +549,9 @@ def _off_plane_cells(
             noise = 0.0
             if sensor.shape[0] == 3:
                 noise = range_noise * ((cx - sensor[0]) ** 2 + (cy - sensor[1]) ** 2 + (z0 - sensor[2]) ** 2)
-            dev[c] = max_dev0 + 3.0 * noise
+            max_dev = max_dev0 + 3.0 * noise
+            if not _on_plane(zc[c], gx[c], gy[c], z0, top[c], band, s, max_dev):  # else: no point to read
+                dev[c] = max_dev
     off = np.zeros(nc, dtype=np.bool_)
     for r in range(run_cell.shape[0]):
         c = run_cell[r]
@@ -561,7 +578,7 @@ def _off_plane_cells(
 
 
 def off_plane_cells(
-    xyz: F32, run: I32, run_cell: I32, zc: F32, gx: F32, gy: F32, zlow: F32,
+    xyz: F32, run: I32, run_cell: I32, zc: F32, gx: F32, gy: F32, zlow: F32, top: F32,
     lattice: tuple[float, float, float], shape: tuple[int, int], band: float, max_dev: float,
     sensor: tuple[float, float, float] | None = None, range_noise: float = 0.0,
     offset: tuple[int, int] = (0, 0),
@@ -569,11 +586,12 @@ def off_plane_cells(
     """(cells,) the candidate cells (finite ``zc``) with a ground-band point more than ``max_dev`` m
     off their plane — the only ones ``plane_outliers`` changes — from the points in input order and
     ``stream_statistics``' runs (``run``, ``run_cell``): one pass, no copy of the points (the
-    deviation exactly as ``plane_outliers`` takes it)."""
+    deviation exactly as ``plane_outliers`` takes it); a cell whose low, highest point ``top`` and
+    plane leave no room for such a point (with a margin) is not read."""
     ox, oy, s = lattice
     where = np.empty(0) if sensor is None else np.asarray(sensor, dtype=np.float64)
     return _off_plane_cells(
-        np.ascontiguousarray(xyz, dtype=np.float32), run, run_cell, zc, gx, gy, zlow, float(ox), float(oy),
+        np.ascontiguousarray(xyz, dtype=np.float32), run, run_cell, zc, gx, gy, zlow, top, float(ox), float(oy),
         float(s), int(offset[0]), int(offset[1]), int(shape[1]), float(band), float(max_dev), where,
         float(range_noise),
     )  # fmt: skip
@@ -741,7 +759,7 @@ def patch_planes(
 def _plane_outliers(
     pts: F32, start: I32, zc: F32, gx: F32, gy: F32, zlow: F32, ox: float, oy: float, s: float,
     i0: int, j0: int, width: int, height: int, band: float, max_dev0: float, ridge: float,
-    max_rms0: float, sensor: F64, range_noise: float, cells: I32,
+    max_rms0: float, sensor: F64, range_noise: float, cells: I32, top: F32,
 ) -> int:  # fmt: skip
     rejected = 0
     acc = np.zeros((1, 10), dtype=np.float64)
@@ -759,6 +777,8 @@ def _plane_outliers(
             noise = range_noise * ((cx - sensor[0]) ** 2 + (cy - sensor[1]) ** 2 + (z0 - sensor[2]) ** 2)
         max_dev = max_dev0 + 3.0 * noise
         max_rms = max_rms0 + noise
+        if top.shape[0] > 0 and _on_plane(z, gx[c], gy[c], z0, top[c], band, s, max_dev):
+            continue  # no point off the plane (none above, none below): nothing to read
         above = 0
         below = 0
         total = 0
@@ -822,7 +842,7 @@ def plane_outliers(
     sorted_xyz: F32, start: I32, zc: F32, gx: F32, gy: F32, zlow: F32, lattice: tuple[float, float, float],
     shape: tuple[int, int], band: float, max_dev: float, ridge: float, max_rms: float,
     sensor: tuple[float, float, float] | None = None, range_noise: float = 0.0,
-    offset: tuple[int, int] = (0, 0), cells: I32 | None = None,
+    offset: tuple[int, int] = (0, 0), cells: I32 | None = None, top: F32 | None = None,
 ) -> int:  # fmt: skip
     """In place: check each candidate cell's own ground-band points against its plane (``zc`` at
     the centre, gradient ``gx``, ``gy``). Points more than ``max_dev`` m below it (at least
@@ -830,7 +850,9 @@ def plane_outliers(
     candidate is dropped; points only above it stand on the ground (a rock's edge): the plane is
     refitted without them when the rest are at least half (and three) and fit within ``max_rms``.
     Cells of the lattice window of ``shape`` at ``offset``; ``cells`` (int32 flat cells): the only ones
-    that may hold a candidate (e.g. the occupied ones), default all. Returns the number of cells dropped."""
+    that may hold a candidate (e.g. the occupied ones), default all. ``top`` (cells,): each cell's
+    highest point, if known — a cell whose low, top and plane leave no room for a point off the plane
+    (with a margin) is not read. Returns the number of cells dropped."""
     ox, oy, s = lattice
     h, w = shape
     look = np.arange(h * w, dtype=np.int32) if cells is None else np.ascontiguousarray(cells, np.int32)
@@ -838,6 +860,6 @@ def plane_outliers(
     n: int = _plane_outliers(
         sorted_xyz, start, zc, gx, gy, zlow, float(ox), float(oy), float(s), int(offset[0]), int(offset[1]),
         int(w), int(h), float(band), float(max_dev), float(ridge), float(max_rms), where, float(range_noise),
-        look,
+        look, np.empty(0, dtype=np.float32) if top is None else np.ascontiguousarray(top, np.float32),
     )  # fmt: skip
     return n
