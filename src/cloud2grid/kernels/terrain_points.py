@@ -378,6 +378,13 @@ def _bilinear(t: F32, grad: F32, width: int, height: int, ox: float, oy: float, 
     return out
 
 
+def _gradients(grad: F32 | None) -> F32:
+    """(2, cells) float32 plane gradients for the kernels, or (2, 0) for none."""
+    if grad is None:
+        return np.empty((2, 0), np.float32)
+    return np.ascontiguousarray(grad, np.float32).reshape(2, -1)
+
+
 def bilinear(
     t: F32, lattice: tuple[float, float, float], shape: tuple[int, int], xy: F32, grad: F32 | None = None
 ) -> F32:
@@ -386,11 +393,7 @@ def bilinear(
     cell centres; NaN off the lattice or where the four nearest cells are unknown."""
     ox, oy, s = lattice
     h, w = shape
-    g = (
-        np.empty((2, 0), np.float32)
-        if grad is None
-        else np.ascontiguousarray(grad, np.float32).reshape(2, -1)
-    )
+    g = _gradients(grad)
     return _bilinear(
         np.ascontiguousarray(t, dtype=np.float32).ravel(), g, int(w), int(h), float(ox), float(oy),
         1.0 / float(s), np.ascontiguousarray(xy, dtype=np.float32),
@@ -473,11 +476,7 @@ def classify_points(
     """
     ox, oy, s = lattice
     h, w = shape
-    g = (
-        np.empty((2, 0), np.float32)
-        if grad is None
-        else np.ascontiguousarray(grad, np.float32).reshape(2, -1)
-    )
+    g = _gradients(grad)
     return _classify_points(
         np.ascontiguousarray(xyz, dtype=np.float32), np.ascontiguousarray(keep, dtype=np.bool_),
         np.ascontiguousarray(t, dtype=np.float32).ravel(), g,
