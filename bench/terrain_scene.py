@@ -13,12 +13,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any
 
 from _readme import publish
 from cloud2grid.methods.base import range_mask
 from cloud2grid.pipelines.convert import Converter
-from cloud2grid.synthetic.terrain import REGIONS, camera_pose, score_regions, terrain_scene
+from cloud2grid.synthetic.terrain import REGIONS, scene_source, score_regions, terrain_scene
 
 TARGET = 0.95
 METHODS = ("height", "slope", "fogg")
@@ -29,11 +28,8 @@ LABELS = {"curb": "curb line", "ramp": "ramp 30°", "overhang": "under the overh
 
 def scores(sensor: str, method: str, seed: int) -> dict[str, float]:
     """Region → share of right cells for one sensor, method and noise draw."""
-    cloud, offset = terrain_scene(sensor, seed=seed)
-    source: dict[str, Any] = {"preset": "ouster_os1"}
-    if sensor == "camera":
-        source = {"preset": "tum_fr3", "sensor_pose": camera_pose().tolist(), "align_ground": False}
-        offset = (0.0, 0.0)
+    cloud, _ = terrain_scene(sensor, seed=seed)
+    source, offset = scene_source(sensor)
     conv = Converter.from_options(method, source=source)
     res = conv.run(cloud)
     kept = res.cloud.xyz[range_mask(res.cloud, conv.params)]

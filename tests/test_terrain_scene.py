@@ -19,7 +19,7 @@ import pytest
 
 from cloud2grid.methods.base import range_mask
 from cloud2grid.pipelines.convert import Converter
-from cloud2grid.synthetic.terrain import REGIONS, camera_pose, score_regions, terrain_scene
+from cloud2grid.synthetic.terrain import REGIONS, scene_source, score_regions, terrain_scene
 
 #: (sensor, method, region) → measured share of right cells, where it is below 95 %
 SHORTFALLS: dict[tuple[str, str, str], str] = {}
@@ -33,11 +33,8 @@ def _scores(sensor: str, method: str) -> dict[str, tuple[float, int, int]]:
     if key not in _RESULTS:
         if sensor not in _SCENES:
             _SCENES[sensor] = terrain_scene(sensor)
-        cloud, offset = _SCENES[sensor]
-        source: dict[str, Any] = {"preset": "ouster_os1"}
-        if sensor == "camera":
-            source = {"preset": "tum_fr3", "sensor_pose": camera_pose().tolist(), "align_ground": False}
-            offset = (0.0, 0.0)
+        cloud, _ = _SCENES[sensor]
+        source, offset = scene_source(sensor)
         conv = Converter.from_options(method, source=source)
         res = conv.run(cloud)
         if sensor == "lidar":

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -40,6 +41,7 @@ __all__ = [
     "camera_scan",
     "lidar_scan",
     "observed_cells",
+    "scene_source",
     "score_regions",
     "surface_height",
     "terrain_scene",
@@ -282,6 +284,18 @@ def camera_pose(height: float = 1.5, pitch_deg: float = 30.0, x: float = CAMERA_
     pose[:3, :3] = [[math.cos(t), 0.0, math.sin(t)], [0.0, 1.0, 0.0], [-math.sin(t), 0.0, math.cos(t)]]
     pose[:3, 3] = [x, 0.0, height]
     return pose
+
+
+def scene_source(sensor: str) -> tuple[dict[str, Any], tuple[float, float]]:
+    """The conversion's ``source`` options for ``terrain_scene(sensor)`` — the preset alone for the
+    LiDAR (``ouster_os1``: floor alignment puts the map's origin under it), ``tum_fr3`` with the
+    camera's extrinsic (``camera_pose``, already world-aligned) — and the map frame's origin in the
+    world, for ``score_regions``."""
+    if sensor == "lidar":
+        return {"preset": "ouster_os1"}, (0.0, 0.0)
+    if sensor == "camera":
+        return {"preset": "tum_fr3", "sensor_pose": camera_pose().tolist(), "align_ground": False}, (0.0, 0.0)
+    raise ValueError(f"sensor must be lidar or camera, got {sensor!r}")
 
 
 def observed_cells(
