@@ -229,10 +229,10 @@ def _envelope_reject(
             for p in (c - width - 1, c - width, c - width + 1, c - 1, c + 1, c + width - 1, c + width,
                       c + width + 1):  # fmt: skip
                 v = zlow[p]
-                f = math.isfinite(v)
+                f = v - v == 0.0  # finite (NaN and ±inf give NaN): selects, not branches
                 count += f
-                lowest = min(lowest, v) if f else lowest
-                highest = max(highest, v) if f else highest
+                lowest = v if f & (v < lowest) else lowest
+                highest = v if f & (v > highest) else highest
         else:  # at the lattice's border
             count, lowest, highest = _neighbour_lows(zlow, i, j, width, height)
         isolated = count >= 3 and zlow[c] < lowest - depth
