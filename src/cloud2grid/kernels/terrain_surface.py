@@ -442,12 +442,12 @@ def _supported_cells(
         out[c] = evidence[c]
     if min_agree <= 0:
         return out
-    # the neighbours a cell may count (confident evidence with a plane), counted first: a cell is
-    # looked at once, when its count reaches min_agree (each cell's test is its own: any order)
+    # the neighbours a cell may count (confident evidence with a plane), counted first; then the
+    # cells with min_agree votes, row by row (each cell's test is its own: any order)
     votes = np.zeros(nc, dtype=np.uint8)
     isv = np.zeros(nc, dtype=np.bool_)  # the voters
-    look = np.empty(min(nc, 9 * cells.shape[0]), dtype=np.int32)
-    nl = 0
+    first = np.full(height, width, dtype=np.int64)  # each row's first and last voter's column
+    last = np.full(height, -1, dtype=np.int64)
     j = 0
     row0 = -width  # the first cell of row j
     for r in range(cells.shape[0]):
@@ -459,36 +459,43 @@ def _supported_cells(
             j = p // width
             row0 = j * width
         i = p - row0
+        first[j] = min(first[j], i)
+        last[j] = max(last[j], i)
+        if 0 < i < width - 1 and 0 < j < height - 1:  # inside: the 3 x 3 window unrolled
+            for q in (p - width - 1, p - width, p - width + 1, p - 1, p + 0, p + 1, p + width - 1, p + width,
+                      p + width + 1):  # fmt: skip
+                votes[q] += 1
+            continue
         for jj in range(max(0, j - 1), min(height, j + 2)):
             for ii in range(max(0, i - 1), min(width, i + 2)):
-                q = jj * width + ii
-                v = votes[q] + 1
-                votes[q] = v
-                if v == min_agree:
-                    look[nl] = q
-                    nl += 1
-    for r in range(nl):
-        c = look[r]  # (an evidence cell counted itself, but is never looked at)
-        if evidence[c] or nband[c] >= sparse or not math.isfinite(t[c]):
-            continue  # a well-sampled cell that failed on its own points is no ground
-        i = c % width
-        j = c // width
-        lo = math.inf
-        hi = -math.inf
-        k = 0
-        for jj in range(max(0, j - 1), min(height, j + 2)):
-            for ii in range(max(0, i - 1), min(width, i + 2)):
-                p = jj * width + ii
-                if not isv[p]:
-                    continue
-                a = gx[p]
-                b = gy[p]
-                z = t[p] + (a * (i - ii) + b * (j - jj)) * s  # the neighbour's plane at this centre
-                lo = min(lo, z)
-                hi = max(hi, z)
-                k += 1
-        if k >= min_agree and hi - lo <= tol and abs(t[c] - 0.5 * (hi + lo)) <= tol:
-            out[c] = True
+                votes[jj * width + ii] += 1
+    for j in range(height):
+        row0 = j * width
+        a = width
+        b = -1
+        for jj in range(max(0, j - 1), min(height, j + 2)):  # the columns with votes: beside voters
+            a = min(a, first[jj])
+            b = max(b, last[jj])
+        for i in range(max(a - 1, 0), min(b + 2, width)):
+            c = row0 + i
+            # (an evidence cell counted itself, but is never looked at; a well-sampled cell that
+            # failed on its own points is no ground)
+            if votes[c] < min_agree or evidence[c] or nband[c] >= sparse or not math.isfinite(t[c]):
+                continue
+            lo = math.inf
+            hi = -math.inf
+            k = 0
+            for jj in range(max(0, j - 1), min(height, j + 2)):
+                for ii in range(max(0, i - 1), min(width, i + 2)):
+                    p = jj * width + ii
+                    v = isv[p]
+                    # the neighbour's plane at this centre (selects: a non-voter's value is not used)
+                    z = t[p] + (gx[p] * (i - ii) + gy[p] * (j - jj)) * s
+                    lo = min(lo, z) if v else lo
+                    hi = max(hi, z) if v else hi
+                    k += v
+            if k >= min_agree and hi - lo <= tol and abs(t[c] - 0.5 * (hi + lo)) <= tol:
+                out[c] = True
     return out
 
 
@@ -606,10 +613,14 @@ def _near_cells(occ: I32, width: int, height: int, reach: int) -> B:
     j = -1
     lo = 0
     hi = -1
+    jc = 0
+    row0 = -width  # the first cell of row jc
     for q in range(occ.shape[0]):
         c = occ[q]
-        i = c % width
-        jc = c // width
+        if not row0 <= c < row0 + width:  # a new row (no division per cell)
+            jc = c // width
+            row0 = jc * width
+        i = c - row0
         a = max(0, i - reach)
         b = min(width - 1, i + reach)
         if jc == j and lo <= a <= hi + 1:
