@@ -179,38 +179,41 @@ def _cell_statistics(
     nc = width * height
     zlow = np.full(nc, np.nan, dtype=np.float32)
     zmax = np.full(nc, np.nan, dtype=np.float32)
-    slot = np.full(nc, -1, dtype=np.int32)
+    slot = np.empty(nc, dtype=np.int32)
     m = 0
-    for c in range(nc):
-        if start[c + 1] > start[c]:
-            m += 1
-    occ = np.empty(m, dtype=np.int32)
+    for c in range(nc):  # the occupied cells, ascending, into slot's first m entries (no branch)
+        slot[m] = c
+        m += start[c + 1] > start[c]
+    occ = slot[:m].copy()
+    slot[:] = -1
     nband = np.zeros(m, dtype=np.int32)
     nabove = np.zeros(m, dtype=np.int32)
     mom = np.zeros((m, 9), dtype=np.float64)  # Σu Σv Σd Σuu Σuv Σvv Σud Σvd Σdd
     near = np.zeros(m, dtype=np.int32)
     low = np.empty(K_LOW, dtype=np.float32)
-    q = 0
-    for c in range(nc):
+    j = 0
+    row0 = -width  # the first cell of row j
+    for q in range(m):
+        c = occ[q]
         a = start[c]
         b = start[c + 1]
-        if b == a:
-            continue
-        occ[q] = c
         slot[c] = q
+        if not row0 <= c < row0 + width:  # a new row (occ ascending: once per row, no division per cell)
+            j = c // width
+            row0 = j * width
         z0 = pts[a, 2]
-        for p in range(a + 1, b):
+        for p in range(np.uint64(a + 1), np.uint64(b)):  # unsigned: no wraparound test per index
             z0 = min(z0, pts[p, 2])
         zmax[c] = pts[a, 2]  # the highest point: _run_moments
-        cx = ox + ((c % width + i0) + 0.5) * s
-        cy = oy + ((c // width + j0) + 0.5) * s
+        cx = ox + ((c - row0 + i0) + 0.5) * s
+        cy = oy + ((j + j0) + 0.5) * s
         # the band moments above the lowest point: right where it is the robust low (with
         # min_consistent - 1 more within gap above it), else taken again above the robust low
         _run_moments(pts, a, b, z0, cx, cy, gap, band, clear, mom, q, near, nband, nabove, zmax, c)
         if near[q] < min(min_consistent, b - a, K_LOW):
             for r in range(K_LOW):
                 low[r] = np.inf
-            for p in range(a, b):  # the K_LOW lowest heights, sorted (+inf beyond the cell's points)
+            for p in range(np.uint64(a), np.uint64(b)):  # the K_LOW lowest heights, sorted (+inf beyond)
                 z = pts[p, 2]
                 if z < low[K_LOW - 1]:
                     # insert after the values it equals (stable), the last one falls off: compare
@@ -228,7 +231,6 @@ def _cell_statistics(
                 nabove[q] = 0
                 _run_moments(pts, a, b, z0, cx, cy, gap, band, clear, mom, q, near, nband, nabove, zmax, c)
         zlow[c] = z0
-        q += 1
     return zlow, zmax, occ, slot, nband, nabove, mom
 
 
@@ -357,7 +359,7 @@ def _stream_statistics(
             if c < 0 or redo[c] < 0:
                 continue
             e = redo[c]
-            for k in range(run[r], run[r + 1]):
+            for k in range(np.uint64(run[r]), np.uint64(run[r + 1])):
                 z = xyz[k, 2]
                 if z < low[e, K_LOW - 1]:
                     for t in range(K_LOW):
@@ -419,7 +421,7 @@ def _run_moments(
     nb_ = 0
     na = 0
     top = zmax[c]
-    for k in range(a, b):
+    for k in range(np.uint64(a), np.uint64(b)):  # unsigned: no wraparound test per index
         z = xyz[k, 2]
         top = max(top, z)
         d = z - z0
@@ -495,7 +497,7 @@ def _bin_runs(xyz: F32, run: I32, run_cell: I32, count: I32, want: B) -> tuple[I
         if c < 0 or not want[c]:
             continue
         p = pos[c]
-        for k in range(run[r], run[r + 1]):
+        for k in range(np.uint64(run[r]), np.uint64(run[r + 1])):
             out[p, 0] = xyz[k, 0]
             out[p, 1] = xyz[k, 1]
             out[p, 2] = xyz[k, 2]
@@ -566,7 +568,7 @@ def _off_plane_cells(
         b = gy[c]
         cx = centre[c, 0]
         cy = centre[c, 1]
-        for p in range(run[r], run[r + 1]):
+        for p in range(np.uint64(run[r]), np.uint64(run[r + 1])):
             d = xyz[p, 2] - z0
             if d < 0.0 or d > band:
                 continue
@@ -640,7 +642,7 @@ def _fit(acc: F64, use: B, k: int, ridge: float) -> tuple[float, float, float, f
     return p0, p1, p2, max(ssr, 0.0), n
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")  # no zero test per division: none is by 0
 def _patch_planes(
     zlow: F32, occ: I32, slot: I32, nband: I32, nabove: I32, mom: F64, width: int, height: int,
     s: float, ridge: float, max_rms0: float, max_grad: float, max_impurity: float, own_count: int,
@@ -682,13 +684,17 @@ def _patch_planes(
                 ii = i + di
                 if ii < 0 or ii >= width:
                     continue
-                q = slot[jj * width + ii]
-                if q < 0 or nband[q] == 0:
+                nbc = np.uint64(jj * width + ii)  # unsigned indices: no wraparound test per index
+                q_ = slot[nbc]
+                if q_ < 0:
+                    continue
+                q = np.uint64(q_)
+                if nband[q] == 0:
                     continue
                 m = float(nband[q])
                 a = di * s  # neighbour centre from this centre, m
                 b = dj * s
-                e = float(zlow[jj * width + ii]) - z0  # neighbour's low from this low, m
+                e = float(zlow[nbc]) - z0  # neighbour's low from this low, m
                 m0 = mom[q, 0]
                 m1 = mom[q, 1]
                 m2 = mom[q, 2]
@@ -782,7 +788,7 @@ def _plane_outliers(
         above = 0
         below = 0
         total = 0
-        for p in range(start[c], start[c + 1]):
+        for p in range(np.uint64(start[c]), np.uint64(start[c + 1])):
             d = pts[p, 2] - z0
             if d < 0.0 or d > band:
                 continue
@@ -806,7 +812,7 @@ def _plane_outliers(
         ok = True
         for _ in range(3):
             acc[0, :] = 0.0
-            for p in range(start[c], start[c + 1]):
+            for p in range(np.uint64(start[c]), np.uint64(start[c + 1])):
                 d = pts[p, 2] - z0
                 if d < 0.0 or d > band:
                     continue
