@@ -8,7 +8,7 @@ import math
 import numba as nb
 import numpy as np
 
-from cloud2grid.kernels._arrays import F32, I32, U8, B
+from cloud2grid.kernels._arrays import F32, I32, U8, B, _u
 
 __all__ = ["fill_outward", "grow_from_sensor", "plane_grade", "step_cells", "step_edges"]
 
@@ -36,7 +36,7 @@ def _ray_blocked(
         fi = math.floor((px - ux * d - ox) / s)
         fj = math.floor((py - uy * d - oy) / s)
         if 0 <= fi < width and 0 <= fj < height:
-            q = int(fj) * width + int(fi)
+            q = _u(int(fj) * width + int(fi))
             if (flag[q] & _EVIDENCE) and t[q] > pz + rise * d + tolerance:
                 return True
         d += s
@@ -51,7 +51,7 @@ _EVIDENCE = 8
 _OUTLIER = 16
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")  # (no zero test per division: none is by 0)
 def _grow_from_sensor(
     zc: F32, gx: F32, gy: F32, zlow: F32, nband_cell: I32, near: B, width: int, height: int, ox: float, oy: float,
     s: float, sx: float, sy: float, sz: float, seed: float, seed_radius: int, rise: float,
@@ -66,14 +66,14 @@ def _grow_from_sensor(
     # one per flag): near, done, crossed (the stretch since the last evidence holds points of
     # something standing there), evidence, outlier
     flag = np.empty(nc, dtype=np.uint8)
-    for c in range(nc):
-        flag[c] = _NEAR if near[c] else 0
+    for k in range(nc):
+        flag[k] = _NEAR if near[k] else 0
     si = math.floor((sx - ox) / s)
     sj = math.floor((sy - oy) / s)
     if math.isfinite(seed):  # the ground under the sensor, where the vehicle hides it
         for jj in range(max(0, sj - seed_radius), min(height, sj + seed_radius + 1)):
             for ii in range(max(0, si - seed_radius), min(width, si + seed_radius + 1)):
-                c = jj * width + ii
+                c = _u(jj * width + ii)
                 t[c] = seed
                 conf[c] = 0.5
                 gap[c] = 0.0
@@ -92,7 +92,7 @@ def _grow_from_sensor(
                 if i < 0 or i >= width:
                     i += inc
                     continue
-                c = j * width + i
+                c = _u(j * width + i)  # (unsigned: no wraparound test per index)
                 if flag[c] & (_DONE | _NEAR) != _NEAR:
                     i += inc
                     continue
@@ -110,7 +110,7 @@ def _grow_from_sensor(
                         ii = i + di
                         if ii < 0 or ii >= width:
                             continue
-                        q = row + ii
+                        q = _u(row + ii)
                         fq = flag[q]
                         if not fq & _DONE:
                             continue
@@ -141,7 +141,7 @@ def _grow_from_sensor(
                             fj = math.floor((cy + uy * k - oy) / s)
                             if fi < 0 or fj < 0 or fi >= width or fj >= height:
                                 break
-                            q = int(fj) * width + int(fi)
+                            q = _u(int(fj) * width + int(fi))
                             if flag[q] & _DONE:
                                 wsum = conf[q] + 1e-3
                                 zsum = wsum * t[q]
@@ -211,9 +211,9 @@ def _grow_from_sensor(
                 i += inc
     evidence = np.empty(nc, dtype=np.bool_)
     outlier = np.empty(nc, dtype=np.bool_)
-    for c in range(nc):
-        evidence[c] = (flag[c] & _EVIDENCE) != 0
-        outlier[c] = (flag[c] & _OUTLIER) != 0
+    for k in range(nc):
+        evidence[k] = (flag[k] & _EVIDENCE) != 0
+        outlier[k] = (flag[k] & _OUTLIER) != 0
     return t, conf, evidence, outlier
 
 
@@ -289,22 +289,22 @@ def _fill_outward(
     frontier = np.empty(nc, dtype=np.int32)
     nxt = np.empty(nc, dtype=np.int32)
     for c in range(nc):
-        if math.isfinite(t[c]):
-            done[c] = True
+        if math.isfinite(t[_u(c)]):
+            done[_u(c)] = True
     nf = 0
     for c in range(nc):
-        if done[c] or queued[c]:
+        if done[_u(c)] or queued[_u(c)]:
             continue
         i = c % width
         j = c // width
         hit = False
         for jj in range(max(0, j - 1), min(height, j + 2)):
             for ii in range(max(0, i - 1), min(width, i + 2)):
-                if done[jj * width + ii]:
+                if done[_u(jj * width + ii)]:
                     hit = True
         if hit:
             frontier[nf] = c
-            queued[c] = True
+            queued[_u(c)] = True
             nf += 1
     filled = 0
     steps = 0
@@ -320,20 +320,20 @@ def _fill_outward(
             for jj in range(max(0, j - 1), min(height, j + 2)):
                 for ii in range(max(0, i - 1), min(width, i + 2)):
                     p = jj * width + ii
-                    if done[p] and math.isfinite(t[p]):
-                        w = conf[p] + 1e-3
+                    if done[_u(p)] and math.isfinite(t[_u(p)]):
+                        w = conf[_u(p)] + 1e-3
                         if ii != i and jj != j:
                             w *= 0.7071
                         wsum += w
-                        zsum += w * t[p]
-                        csum += w * conf[p]
+                        zsum += w * t[_u(p)]
+                        csum += w * conf[_u(p)]
             if wsum > 0.0:
                 v = zsum / wsum
-                z0 = zlow[c]
+                z0 = zlow[_u(c)]
                 if math.isfinite(z0) and v > z0 + clamp:  # never above the points seen in the cell
                     v = z0 + clamp
-                t[c] = v
-                conf[c] = decay * csum / wsum
+                t[_u(c)] = v
+                conf[_u(c)] = decay * csum / wsum
         for q in range(nf):
             done[frontier[q]] = True
         filled += nf
@@ -345,8 +345,8 @@ def _fill_outward(
             for jj in range(max(0, j - 1), min(height, j + 2)):
                 for ii in range(max(0, i - 1), min(width, i + 2)):
                     p = jj * width + ii
-                    if not done[p] and not queued[p]:
-                        queued[p] = True
+                    if not done[_u(p)] and not queued[_u(p)]:
+                        queued[_u(p)] = True
                         nxt[nn] = p
                         nn += 1
         frontier, nxt = nxt, frontier

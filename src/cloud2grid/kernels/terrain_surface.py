@@ -9,7 +9,7 @@ import math
 import numba as nb
 import numpy as np
 
-from cloud2grid.kernels._arrays import F32, I32, B
+from cloud2grid.kernels._arrays import F32, I32, B, _u
 
 __all__ = [
     "continue_planes",
@@ -36,7 +36,7 @@ def _narrow_dip(zlow: F32, zc: F32, i: int, j: int, width: int, height: int, dep
     for jj in range(max(j - 2, 0), min(j + 3, height)):
         row = jj * width
         for ii in range(max(i - 2, 0), min(i + 3, width)):
-            v = zc[row + ii]
+            v = zc[_u(row + ii)]
             if math.isfinite(v) and (ii != i or jj != j):
                 n += 1
                 high += v > z + depth
@@ -91,53 +91,53 @@ def _chamfer_rows(t: F32, a: int, b: int, d: int, width: int, r: np.float32, dia
     forward pass, so that the two serial chains along the rows overlap. Row offsets into ``t``;
     width >= 3. Exactly ``_chamfer_row(a, b)`` then ``_chamfer_row(d, a)``."""
     last = width - 1
-    va = min(t[a], t[b] + r, t[b + 1] + diag)
-    t[a] = va
-    ua = min(t[a + 1], t[b + 1] + r, t[b] + diag, t[b + 2] + diag)
+    va = min(t[_u(a)], t[_u(b)] + r, t[_u(b + 1)] + diag)
+    t[_u(a)] = va
+    ua = min(t[_u(a + 1)], t[_u(b + 1)] + r, t[_u(b)] + diag, t[_u(b + 2)] + diag)
     va = min(ua, va + r)
-    t[a + 1] = va
-    vd = min(t[d], t[a] + r, t[a + 1] + diag)
-    t[d] = vd
+    t[_u(a + 1)] = va
+    vd = min(t[_u(d)], t[_u(a)] + r, t[_u(a + 1)] + diag)
+    t[_u(d)] = vd
     for i in range(2, last):
-        ua = min(t[a + i], t[b + i] + r, t[b + i - 1] + diag, t[b + i + 1] + diag)
+        ua = min(t[_u(a + i)], t[_u(b + i)] + r, t[_u(b + i - 1)] + diag, t[_u(b + i + 1)] + diag)
         va = min(ua, va + r)
-        t[a + i] = va
+        t[_u(a + i)] = va
         k = i - 1
-        ud = min(t[d + k], t[a + k] + r, t[a + k - 1] + diag, t[a + k + 1] + diag)
+        ud = min(t[_u(d + k)], t[_u(a + k)] + r, t[_u(a + k - 1)] + diag, t[_u(a + k + 1)] + diag)
         vd = min(ud, vd + r)
-        t[d + k] = vd
-    t[a + last] = min(t[a + last], t[b + last] + r, t[b + last - 1] + diag, va + r)
+        t[_u(d + k)] = vd
+    t[_u(a + last)] = min(t[_u(a + last)], t[_u(b + last)] + r, t[_u(b + last - 1)] + diag, va + r)
     k = last - 1
-    ud = min(t[d + k], t[a + k] + r, t[a + k - 1] + diag, t[a + k + 1] + diag)
+    ud = min(t[_u(d + k)], t[_u(a + k)] + r, t[_u(a + k - 1)] + diag, t[_u(a + k + 1)] + diag)
     vd = min(ud, vd + r)
-    t[d + k] = vd
-    t[d + last] = min(t[d + last], t[a + last] + r, t[a + last - 1] + diag, vd + r)
+    t[_u(d + k)] = vd
+    t[_u(d + last)] = min(t[_u(d + last)], t[_u(a + last)] + r, t[_u(a + last - 1)] + diag, vd + r)
 
 
 @nb.njit(cache=True, inline="always")
 def _chamfer_rows_back(t: F32, a: int, b: int, d: int, width: int, r: np.float32, diag: np.float32) -> None:
     """``_chamfer_rows`` for the backward pass: columns right to left, ``d`` one cell behind ``a``."""
     last = width - 1
-    va = min(t[a + last], t[b + last] + r, t[b + last - 1] + diag)
-    t[a + last] = va
-    ua = min(t[a + last - 1], t[b + last - 1] + r, t[b + last - 2] + diag, t[b + last] + diag)
+    va = min(t[_u(a + last)], t[_u(b + last)] + r, t[_u(b + last - 1)] + diag)
+    t[_u(a + last)] = va
+    ua = min(t[_u(a + last - 1)], t[_u(b + last - 1)] + r, t[_u(b + last - 2)] + diag, t[_u(b + last)] + diag)
     va = min(ua, va + r)
-    t[a + last - 1] = va
-    vd = min(t[d + last], t[a + last] + r, t[a + last - 1] + diag)
-    t[d + last] = vd
+    t[_u(a + last - 1)] = va
+    vd = min(t[_u(d + last)], t[_u(a + last)] + r, t[_u(a + last - 1)] + diag)
+    t[_u(d + last)] = vd
     for i in range(last - 2, 0, -1):
-        ua = min(t[a + i], t[b + i] + r, t[b + i - 1] + diag, t[b + i + 1] + diag)
+        ua = min(t[_u(a + i)], t[_u(b + i)] + r, t[_u(b + i - 1)] + diag, t[_u(b + i + 1)] + diag)
         va = min(ua, va + r)
-        t[a + i] = va
+        t[_u(a + i)] = va
         k = i + 1
-        ud = min(t[d + k], t[a + k] + r, t[a + k - 1] + diag, t[a + k + 1] + diag)
+        ud = min(t[_u(d + k)], t[_u(a + k)] + r, t[_u(a + k - 1)] + diag, t[_u(a + k + 1)] + diag)
         vd = min(ud, vd + r)
-        t[d + k] = vd
-    t[a] = min(t[a], t[b] + r, t[b + 1] + diag, va + r)
-    ud = min(t[d + 1], t[a + 1] + r, t[a] + diag, t[a + 2] + diag)
+        t[_u(d + k)] = vd
+    t[_u(a)] = min(t[_u(a)], t[_u(b)] + r, t[_u(b + 1)] + diag, va + r)
+    ud = min(t[_u(d + 1)], t[_u(a + 1)] + r, t[_u(a)] + diag, t[_u(a + 2)] + diag)
     vd = min(ud, vd + r)
-    t[d + 1] = vd
-    t[d] = min(t[d], t[a] + r, t[a + 1] + diag, vd + r)
+    t[_u(d + 1)] = vd
+    t[_u(d)] = min(t[_u(d)], t[_u(a)] + r, t[_u(a + 1)] + diag, vd + r)
 
 
 @nb.njit(cache=True, inline="always")
@@ -149,10 +149,10 @@ def _chamfer(t: F32, width: int, height: int, rise: float) -> None:
     diag = np.float32(rise * math.sqrt(2.0))
     r = np.float32(rise)
     last = width - 1
-    v = t[0]
+    v = t[_u(0)]
     for i in range(1, width):  # the first row: the left neighbour only
-        v = min(t[i], v + r)
-        t[i] = v
+        v = min(t[_u(i)], v + r)
+        t[_u(i)] = v
     j2 = 1
     while width >= 3 and j2 + 1 < height:  # forward, two rows at a time (same operations)
         _chamfer_rows(t, j2 * width, (j2 - 1) * width, (j2 + 1) * width, width, r, diag)
@@ -161,19 +161,19 @@ def _chamfer(t: F32, width: int, height: int, rise: float) -> None:
         row = j * width
         b = row - width
         if width == 1:
-            t[row] = min(t[row], t[b] + r)
+            t[_u(row)] = min(t[_u(row)], t[_u(b)] + r)
             continue
-        v = min(t[row], t[b] + r, t[b + 1] + diag)
-        t[row] = v
+        v = min(t[_u(row)], t[_u(b)] + r, t[_u(b + 1)] + diag)
+        t[_u(row)] = v
         for i in range(1, last):
-            v = min(t[row + i], t[b + i] + r, t[b + i - 1] + diag, t[b + i + 1] + diag, v + r)
-            t[row + i] = v
-        t[row + last] = min(t[row + last], t[b + last] + r, t[b + last - 1] + diag, v + r)
+            v = min(t[_u(row + i)], t[_u(b + i)] + r, t[_u(b + i - 1)] + diag, t[_u(b + i + 1)] + diag, v + r)
+            t[_u(row + i)] = v
+        t[_u(row + last)] = min(t[_u(row + last)], t[_u(b + last)] + r, t[_u(b + last - 1)] + diag, v + r)
     row = (height - 1) * width
-    v = t[row + last]
+    v = t[_u(row + last)]
     for i in range(width - 2, -1, -1):  # the last row: the right neighbour only
-        v = min(t[row + i], v + r)
-        t[row + i] = v
+        v = min(t[_u(row + i)], v + r)
+        t[_u(row + i)] = v
     j2 = height - 2
     while width >= 3 and j2 - 1 >= 0:  # backward, two rows at a time
         _chamfer_rows_back(t, j2 * width, (j2 + 1) * width, (j2 - 1) * width, width, r, diag)
@@ -182,14 +182,14 @@ def _chamfer(t: F32, width: int, height: int, rise: float) -> None:
         row = j * width
         a = row + width
         if width == 1:
-            t[row] = min(t[row], t[a] + r)
+            t[_u(row)] = min(t[_u(row)], t[_u(a)] + r)
             continue
-        v = min(t[row + last], t[a + last] + r, t[a + last - 1] + diag)
-        t[row + last] = v
+        v = min(t[_u(row + last)], t[_u(a + last)] + r, t[_u(a + last - 1)] + diag)
+        t[_u(row + last)] = v
         for i in range(last - 1, 0, -1):
-            v = min(t[row + i], t[a + i] + r, t[a + i - 1] + diag, t[a + i + 1] + diag, v + r)
-            t[row + i] = v
-        t[row] = min(t[row], t[a] + r, t[a + 1] + diag, v + r)
+            v = min(t[_u(row + i)], t[_u(a + i)] + r, t[_u(a + i - 1)] + diag, t[_u(a + i + 1)] + diag, v + r)
+            t[_u(row + i)] = v
+        t[_u(row)] = min(t[_u(row)], t[_u(a)] + r, t[_u(a + 1)] + diag, v + r)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -228,16 +228,17 @@ def _envelope_reject(
         if 0 < i < width - 1 and 0 < j < height - 1:  # inside: the 8 neighbours, no branch
             for p in (c - width - 1, c - width, c - width + 1, c - 1, c + 1, c + width - 1, c + width,
                       c + width + 1):  # fmt: skip
-                v = zlow[p]
+                v = zlow[_u(p)]
                 f = v - v == 0.0  # finite (NaN and ±inf give NaN): selects, not branches
                 count += f
                 lowest = v if f & (v < lowest) else lowest
                 highest = v if f & (v > highest) else highest
         else:  # at the lattice's border
             count, lowest, highest = _neighbour_lows(zlow, i, j, width, height)
-        isolated = count >= 3 and zlow[c] < lowest - depth
-        if isolated or (zlow[c] < highest - narrow and _narrow_dip(zlow, zc, i, j, width, height, narrow)):
-            t[c] = inf
+        zl = zlow[_u(c)]
+        isolated = count >= 3 and zl < lowest - depth
+        if isolated or (zl < highest - narrow and _narrow_dip(zlow, zc, i, j, width, height, narrow)):
+            t[_u(c)] = inf
     _chamfer(t, width, height, rise)
     nan = np.float32(np.nan)
     for c in range(nc):  # numpy's zc[~(zlow - env <= tol)] = nan, in float32
@@ -276,12 +277,12 @@ def _pit_rims(
     rim = np.full(nc, np.nan, dtype=np.float32)
     for r in range(cells.shape[0]):  # (each cell on its own: any order)
         c = cells[r]
-        z = pre[c]
-        if not math.isfinite(z) or math.isfinite(zc[c]):
+        z = pre[_u(c)]
+        if not math.isfinite(z) or math.isfinite(zc[_u(c)]):
             continue  # no candidate, or the envelope kept it
         i = c % width
         j = c // width
-        lc = zlow[c]
+        lc = zlow[_u(c)]
         dc = (ox + (i + 0.5) * s - sx) ** 2 + (oy + (j + 0.5) * s - sy) ** 2
         if dc * scan_res > s * max(sz - lc, 1e-3):
             continue  # scan lines farther apart than a cell: lower ground beyond is a gap between them
@@ -290,7 +291,7 @@ def _pit_rims(
         for jj in range(max(0, j - radius), min(height, j + radius + 1)):
             for ii in range(max(0, i - radius), min(width, i + radius + 1)):
                 q = jj * width + ii
-                lq = zlow[q]
+                lq = zlow[_u(q)]
                 if q == c or not math.isfinite(lq):
                     continue
                 if lq + rise * math.sqrt((ii - i) ** 2 + (jj - j) ** 2) >= lc - tol:
@@ -304,7 +305,7 @@ def _pit_rims(
             if before:
                 break
         if beyond and not before:
-            rim[c] = z
+            rim[_u(c)] = z
     return rim
 
 
@@ -439,7 +440,7 @@ def _supported_cells(
     nc = width * height
     out = np.empty(nc, dtype=np.bool_)
     for c in range(nc):
-        out[c] = evidence[c]
+        out[_u(c)] = evidence[_u(c)]
     if min_agree <= 0:
         return out
     # the neighbours a cell may count (confident evidence with a plane), counted first; then the
@@ -452,9 +453,13 @@ def _supported_cells(
     row0 = -width  # the first cell of row j
     for r in range(cells.shape[0]):
         p = cells[r]
-        if not evidence[p] or conf[p] < min_conf or not (math.isfinite(gx[p]) and math.isfinite(gy[p])):
+        if (
+            not evidence[_u(p)]
+            or conf[_u(p)] < min_conf
+            or not (math.isfinite(gx[_u(p)]) and math.isfinite(gy[_u(p)]))
+        ):
             continue
-        isv[p] = True
+        isv[_u(p)] = True
         if not row0 <= p < row0 + width:  # a new row (cells ascending: no division per cell)
             j = p // width
             row0 = j * width
@@ -464,11 +469,11 @@ def _supported_cells(
         if 0 < i < width - 1 and 0 < j < height - 1:  # inside: the 3 x 3 window unrolled
             for q in (p - width - 1, p - width, p - width + 1, p - 1, p + 0, p + 1, p + width - 1, p + width,
                       p + width + 1):  # fmt: skip
-                votes[q] += 1
+                votes[_u(q)] += 1
             continue
         for jj in range(max(0, j - 1), min(height, j + 2)):
             for ii in range(max(0, i - 1), min(width, i + 2)):
-                votes[jj * width + ii] += 1
+                votes[_u(jj * width + ii)] += 1
     for j in range(height):
         row0 = j * width
         a = width
@@ -480,7 +485,12 @@ def _supported_cells(
             c = row0 + i
             # (an evidence cell counted itself, but is never looked at; a well-sampled cell that
             # failed on its own points is no ground)
-            if votes[c] < min_agree or evidence[c] or nband[c] >= sparse or not math.isfinite(t[c]):
+            if (
+                votes[_u(c)] < min_agree
+                or evidence[_u(c)]
+                or nband[_u(c)] >= sparse
+                or not math.isfinite(t[_u(c)])
+            ):
                 continue
             lo = math.inf
             hi = -math.inf
@@ -488,14 +498,14 @@ def _supported_cells(
             for jj in range(max(0, j - 1), min(height, j + 2)):
                 for ii in range(max(0, i - 1), min(width, i + 2)):
                     p = jj * width + ii
-                    v = isv[p]
+                    v = isv[_u(p)]
                     # the neighbour's plane at this centre (selects: a non-voter's value is not used)
-                    z = t[p] + (gx[p] * (i - ii) + gy[p] * (j - jj)) * s
+                    z = t[_u(p)] + (gx[_u(p)] * (i - ii) + gy[_u(p)] * (j - jj)) * s
                     lo = min(lo, z) if v else lo
                     hi = max(hi, z) if v else hi
                     k += v
-            if k >= min_agree and hi - lo <= tol and abs(t[c] - 0.5 * (hi + lo)) <= tol:
-                out[c] = True
+            if k >= min_agree and hi - lo <= tol and abs(t[_u(c)] - 0.5 * (hi + lo)) <= tol:
+                out[_u(c)] = True
     return out
 
 
@@ -533,11 +543,11 @@ def _continue_planes(
     seen = evidence.copy()  # the neighbours' evidence before this pass: no chain of accepted cells
     for r in range(cells.shape[0]):  # (each cell against ``seen`` only: any order)
         c = cells[r]
-        z = cand[c]
-        if seen[c] or outlier[c] or nband[c] < min_count or not math.isfinite(z):
+        z = cand[_u(c)]
+        if seen[_u(c)] or outlier[_u(c)] or nband[_u(c)] < min_count or not math.isfinite(z):
             continue
-        a = gx[c]
-        b = gy[c]
+        a = gx[_u(c)]
+        b = gy[_u(c)]
         if (a * a + b * b) * s * s < tol * tol:
             continue  # level: a lid, a shelf, the rim of a pit (the envelope's own cases)
         i = c % width
@@ -546,7 +556,7 @@ def _continue_planes(
         for jj in range(max(0, j - 1), min(height, j + 2)):
             for ii in range(max(0, i - 1), min(width, i + 2)):
                 q = jj * width + ii
-                if seen[q] and z - t[q] > tol + rise * math.sqrt((ii - i) ** 2 + (jj - j) ** 2):
+                if seen[_u(q)] and z - t[_u(q)] > tol + rise * math.sqrt((ii - i) ** 2 + (jj - j) ** 2):
                     steep = True
         if steep:
             continue
@@ -556,16 +566,19 @@ def _continue_planes(
             if ii < 0 or jj < 0 or ii >= width or jj >= height:
                 continue
             q = jj * width + ii
-            if not seen[q] or not (math.isfinite(gx[q]) and math.isfinite(gy[q])):
+            if not seen[_u(q)] or not (math.isfinite(gx[_u(q)]) and math.isfinite(gy[_u(q)])):
                 continue
             di = (ii - i) * s
             dj = (jj - j) * s
             # each plane at the other's centre: one surface continues (a ramp beside its side
             # face), a lid or a step does not
-            if abs(t[q] - di * gx[q] - dj * gy[q] - z) <= tol and abs(z + di * a + dj * b - t[q]) <= tol:
-                t[c] = z
-                conf[c] = min(1.0, nband[c] / full_count)
-                evidence[c] = True
+            if (
+                abs(t[_u(q)] - di * gx[_u(q)] - dj * gy[_u(q)] - z) <= tol
+                and abs(z + di * a + dj * b - t[_u(q)]) <= tol
+            ):
+                t[_u(c)] = z
+                conf[_u(c)] = min(1.0, nband[_u(c)] / full_count)
+                evidence[_u(c)] = True
                 accepted += 1
                 break
     return accepted
@@ -602,7 +615,7 @@ def _mark_rows(near: B, width: int, height: int, j: int, lo: int, hi: int, reach
     for jj in range(max(0, j - reach), min(height, j + reach + 1)):
         row = jj * width
         for ii in range(lo, hi + 1):
-            near[row + ii] = True
+            near[_u(row + ii)] = True
 
 
 @nb.njit(cache=True, nogil=True)
