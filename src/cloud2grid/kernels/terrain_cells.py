@@ -282,19 +282,29 @@ def _stream_statistics(
     count = np.zeros(nc, dtype=np.int32)
     zmin = np.full(nc, np.inf, dtype=np.float32)
     zmax = np.full(nc, -np.inf, dtype=np.float32)
+    rlo = np.empty(n + 1, dtype=np.float32)  # lowest and highest point of each run
+    rhi = np.empty(n + 1, dtype=np.float32)
+    lo = hi = np.float32(0.0)
     nr = 0
     prev = -2
     cell = _cells(xyz, keep, ox, oy, inv_s, i0, j0, width, height)
-    for k in range(n):  # pass 1: cell runs and lowest point
+    for k in range(n):  # pass 1: cell runs, their lowest and highest points, each cell's lowest
         c = cell[k]
+        z = xyz[k, 2]
         run[nr] = k  # committed when a run starts here (no branch)
         run_cell[nr] = c
-        nr += c != prev
+        new = c != prev
+        nr += new
         prev = c
-        if c < 0:
-            continue
-        zmin[c] = min(zmin[c], xyz[k, 2])
+        lo = z if new else min(lo, z)
+        hi = z if new else max(hi, z)
+        rlo[nr - 1] = lo
+        rhi[nr - 1] = hi
     run[nr] = n
+    for r in range(nr):  # each cell's lowest point, from its runs'
+        c = run_cell[r]
+        if c >= 0:
+            zmin[c] = min(zmin[c], rlo[r])
     slot = np.full(nc, -1, dtype=np.int32)
     m = 0
     for c in range(nc):
@@ -319,12 +329,22 @@ def _stream_statistics(
     nband = np.zeros(m, dtype=np.int32)
     nabove = np.zeros(m, dtype=np.int32)
     mom = np.zeros((m, 9), dtype=np.float64)  # Σu Σv Σd Σuu Σuv Σvv Σud Σvd Σdd
+    above = max(band, gap)  # a run wholly above this (and at most clear) adds only to nabove
+    skip = max(above, clear)  # a run wholly above this adds only its highest point
     for r in range(nr):  # pass 2: counts, highest point, band moments above the lowest point (as if
         c = run_cell[r]  # it were the robust low)
         if c < 0:
             continue
         q = slot[c]
         count[c] += run[r + 1] - run[r]
+        # the run's lowest and highest point from the low (float32 rounding is monotonic: every
+        # point's d lies between them): a run of points all above the band is not read
+        dlo = rlo[r] - z0s[q]
+        if dlo > skip or (dlo > above and dlo >= 0.0 and rhi[r] - z0s[q] <= clear):
+            if dlo <= skip:
+                nabove[q] += run[r + 1] - run[r]
+            zmax[c] = max(zmax[c], rhi[r])
+            continue
         _run_moments(
             xyz,
             run[r],
@@ -464,8 +484,9 @@ def stream_statistics(
 ) -> tuple[I32, I32, I32, F32, F32, I32, I32, I32, I32, F64]:  # fmt: skip
     """``cell_statistics`` without sorting the points (for a lattice window small enough that
     per-cell accumulators stay in cache): one pass over the points in input order for the runs
-    of consecutive points in one cell, counts and extremes, one over the runs for the band
-    moments above each cell's lowest point — taken again, from the cell's own points, for the
+    of consecutive points in one cell and their lowest and highest points, one over the runs for
+    the counts and the band moments above each cell's lowest point (a run wholly above the band
+    is not read: its extremes tell what it adds) — taken again, from the cell's own points, for the
     few cells whose robust low is not the lowest point (an isolated return below the rest).
     Every cell's sums run over its points in the same order as on the sorted points (the sort
     is stable): the results are identical. An organized frame (a depth image) has long runs.
@@ -770,13 +791,18 @@ def _plane_outliers(
     rejected = 0
     acc = np.zeros((1, 10), dtype=np.float64)
     use = np.ones(1, dtype=np.bool_)
+    j = 0
+    row0 = -width  # the first cell of row j
     for r in range(cells.shape[0]):  # (each cell on its own points: any order)
         c = cells[r]
         z = zc[c]
         if not math.isfinite(z):
             continue
-        cx = ox + ((c % width + i0) + 0.5) * s
-        cy = oy + ((c // width + j0) + 0.5) * s
+        if not row0 <= c < row0 + width:  # a new row (ascending cells: a division once per row)
+            j = c // width
+            row0 = j * width
+        cx = ox + ((c - row0 + i0) + 0.5) * s
+        cy = oy + ((j + j0) + 0.5) * s
         z0 = zlow[c]
         noise = 0.0
         if sensor.shape[0] == 3:
