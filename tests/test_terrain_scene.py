@@ -7,6 +7,9 @@ have at least 95 % of its cells in the right state (judged on the returns the pr
 ``--preset tum_fr3`` and the camera's extrinsic (``sensor_pose``: the floor search takes the
 crater's floor, the lowest large plane in view, for the floor).
 
+The camera frame is also judged on held-out noise draws 1-5 (``HELD_OUT``): depth noise grows with
+the range squared, and at 6-7 m one draw of it can decide a region the test draw passes.
+
 Regions the model does not yet get right are marked ``xfail(strict=True)`` with the share
 measured: the test fails as soon as one of them starts passing, so the marks cannot go stale.
 """
@@ -21,19 +24,33 @@ from cloud2grid.methods.base import range_mask
 from cloud2grid.pipelines.convert import Converter
 from cloud2grid.synthetic.terrain import REGIONS, scene_source, score_regions, terrain_scene
 
-#: (sensor, method, region) → measured share of right cells, where it is below 95 %
-SHORTFALLS: dict[tuple[str, str, str], str] = {}
+#: the camera's held-out noise draws (the test draw is 0)
+HELD_OUT = (1, 2, 3, 4, 5)
 
-_RESULTS: dict[tuple[str, str], dict[str, tuple[float, int, int]]] = {}
-_SCENES: dict[str, Any] = {}
+#: (sensor, method, region, draw) → measured share of right cells, where it is below 95 %
+SHORTFALLS: dict[tuple[str, str, str, int], str] = {
+    **{
+        ("camera", m, "curb", d): f"draw {d}: {v} (at 6-7 m a window's plane fit smooths the 0.15 m face "
+        "into a ramp within the depth noise)"
+        for d, vals in ((1, (0.924, 0.937, 0.924)), (3, (0.899, 0.911, 0.899)), (5, (0.900, 0.912, 0.900)))
+        for m, v in zip(("height", "slope", "fogg"), vals, strict=True)
+    },
+    **{
+        ("camera", m, "rocks", 4): "draw 4: 0.917 (the terrain climbs a rock 7 m away: single-point cells)"
+        for m in ("height", "slope", "fogg")
+    },
+}
+
+_RESULTS: dict[tuple[str, str, int], dict[str, tuple[float, int, int]]] = {}
+_SCENES: dict[tuple[str, int], Any] = {}
 
 
-def _scores(sensor: str, method: str) -> dict[str, tuple[float, int, int]]:
-    key = (sensor, method)
+def _scores(sensor: str, method: str, draw: int = 0) -> dict[str, tuple[float, int, int]]:
+    key = (sensor, method, draw)
     if key not in _RESULTS:
-        if sensor not in _SCENES:
-            _SCENES[sensor] = terrain_scene(sensor)
-        cloud, _ = _SCENES[sensor]
+        if (sensor, draw) not in _SCENES:
+            _SCENES[(sensor, draw)] = terrain_scene(sensor, seed=draw)
+        cloud, _ = _SCENES[(sensor, draw)]
         source, offset = scene_source(sensor)
         conv = Converter.from_options(method, source=source)
         res = conv.run(cloud)
@@ -47,20 +64,21 @@ def _scores(sensor: str, method: str) -> dict[str, tuple[float, int, int]]:
 
 CASES = [
     pytest.param(
-        sensor, method, r.name,
-        marks=[pytest.mark.xfail(strict=True, reason=SHORTFALLS[(sensor, method, r.name)])]
-        if (sensor, method, r.name) in SHORTFALLS else [],
-        id=f"{sensor}-{method}-{r.name}",
+        sensor, method, r.name, draw,
+        marks=[pytest.mark.xfail(strict=True, reason=SHORTFALLS[(sensor, method, r.name, draw)])]
+        if (sensor, method, r.name, draw) in SHORTFALLS else [],
+        id=f"{sensor}-{method}-{r.name}" + (f"-draw{draw}" if draw else ""),
     )
     for sensor in ("lidar", "camera")
+    for draw in ((0, *HELD_OUT) if sensor == "camera" else (0,))
     for method in ("height", "slope", "fogg")
     for r in REGIONS
 ]  # fmt: skip
 
 
-@pytest.mark.parametrize(("sensor", "method", "region"), CASES)
-def test_region_in_the_right_state(sensor: str, method: str, region: str) -> None:
-    right, judged, total = _scores(sensor, method)[region]
+@pytest.mark.parametrize(("sensor", "method", "region", "draw"), CASES)
+def test_region_in_the_right_state(sensor: str, method: str, region: str, draw: int) -> None:
+    right, judged, total = _scores(sensor, method, draw)[region]
     assert judged >= 5 and judged >= 0.1 * total, (
         f"too few observed cells to judge {region}: {judged} of {total}"
     )

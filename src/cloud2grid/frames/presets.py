@@ -119,7 +119,7 @@ def _rgbd_methods(max_range: float) -> dict[str, Mapping[str, Any]]:
     """Every method at camera spacing; fogg's depth filter spans the camera's whole range."""
     return {
         "height": {"min_obstacle_height": 0.08, "max_obstacle_height": 2.0, **_RGBD_GROUND},
-        "slope": {"max_obstacle_height": 2.0, "step_test": True, **_RGBD_GROUND},
+        "slope": {"max_obstacle_height": 2.0, "step_test": True, "normal_sigmas": 2.0, **_RGBD_GROUND},
         "fogg": {"ground_tolerance": 0.03, "depth_max": max_range, **_RGBD_GROUND},
     }
 

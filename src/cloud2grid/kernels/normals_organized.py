@@ -31,7 +31,7 @@ import numpy.typing as npt
 
 from cloud2grid.kernels.normals_pca import normal_from_moments
 
-__all__ = ["estimate_pitch", "organized_normals", "pixel_blocks"]
+__all__ = ["estimate_pitch", "organized_normals", "organized_normals_spread", "pixel_blocks"]
 
 _FAR = 1 << 30
 _PITCH_SAMPLES = 1024
@@ -227,9 +227,11 @@ def _block_normals(
     pitch_u: float,
     pitch_v: float,
     window: int,
-) -> npt.NDArray[np.float32]:
+    range_noise: float,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
     hb, wb = edge.shape
     normals = np.full((hb * wb, 3), np.nan, dtype=np.float32)
+    spread = np.full(hb * wb if range_noise > 0.0 else 0, np.nan, dtype=np.float32)
     fixed = window // block if window >= 0 else -1
     cap = max(hb, wb)
     for i in range(hb):
@@ -256,23 +258,71 @@ def _block_normals(
             i1 = min(i + kv + 1, hb)
             j0 = max(j - ku, 0)
             j1 = min(j + ku + 1, wb)
-            nx, ny, nz = normal_from_moments(
-                _box(sat, i0, i1, j0, j1, 0),
-                _box(sat, i0, i1, j0, j1, 1),
-                _box(sat, i0, i1, j0, j1, 2),
-                _box(sat, i0, i1, j0, j1, 3),
-                _box(sat, i0, i1, j0, j1, 4),
-                _box(sat, i0, i1, j0, j1, 5),
-                _box(sat, i0, i1, j0, j1, 6),
-                _box(sat, i0, i1, j0, j1, 7),
-                _box(sat, i0, i1, j0, j1, 8),
-                _box(sat, i0, i1, j0, j1, 9),
-            )
+            m0 = _box(sat, i0, i1, j0, j1, 0)
+            sx = _box(sat, i0, i1, j0, j1, 1)
+            sy = _box(sat, i0, i1, j0, j1, 2)
+            sz = _box(sat, i0, i1, j0, j1, 3)
+            sxx = _box(sat, i0, i1, j0, j1, 4)
+            sxy = _box(sat, i0, i1, j0, j1, 5)
+            sxz = _box(sat, i0, i1, j0, j1, 6)
+            syy = _box(sat, i0, i1, j0, j1, 7)
+            syz = _box(sat, i0, i1, j0, j1, 8)
+            szz = _box(sat, i0, i1, j0, j1, 9)
+            nx, ny, nz = normal_from_moments(m0, sx, sy, sz, sxx, sxy, sxz, syy, syz, szz)
             q = i * wb + j
             normals[q, 0] = nx
             normals[q, 1] = ny
             normals[q, 2] = nz
-    return normals
+            if range_noise > 0.0 and math.isfinite(nx):
+                spread[q] = _normal_spread(
+                    m0, sx, sy, sz, sxx, sxy, sxz, syy, syz, szz, nx, ny, nz, range_noise
+                )
+    return normals, spread
+
+
+@nb.njit(cache=True, inline="always")
+def _normal_spread(
+    n: float, sx: float, sy: float, sz: float, sxx: float, sxy: float, sxz: float, syy: float, syz: float,
+    szz: float, nx: float, ny: float, nz: float, range_noise: float,
+) -> float:  # fmt: skip
+    """Standard deviation (rad) of the tilt of the normal (nx, ny, nz) of n points (moment sums about the
+    sensor) from depth noise range_noise × range² along the rays: the noise across the plane (its component
+    on the normal) over the points' spread in the plane's narrower direction, sd ≈ σ⊥ / √(n λ_min)."""
+    inv = 1.0 / n
+    mx = sx * inv
+    my = sy * inv
+    mz = sz * inv
+    cxx = sxx * inv - mx * mx
+    cxy = sxy * inv - mx * my
+    cxz = sxz * inv - mx * mz
+    cyy = syy * inv - my * my
+    cyz = syz * inv - my * mz
+    czz = szz * inv - mz * mz
+    # an orthonormal basis (e1, e2) of the plane
+    if abs(nx) < 0.9:
+        ax, ay, az = 0.0, -nz, ny  # n x (1, 0, 0)
+    else:
+        ax, ay, az = nz, 0.0, -nx  # n x (0, 1, 0)
+    la = math.sqrt(ax * ax + ay * ay + az * az)
+    ax /= la
+    ay /= la
+    az /= la
+    bx = ny * az - nz * ay
+    by = nz * ax - nx * az
+    bz = nx * ay - ny * ax
+    caa = (ax * (cxx * ax + cxy * ay + cxz * az) + ay * (cxy * ax + cyy * ay + cyz * az)
+           + az * (cxz * ax + cyz * ay + czz * az))  # fmt: skip
+    cbb = (bx * (cxx * bx + cxy * by + cxz * bz) + by * (cxy * bx + cyy * by + cyz * bz)
+           + bz * (cxz * bx + cyz * by + czz * bz))  # fmt: skip
+    cab = (ax * (cxx * bx + cxy * by + cxz * bz) + ay * (cxy * bx + cyy * by + cyz * bz)
+           + az * (cxz * bx + cyz * by + czz * bz))  # fmt: skip
+    half = 0.5 * (caa - cbb)
+    lmin = 0.5 * (caa + cbb) - math.sqrt(half * half + cab * cab)
+    r2 = mx * mx + my * my + mz * mz
+    if not (lmin > 0.0 and r2 > 0.0):
+        return math.inf
+    cos = abs(mx * nx + my * ny + mz * nz) / math.sqrt(r2)  # the ray to the centroid on the normal
+    return range_noise * r2 * cos / math.sqrt(n * lmin)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -302,11 +352,12 @@ def _organized_normals(
     pitch_v: float,
     window: int,
     jump: float,
-) -> npt.NDArray[np.float32]:
+    range_noise: float,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
     sat, edge = _moments_and_edges(xyz, valid, h, w, origin, block, stride, jump)
     _integrate(sat)
     dist = _chessboard(edge)
-    return _block_normals(sat, edge, dist, block, radius, pitch_u, pitch_v, window)
+    return _block_normals(sat, edge, dist, block, radius, pitch_u, pitch_v, window, range_noise)
 
 
 def organized_normals(
@@ -322,7 +373,8 @@ def organized_normals(
     window: int | None,
     max_depth_jump: float,
 ) -> npt.NDArray[np.float32]:
-    """Block normals of an organized cloud (see the module docstring).
+    """Block normals of an organized cloud (see the module docstring); ``organized_normals_spread`` also
+    gives each normal's noise.
 
     Args:
         xyz: (H·W, 3) float32 points in image order, m.
@@ -341,8 +393,23 @@ def organized_normals(
         (⌈H/block⌉·⌈W/block⌉, 3) float32 block normals, NaN where undefined; pixel (v, u)
         belongs to block ``(v // block) · ⌈W/block⌉ + u // block`` (``pixel_blocks``).
     """
+    return organized_normals_spread(
+        xyz, valid, shape, origin, block=block, stride=stride, radius=radius, pitch=pitch, window=window,
+        max_depth_jump=max_depth_jump,
+    )[0]  # fmt: skip
+
+
+def organized_normals_spread(
+    xyz: npt.NDArray[np.float32], valid: npt.NDArray[np.bool_], shape: tuple[int, int],
+    origin: npt.NDArray[np.float64], *, block: int, stride: int = 1, radius: float, pitch: tuple[float, float],
+    window: int | None, max_depth_jump: float, range_noise: float = 0.0,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:  # fmt: skip
+    """``organized_normals`` and, with ``range_noise`` > 0 (depth noise range_noise × range² along the
+    rays, m), (blocks,) float32 the standard deviation of each normal's tilt from that noise, rad (the
+    noise across the plane over the window's spread in its narrower direction, √ of the sampled pixels;
+    NaN where no normal); empty for range_noise 0."""
     h, w = shape
-    return _organized_normals(
+    normals, spread = _organized_normals(
         np.ascontiguousarray(xyz, dtype=np.float32),
         np.ascontiguousarray(valid, dtype=np.bool_),
         h,
@@ -355,7 +422,9 @@ def organized_normals(
         float(pitch[1]),
         -1 if window is None else int(window),
         float(max_depth_jump),
+        float(range_noise),
     )
+    return normals, spread
 
 
 def pixel_blocks(valid: npt.NDArray[np.bool_], h: int, w: int, block: int) -> npt.NDArray[np.int64]:

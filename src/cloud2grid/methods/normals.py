@@ -26,7 +26,7 @@ import numpy.typing as npt
 
 from cloud2grid.core.cloud import PointCloud
 from cloud2grid.core.errors import ConfigError
-from cloud2grid.kernels.normals_organized import estimate_pitch, organized_normals, pixel_blocks
+from cloud2grid.kernels.normals_organized import estimate_pitch, organized_normals_spread, pixel_blocks
 from cloud2grid.kernels.normals_radius import radius_normals
 from cloud2grid.kernels.voxel import voxelize
 from cloud2grid.methods.base import kernel_limits
@@ -65,6 +65,8 @@ class NormalField:
             ``(v // block) · ⌈width / block⌉ + u // block``; None otherwise.
         valid: (N,) True for the points that have a representative.
         method: ``"radius"`` or ``"organized"``.
+        spread: (M,) float32 standard deviation of each normal's tilt from the depth noise, rad
+            (organized path with ``NormalOptions.range_noise``); None otherwise.
     """
 
     normals: npt.NDArray[np.float32]
@@ -72,6 +74,7 @@ class NormalField:
     layout: tuple[int, int, int] | None
     valid: npt.NDArray[np.bool_]
     method: str
+    spread: npt.NDArray[np.float32] | None = None
 
     def point_index(self) -> npt.NDArray[np.int32] | npt.NDArray[np.int64]:
         """(N,) representative of every point, −1 where none."""
@@ -110,6 +113,8 @@ class NormalOptions:
             than this × range × pixels apart lie across a discontinuity (m per m per px).
         pixel_pitch: organized path: angle between neighbouring pixels' rays (along a row,
             along a column), rad; None = measured from the cloud and its sensor origin.
+        range_noise: organized path: depth noise along the rays, m per m² of range; > 0 also gives
+            each normal's tilt noise (``NormalField.spread``).
     """
 
     search_radius: float = 0.06
@@ -121,6 +126,7 @@ class NormalOptions:
     image_window: int | None = None
     max_depth_jump: float = DEFAULT_MAX_DEPTH_JUMP
     pixel_pitch: tuple[float, float] | None = None
+    range_noise: float = 0.0
 
     def __post_init__(self) -> None:
         r, jump, frac = self.search_radius, self.max_depth_jump, self.voxel_fraction
@@ -174,11 +180,13 @@ def _normal_field(pc: PointCloud, use: npt.NDArray[np.bool_], options: NormalOpt
             )
         origin = pc.sensor_origin if pc.sensor_origin is not None else np.zeros(3)
         pitch = o.pixel_pitch if o.pixel_pitch is not None else estimate_pitch(pc.xyz, use, pc.shape, origin)
-        normals = organized_normals(
+        normals, spread = organized_normals_spread(
             pc.xyz, use, pc.shape, origin, block=o.image_block, stride=o.image_stride,
             radius=o.search_radius, pitch=pitch, window=o.image_window, max_depth_jump=o.max_depth_jump,
+            range_noise=o.range_noise,
         )  # fmt: skip
-        return NormalField(normals, None, (pc.shape[0], pc.shape[1], o.image_block), use, "organized")
+        layout = (pc.shape[0], pc.shape[1], o.image_block)
+        return NormalField(normals, None, layout, use, "organized", spread if o.range_noise > 0 else None)
     if o.voxel_fraction > 0:
         vox = voxelize(pc.xyz, o.voxel_fraction * o.search_radius, mask=use)
         normals, _ = radius_normals(vox.centroids, o.search_radius, o.max_nn)

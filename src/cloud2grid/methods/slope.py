@@ -41,7 +41,14 @@ from cloud2grid.core.labels import PointLabel
 from cloud2grid.kernels.binning import cell_indices
 from cloud2grid.kernels.slope import select_levelled, vote_slopes
 from cloud2grid.methods.base import Extent, Method, Tiling, fit_grid, range_mask
-from cloud2grid.methods.ground import GroundedParams, fit_ground, ground_layers, negative_cells, steps_on_grid
+from cloud2grid.methods.ground import (
+    GroundedParams,
+    GroundModel,
+    fit_ground,
+    ground_layers,
+    negative_cells,
+    steps_on_grid,
+)
 from cloud2grid.methods.normals import (
     DEFAULT_IMAGE_BLOCK,
     DEFAULT_IMAGE_STRIDE,
@@ -137,6 +144,14 @@ class SlopeParams(GroundedParams):
         ge=0,
         description="organized normals: fixed window half-size, px; unset = search_radius at the pixel's range",
     )
+    normal_sigmas: float = Field(
+        0.0,
+        ge=0,
+        description="ground_model: terrain, organized normals with terrain.range_noise — a normal whose slope lies "
+        "within this many standard deviations of its depth noise (range_noise x range² along the rays, across "
+        "the plane, over the window's spread) of the cutoff is no evidence of the slope: its points take their "
+        "terrain cell's plane slope (far from a depth camera a few pixels cannot tell 30° from 45°); 0 = off",
+    )
     max_depth_jump: float = Field(
         DEFAULT_MAX_DEPTH_JUMP,
         gt=0,
@@ -193,15 +208,52 @@ def _cloud_normals(cloud: PointCloud, use: npt.NDArray[np.bool_]) -> NormalField
     return NormalField(np.ascontiguousarray(n, dtype=np.float32), index, None, use, "cloud")
 
 
-def _normals(cloud: PointCloud, use: npt.NDArray[np.bool_], params: SlopeParams) -> NormalField:
+def _normals(
+    cloud: PointCloud, use: npt.NDArray[np.bool_], params: SlopeParams, range_noise: float = 0.0
+) -> NormalField:
     if params.normals == "cloud":
         return _cloud_normals(cloud, use)
     options = NormalOptions(
         params.search_radius, params.max_nn, params.voxel_fraction,
         "auto" if params.normals == "auto" else params.normals == "organized",
         params.image_block, params.image_stride, params.image_window, params.max_depth_jump,
+        range_noise=range_noise,
     )  # fmt: skip
     return normal_field_of(cloud, use, options)
+
+
+def _undecided_slopes(
+    field: NormalField, rep_slope: npt.NDArray[np.float32], params: SlopeParams, model: GroundModel,
+    xyz: npt.NDArray[np.float32], fallback: npt.NDArray[np.float32],
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:  # fmt: skip
+    """(rep_slope, fallback) with the normals too noisy to tell their slope from the cutoff
+    (``normal_sigmas``) dropped, and their points' fallback the slope of their terrain cell's own plane
+    (its central differences where the cell has none: across a ramp's side face those are steep)."""
+    assert field.spread is not None and model.terrain is not None
+    with np.errstate(invalid="ignore"):
+        sd = np.degrees(field.spread.astype(np.float64))
+        noisy = np.abs(rep_slope.astype(np.float64) - params.deviation) < params.normal_sigmas * sd
+    if not noisy.any():
+        return rep_slope, fallback
+    rep = np.where(noisy, np.float32(np.nan), rep_slope).astype(np.float32)
+    if field.layout is not None:  # the noisy blocks' pixels, block by block
+        h, w, block = field.layout
+        wb = -(-w // block)
+        grid = noisy.reshape(-1, wb).repeat(block, axis=0).repeat(block, axis=1)[:h, :w]
+        mine = grid.ravel() & field.valid
+    else:
+        idx = field.point_index()
+        mine = (idx >= 0) & noisy[np.maximum(idx, 0)]
+    ter = model.terrain
+    pts = np.flatnonzero(mine)
+    flat, inside = ter.cells_of(xyz[pts])
+    pts = pts[inside]
+    g = ter.gradient.reshape(2, -1)[:, flat[inside]].astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        plane = np.degrees(np.arctan(np.hypot(g[0], g[1])))
+    out = fallback.copy()
+    out[pts] = np.where(np.isfinite(plane), plane, fallback[pts])
+    return rep, out
 
 
 def _rotation(params: SlopeParams) -> npt.NDArray[np.float64] | None:
@@ -284,10 +336,13 @@ def run_slope(cloud: PointCloud, params: SlopeParams, spec: GridSpec | None = No
     spec = _fit(box, count, params, spec, cloud.frame_id)
     t1 = time.perf_counter()
 
-    field = _normals(cloud, use, params)
+    noise = params.terrain.range_noise if model is not None and params.normal_sigmas > 0 else 0.0
+    field = _normals(cloud, use, params, noise)
     with np.errstate(invalid="ignore"):
         cos = np.minimum(np.abs(field.normals.astype(np.float64) @ g), 1.0)
     rep_slope = np.degrees(np.arccos(cos)).astype(np.float32)
+    if field.spread is not None and model is not None and fallback is not None:
+        rep_slope, fallback = _undecided_slopes(field, rep_slope, params, model, cloud.xyz, fallback)
     v = vote_slopes(
         cloud.xyz, use, *spec.raster(), field.index, field.layout, rep_slope,
         params.deviation, params.ground_tolerance, rot,
