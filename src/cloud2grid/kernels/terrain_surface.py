@@ -495,15 +495,25 @@ def _supported_cells(
             lo = math.inf
             hi = -math.inf
             k = 0
-            for jj in range(max(0, j - 1), min(height, j + 2)):
-                for ii in range(max(0, i - 1), min(width, i + 2)):
-                    p = jj * width + ii
+            if 0 < i < width - 1 and 0 < j < height - 1:  # inside: no bounds per neighbour
+                for dj, di in ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 0), (0, 1), (1, -1), (1, 0), (1, 1)):
+                    p = c + dj * width + di
                     v = isv[_u(p)]
                     # the neighbour's plane at this centre (selects: a non-voter's value is not used)
-                    z = t[_u(p)] + (gx[_u(p)] * (i - ii) + gy[_u(p)] * (j - jj)) * s
+                    z = t[_u(p)] + (gx[_u(p)] * -di + gy[_u(p)] * -dj) * s
                     lo = min(lo, z) if v else lo
                     hi = max(hi, z) if v else hi
                     k += v
+            else:
+                for jj in range(max(0, j - 1), min(height, j + 2)):
+                    for ii in range(max(0, i - 1), min(width, i + 2)):
+                        p = jj * width + ii
+                        v = isv[_u(p)]
+                        # the neighbour's plane at this centre (selects: a non-voter's value is not used)
+                        z = t[_u(p)] + (gx[_u(p)] * (i - ii) + gy[_u(p)] * (j - jj)) * s
+                        lo = min(lo, z) if v else lo
+                        hi = max(hi, z) if v else hi
+                        k += v
             if k >= min_agree and hi - lo <= tol and abs(t[_u(c)] - 0.5 * (hi + lo)) <= tol:
                 out[_u(c)] = True
     return out
