@@ -145,10 +145,12 @@ def _bin_points(
         if c >= 0:
             p = pos[c]
             order[p] = k
-            sorted_xyz[p, 0] = xyz[k, 0]
-            sorted_xyz[p, 1] = xyz[k, 1]
-            sorted_xyz[p, 2] = xyz[k, 2]
             pos[c] = p + 1
+    for p in range(order.shape[0]):  # gathered in order: independent reads, no scattered writes
+        k = np.uint64(order[p])
+        sorted_xyz[p, 0] = xyz[k, 0]
+        sorted_xyz[p, 1] = xyz[k, 1]
+        sorted_xyz[p, 2] = xyz[k, 2]
     return cell, start, order, sorted_xyz
 
 

@@ -189,6 +189,13 @@ def _pooled_ground(
                 _pool_add(mom, c, pts[p, 0], pts[p, 1], pts[p, 2], cx, cy, z0, clear)
     else:  # the points in input order, in runs of one cell (stream_statistics): the same points
         ahead = np.zeros(nc, dtype=np.int32)  # points of the cell before its next sample
+        centre = np.empty((nc, 2))  # each needed cell's centre and stride, once (not per run)
+        strides = np.ones(nc, dtype=np.int32)
+        for c in range(nc):
+            if need[c]:
+                centre[c, 0] = ox + ((c % width + i0) + 0.5) * s
+                centre[c, 1] = oy + ((c // width + j0) + 0.5) * s
+                strides[c] = max((count[c] + POOL_SAMPLE - 1) // POOL_SAMPLE, 1)
         for r in range(run_cell.shape[0]):
             c = run_cell[r]
             if c < 0 or not need[c]:
@@ -199,9 +206,9 @@ def _pooled_ground(
                 ahead[c] = a - b
                 continue
             z0 = zlow[c]
-            cx = ox + ((c % width + i0) + 0.5) * s
-            cy = oy + ((c // width + j0) + 0.5) * s
-            stride = max((count[c] + POOL_SAMPLE - 1) // POOL_SAMPLE, 1)
+            cx = centre[c, 0]
+            cy = centre[c, 1]
+            stride = strides[c]
             p = a
             while p < b:
                 _pool_add(mom, c, pts[p, 0], pts[p, 1], pts[p, 2], cx, cy, z0, clear)
