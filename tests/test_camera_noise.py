@@ -1,5 +1,6 @@
-"""Known answers for the depth-camera noise model of the normals (``organized_normals_spread``) and
-the slope method's rule for normals too noisy to tell their slope (``normal_sigmas``).
+"""Known answers for the depth-camera noise model: the normals' tilt noise
+(``organized_normals_spread``, the slope method's ``normal_sigmas``) and the image-column face test
+(``kernels.image_faces``, ``image_faces``).
 
 A depth camera 1.5 m up, pitched 30° down (240 × 320 px over 110°, like the known-answer scene's),
 looks along +x at a profile z(x) — level ground with a 0.15 m curb at 6 m, a 15° hillside, a 30°
@@ -12,7 +13,9 @@ import math
 
 import numpy as np
 import numpy.typing as npt
+import pytest
 
+from cloud2grid.kernels.image_faces import image_faces
 from cloud2grid.kernels.normals_organized import organized_normals_spread, pixel_blocks
 
 F64 = npt.NDArray[np.float64]
@@ -92,3 +95,37 @@ def test_normal_spread_is_the_scatter_the_depth_noise_gives() -> None:
     # larger component's sd)
     ratio = float(np.sqrt(np.mean(tilt**2)) / np.median(spread[sel]))
     assert 0.8 <= ratio <= 1.8, ratio
+
+
+def _faces(profile: str, seed: int) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float32]]:
+    xyz, ok = _frame(profile, seed)
+    edges = image_faces(xyz, ok, (240, 320), (0.0, 0.0, HEIGHT), NOISE, 0.08, 35.0, 4.0, 0.015)
+    return edges, xyz
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_a_far_curb_is_found_along_it_and_nowhere_else(seed: int) -> None:
+    """At 6-6.3 m the noise along a ray is 7-8 cm, half the curb, but the level ground either side
+    of it is seen at a grazing angle, its height to 2 cm: at least 85 % of the 0.1 m stretches of the
+    curb in view (|y| <= 2 m) hold a face edge within 0.25 m of it (measured 0.875-1.0 over draws
+    0-5), and no face edge lies farther from it."""
+    edges, xyz = _faces("curb", seed)
+    with np.errstate(invalid="ignore"):
+        top = xyz[(xyz[:, 0] > CURB_X + 0.3) & (xyz[:, 0] < 7.5) & (np.abs(xyz[:, 1]) <= 2.0)]
+    seen = np.unique(np.floor(top[:, 1] / 0.1))
+    near = np.abs(edges[:, 0] - CURB_X) <= 0.25
+    found = np.isin(seen, np.unique(np.floor(edges[near, 1] / 0.1)))
+    assert len(seen) >= 35
+    assert found.mean() >= 0.85, f"{found.mean():.3f} of {len(seen)} stretches"
+    assert np.count_nonzero(~near) == 0, edges[~near]
+
+
+@pytest.mark.parametrize("profile", ["hill", "ramp"])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_hills_and_ramps_have_no_faces(profile: str, seed: int) -> None:
+    """A 15° hillside and a 30° ramp onto a 0.69 m platform (seen head-on at 4-5 m) are drivable,
+    their bends included: no face, although the noise along a ray there is larger than the rise over a
+    few pixels (runs that straddle the ramp's top fit bent lines that stand apart only there: the
+    test of the runs one row farther out rejects them)."""
+    edges, _ = _faces(profile, seed)
+    assert len(edges) == 0, edges

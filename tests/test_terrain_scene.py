@@ -29,16 +29,8 @@ HELD_OUT = (1, 2, 3, 4, 5)
 
 #: (sensor, method, region, draw) → measured share of right cells, where it is below 95 %
 SHORTFALLS: dict[tuple[str, str, str, int], str] = {
-    **{
-        ("camera", m, "curb", d): f"draw {d}: {v} (at 6-7 m a window's plane fit smooths the 0.15 m face "
-        "into a ramp within the depth noise)"
-        for d, vals in ((1, (0.924, 0.937, 0.924)), (3, (0.899, 0.911, 0.899)), (5, (0.900, 0.912, 0.900)))
-        for m, v in zip(("height", "slope", "fogg"), vals, strict=True)
-    },
-    **{
-        ("camera", m, "rocks", 4): "draw 4: 0.917 (the terrain climbs a rock 7 m away: single-point cells)"
-        for m in ("height", "slope", "fogg")
-    },
+    ("camera", m, "rocks", 4): "draw 4: 0.917 (the terrain climbs a rock 7 m away: single-point cells)"
+    for m in ("height", "slope", "fogg")
 }
 
 _RESULTS: dict[tuple[str, str, int], dict[str, tuple[float, int, int]]] = {}

@@ -12,7 +12,10 @@ sensor's point spacing: LiDAR presets measure heights against the terrain model
 an ego radius (``min_range``) inside which the vehicle's own returns neither mark nor block;
 camera presets use the floor plane when one fits the frame and the terrain otherwise
 (``ground_model: auto``) and mark anything standing ``max_step`` above the ground (desk
-tops, box lids) for the slope method too. ``als`` is for airborne scans in map coordinates.
+tops, box lids) for the slope method too; against the terrain their depth noise
+(``range_noise``) decides what counts as evidence far out: steps between drivable surfaces
+along the image columns (``image_faces``) and normals precise enough to tell their slope from
+the cutoff (slope ``normal_sigmas``). ``als`` is for airborne scans in map coordinates.
 Intrinsics are nominal values: real units differ by a few pixels, so a
 camera_info file from the device (``--camera``) is better when you have one.
 """
@@ -112,7 +115,8 @@ _RGBD_TERRAIN = {
     "own_count": 30, "clearance": 1.0, "scan_resolution": 0.11, "range_noise": 0.002,
     "support_confidence": 0.75, "hole_needs_floor": True,
 }  # fmt: skip
-_RGBD_GROUND = {"ground_model": "auto", "terrain": _RGBD_TERRAIN, "max_step": 0.1, "max_drop": 0.15}
+_RGBD_GROUND = {"ground_model": "auto", "terrain": _RGBD_TERRAIN, "max_step": 0.1, "max_drop": 0.15,
+                "image_faces": True}  # fmt: skip
 
 
 def _rgbd_methods(max_range: float) -> dict[str, Mapping[str, Any]]:

@@ -83,6 +83,7 @@ from cloud2grid.methods.ground import (
     GroundModel,
     fit_ground,
     ground_layers,
+    image_face_cells,
     negative_cells,
     steps_on_grid,
 )
@@ -642,6 +643,8 @@ def run_fogg(cloud: PointCloud, params: FoggParams, spec: GridSpec | None = None
         drop = negative_cells(model, grid, params, seen)
         h = model.height_above(cloud.xyz)
         extra = (drop > 0) | steps_on_grid(model, grid, cloud.xyz, idx, labels, params.max_step, h)
+        if model.image_faces:
+            extra |= image_face_cells(model, grid, cloud, range_mask(cloud, params), params)
     data, layers, steps, t_raster = fogg_cells(
         grid, params, counts.ground, counts.obstacle, counts.noise, fc.polygons, fc.origin, fc.known, extra
     )

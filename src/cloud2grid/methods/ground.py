@@ -14,6 +14,9 @@ local ground; the rules that follow from it are shared by the methods:
 * **step test** (``max_step``) — a point standing at least ``max_step`` above the terrain is
   an obstacle whatever its surface slope: box lids, desks, roofs, curbs (the slope method's
   votes see only slopes).
+* **faces** — a spinning LiDAR's curb faces from its beams (``scan_faces``) and a depth camera's
+  from its image columns (``image_faces``: two drivable surfaces whose heights, which grazing
+  rays measure well, stand a step apart) are step cells too.
 * **negative obstacles** (``negative_obstacles``) — a cell whose terrain lies more than
   ``max_drop`` below a neighbour's (beyond what the slope limit allows) is a drop, and so is
   a *missing-ground* cell: no return although the line of sight to the ground continued from
@@ -41,8 +44,9 @@ from cloud2grid.core.labels import PointLabel
 from cloud2grid.frames.prepare import GROUND_FRAME
 from cloud2grid.frames.terrain import Terrain, TerrainParams, estimate_terrain
 from cloud2grid.frames.view import FieldOfView
-from cloud2grid.kernels.binning import scatter_max
+from cloud2grid.kernels.binning import cell_indices, scatter_max
 from cloud2grid.kernels.faces import scan_faces
+from cloud2grid.kernels.image_faces import image_faces
 from cloud2grid.kernels.terrain import (
     accumulate_ground_cells,
     classify_points,
@@ -63,6 +67,7 @@ __all__ = [
     "ground_layers",
     "ground_layers_from",
     "ground_model_of",
+    "image_face_cells",
     "negative_cells",
     "plane_fits",
     "reduce_labelled",
@@ -119,6 +124,23 @@ class GroundedParams(MethodParams):
         "beams at the same horizontal range, and a beam grazing the face along it; kernels.faces), make their "
         "cells step cells; a height stream collects those returns for it (up to 8 M, else goes without)",
     )
+    image_faces: bool = Field(
+        False,
+        description="ground_model: terrain, organized depth frames (H x W) with terrain.range_noise and a sensor "
+        "position — the image-column face test: along strips of image columns, two drivable runs of rows "
+        "(grade at most the terrain's max_slope) whose lines stand at least 0.8 x max_step and "
+        "image_face_sigmas standard deviations of their depth noise apart at both ends of the face (and one "
+        "row farther out), the farther higher, with the rays between them steeper than the terrain may "
+        "climb, make the face's top edge a step cell (kernels.image_faces): a grazing ray measures a "
+        "surface's height well and its position badly, so far from the camera a curb is told by the heights "
+        "of the ground either side of it, which a window's plane fit smooths into a ramp; one pass only",
+    )
+    image_face_sigmas: float = Field(
+        4.0,
+        gt=0,
+        description="image_faces: the two lines must stand this many standard deviations of their depth noise "
+        "apart (at the face)",
+    )
 
 
 @dataclass(frozen=True)
@@ -142,6 +164,8 @@ class GroundModel:
     view: FieldOfView | None = None
     #: the scan-line face test is on (``GroundedParams.scan_faces``, ``face_cells``)
     scan_faces: bool = False
+    #: the image-column face test is on (``GroundedParams.image_faces``, ``image_face_cells``)
+    image_faces: bool = False
 
     def height_above(self, xyz: F32) -> F32:
         """(N,) height of each point above the ground, m (NaN where the terrain is unknown)."""
@@ -199,7 +223,8 @@ def ground_model_of(
         return GroundModel("plane", 0.0, None, sensor)
     ground_z = float(getattr(params, "ground_z", 0.0))
     faces = params.scan_faces and sensor is not None
-    return GroundModel("terrain", ground_z, terrain, sensor, settings.params.range_noise, view, faces)
+    image = params.image_faces and sensor is not None and settings.params.range_noise > 0
+    return GroundModel("terrain", ground_z, terrain, sensor, settings.params.range_noise, view, faces, image)
 
 
 def wants_view(params: GroundedParams, pose: npt.NDArray[np.float64] | None) -> bool:
@@ -466,6 +491,33 @@ def face_cells(
     face = scan_faces(xyz, near, (float(s[0]), float(s[1]), float(s[2])), 0.8 * max_step)
     sel = face & (idx >= 0)
     out[idx[sel]] = True
+    return out.reshape(spec.shape)
+
+
+def image_face_cells(
+    model: GroundModel, spec: GridSpec, cloud: PointCloud, keep: npt.NDArray[np.bool_], params: GroundedParams
+) -> npt.NDArray[np.bool_]:
+    """(height, width) map cells holding the top edge of a step face found along the image columns of an
+    organized depth frame (``kernels.image_faces``) among the pixels ``keep`` (in range, no impossible
+    returns): at least 0.8 × ``max_step`` and ``image_face_sigmas`` noise deviations tall. All False
+    unless ``model.image_faces`` (a terrain, a sensor, range noise) and the cloud is H × W."""
+    out = np.zeros(spec.n_cells, dtype=np.bool_)
+    shape = cloud.shape
+    if not model.image_faces or model.terrain is None or model.sensor is None or shape is None:
+        return out.reshape(spec.shape)
+    if min(shape) < 2 or shape[0] * shape[1] != len(cloud):
+        return out.reshape(spec.shape)
+    s = model.sensor
+    use = keep & ~model.terrain.outliers if len(model.terrain.outliers) == len(cloud) else keep
+    edges = image_faces(
+        cloud.xyz, use, (int(shape[0]), int(shape[1])), (float(s[0]), float(s[1]), float(s[2])),
+        model.range_noise, 0.8 * params.max_step, params.terrain.max_slope, params.image_face_sigmas,
+        params.terrain.max_rms,
+    )  # fmt: skip
+    pts = np.zeros((len(edges), 3), dtype=np.float32)
+    pts[:, :2] = edges
+    idx = cell_indices(pts, *spec.raster())
+    out[idx[idx >= 0]] = True
     return out.reshape(spec.shape)
 
 

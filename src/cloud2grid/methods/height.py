@@ -54,6 +54,7 @@ from cloud2grid.methods.ground import (
     face_cells,
     fit_ground,
     ground_layers_from,
+    image_face_cells,
     negative_cells,
     reduce_labelled,
     steps_from_cells,
@@ -224,6 +225,8 @@ def _run_terrain(
     stats = start_terrain_height(spec, params, model)
     labels = np.empty(len(cloud), dtype=np.uint8)
     _add_terrain(stats, cloud, params, spec, model, in_range, labels)
+    if model.image_faces:
+        stats.image_steps = image_face_cells(model, spec, cloud, in_range, params).ravel()
     grid = finish_terrain_height(stats, params, spec, model)
     grid.point_labels = labels
     grid.stats["time_terrain_ms"] = terrain_s * 1e3
@@ -248,6 +251,8 @@ class TerrainHeightStats:
     faces: list[npt.NDArray[np.float32]] = field(default_factory=list)
     face_heights: list[npt.NDArray[np.float32]] = field(default_factory=list)
     face_points: int = 0
+    #: (cells,) the image-column face cells of an organized frame (``image_face_cells``; one pass)
+    image_steps: npt.NDArray[np.bool_] | None = None
 
 
 #: the scan-line face test collects at most this many returns (a scan; a stream of a bigger
@@ -330,6 +335,8 @@ def finish_terrain_height(
         steps |= face_cells(
             model, spec, pts, cell_indices(pts, *spec.raster()), use, h, params.max_step
         ).ravel()
+    if stats.image_steps is not None:
+        steps |= stats.image_steps
     data = np.full(n, UNKNOWN, dtype=np.int8)
     data[n_ground > 0] = FREE
     data[(n_obstacle >= params.min_obstacle_points) | (drop.ravel() > 0) | steps] = OCCUPIED

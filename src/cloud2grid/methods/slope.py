@@ -46,6 +46,7 @@ from cloud2grid.methods.ground import (
     GroundModel,
     fit_ground,
     ground_layers,
+    image_face_cells,
     negative_cells,
     steps_on_grid,
 )
@@ -377,6 +378,8 @@ def run_slope(cloud: PointCloud, params: SlopeParams, spec: GridSpec | None = No
         data[drop.ravel() > 0] = OCCUPIED
         h = model.height_above(cloud.xyz)
         steps = steps_on_grid(model, spec, cloud.xyz, idx, labels, params.max_step, h) if step_on else None
+        if steps is not None and model.image_faces:
+            steps |= image_face_cells(model, spec, cloud, use, params)
         if steps is not None:
             data[steps.ravel()] = OCCUPIED
         counted = (labels == PointLabel.GROUND) | (labels == PointLabel.OBSTACLE)
