@@ -61,7 +61,7 @@ def _grow_from_sensor(
     nc = width * height
     t = np.full(nc, np.nan, dtype=np.float32)
     conf = np.zeros(nc, dtype=np.float32)
-    gap = np.full(nc, np.inf, dtype=np.float32)  # metres since the last ground evidence
+    gap = np.empty(nc, dtype=np.float32)  # metres since the last ground evidence (read once done)
     # a cell's flags in one byte (a ring walks the lattice's columns: one array to look at, not
     # one per flag): near, done, crossed (the stretch since the last evidence holds points of
     # something standing there), evidence, outlier

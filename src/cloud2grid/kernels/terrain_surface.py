@@ -25,6 +25,14 @@ __all__ = [
 
 
 @nb.njit(cache=True, inline="always")
+def _bounds(v: float) -> tuple[bool, float, float]:
+    """(finite, v or +inf, v or -inf): a low's part in a min / max over neighbours, by selects (NaN
+    and ±inf give v - v NaN)."""
+    f = v - v == 0.0
+    return f, (v if f else np.inf), (v if f else -np.inf)
+
+
+@nb.njit(cache=True, inline="always")
 def _narrow_dip(zlow: F32, zc: F32, i: int, j: int, width: int, height: int, depth: float) -> bool:
     """The cell (i, j)'s low lies more than ``depth`` below at least three quarters (and at least
     three) of the ground candidates ``zc`` in its 5 x 5 window: a few stray returns side by side
@@ -226,13 +234,18 @@ def _envelope_reject(
         highest = -np.inf
         count = 0
         if 0 < i < width - 1 and 0 < j < height - 1:  # inside: the 8 neighbours, no branch
-            for p in (c - width - 1, c - width, c - width + 1, c - 1, c + 1, c + width - 1, c + width,
-                      c + width + 1):  # fmt: skip
-                v = zlow[_u(p)]
-                f = v - v == 0.0  # finite (NaN and ±inf give NaN): selects, not branches
-                count += f
-                lowest = v if f & (v < lowest) else lowest
-                highest = v if f & (v > highest) else highest
+            fa, la, ua = _bounds(zlow[_u(c - width - 1)])
+            fb, lb, ub = _bounds(zlow[_u(c - width)])
+            fd, ld, ud = _bounds(zlow[_u(c - width + 1)])
+            fe, le, ue = _bounds(zlow[_u(c - 1)])
+            fg, lg, ug = _bounds(zlow[_u(c + 1)])
+            fh, lh, uh = _bounds(zlow[_u(c + width - 1)])
+            fk, lk, uk = _bounds(zlow[_u(c + width)])
+            fm, lm, um = _bounds(zlow[_u(c + width + 1)])
+            count = fa + fb + fd + fe + fg + fh + fk + fm
+            # (a tree of min / max, not a chain through the 8)
+            lowest = min(min(min(la, lb), min(ld, le)), min(min(lg, lh), min(lk, lm)))
+            highest = max(max(max(ua, ub), max(ud, ue)), max(max(ug, uh), max(uk, um)))
         else:  # at the lattice's border
             count, lowest, highest = _neighbour_lows(zlow, i, j, width, height)
         zl = zlow[_u(c)]
