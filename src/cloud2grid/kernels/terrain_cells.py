@@ -293,13 +293,20 @@ def _stream_statistics(
     for k in range(n):  # pass 1: cell runs, their lowest and highest points, each cell's lowest
         c = cell[k]
         z = xyz[k, 2]
-        run[nr] = k  # committed when a run starts here (no branch)
-        run_cell[nr] = c
-        new = c != prev
-        nr += new
-        prev = c
-        lo = z if new else min(lo, z)
-        hi = z if new else max(hi, z)
+        if c != prev:  # a run starts
+            if nr > 0:
+                rlo[nr - 1] = lo
+                rhi[nr - 1] = hi
+            run[nr] = k
+            run_cell[nr] = c
+            nr += 1
+            prev = c
+            lo = z
+            hi = z
+        else:
+            lo = min(lo, z)
+            hi = max(hi, z)
+    if nr > 0:
         rlo[nr - 1] = lo
         rhi[nr - 1] = hi
     run[nr] = n
