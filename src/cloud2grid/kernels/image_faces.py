@@ -114,6 +114,8 @@ def _stands(
     off = math.inf
     for x, t in ((xn, tn), (xf, tf)):
         d = zf + fit[far, _G] * (x - xf) - zn - fit[near, _G] * (x - xn)
+        if d < min_step:  # before the variance: the same answer, without its square roots
+            return -math.inf, near, far, xf
         cm = 1.0 / math.sqrt(1.0 + t * t)  # cos and sin of the elevation there
         sm = t * cm
         var = 0.0
@@ -126,6 +128,23 @@ def _stands(
             return -math.inf, near, far, xf
         off = min(off, d)
     return off, near, far, xf
+
+
+@nb.njit(cache=True, inline="always")
+def _last_far(xyz: F32, use: B, rows: int, cols: int, u: int, strip: int, sensor: F64, min_r2: float) -> int:
+    """The last row (from the bottom up, −1 if none) of the strip at column ``u`` with a pixel whose
+    squared range (m²) may reach ``min_r2``: a bound on its row's mean ray range (at most its pixels'
+    largest; 1e-6 for rounding) without a square root."""
+    for v in range(rows - 1, -1, -1):
+        for w in range(u, u + strip):
+            p = v * cols + w
+            if use[p]:
+                ex = xyz[p, 0] - sensor[0]
+                ey = xyz[p, 1] - sensor[1]
+                ez = xyz[p, 2] - sensor[2]
+                if (ex * ex + ey * ey + ez * ez) * (1.0 + 1e-6) >= min_r2:
+                    return v
+    return -1
 
 
 @nb.njit(cache=True, nogil=True)
@@ -147,12 +166,21 @@ def _image_faces(
     cont = np.zeros(rows, dtype=np.bool_)  # pixels k and k + 1 of the column lie on one surface
     fit = np.zeros((rows, 10), dtype=np.float64)
     pre = np.zeros((rows + 1, 7), dtype=np.float64)
+    need = np.zeros(rows + 1, dtype=np.int64)  # runs to fit: +1 / -1 where a far pixel's window opens / ends
     inv = 1.0 / math.tan(math.radians(grazing))
     noise_px = noise
     noise = noise / math.sqrt(strip)  # a strip's row: the mean of strip pixels' ranges
+    tail = m + max_gap + 3  # rows read past the last far enough one: its face's farthest run and one more
+    min_r2 = min_noise / noise_px if noise_px > 0.0 else -math.inf  # a far enough row's squared range, m²
     for u in range(0, cols - strip + 1, strip):
+        last = _last_far(xyz, use, rows, cols, u, strip, sensor, min_r2)
+        if last < 0:
+            continue  # no row of the strip can be far enough
         k = 0
+        kfar = -1  # the last far enough row read
         for v in range(rows):  # the strip's rows whose pixels are all valid, on one surface, in order
+            if v > last and k >= kfar + tail:
+                break  # no face test reads a row from here on (nor do its runs' prefix sums)
             good = True
             sx = 0.0
             sy = 0.0
@@ -191,15 +219,10 @@ def _image_faces(
             ux[k] = dx / r
             uy[k] = dy / r
             uz[k] = dz / r
+            if noise_px * r * r >= min_noise:
+                kfar = k
             k += 1
-        if k < 2 * m:
-            continue
-        far_any = False
-        for q in range(k):
-            if noise_px * rr[q] * rr[q] >= min_noise:
-                far_any = True
-                break
-        if not far_any:
+        if k < 2 * m or kfar < 0:
             continue
         for q in range(k):
             phi[q] = sph[q] / cph[q]  # tan of the elevation: as exact, and monotone in it
@@ -221,7 +244,18 @@ def _image_faces(
             pre[q + 1, 4] = pre[q, 4] + cph[q]
             pre[q + 1, 5] = pre[q, 5] + sph[q]
             pre[q + 1, 6] = pre[q, 6] + (0.0 if cont[q] else 1.0)
+        # only the runs a face test reads: sa - 1 ... b + 1 around each far enough inner pixel a
+        need[: k + 1] = 0
+        for a in range(m - 1, k - m):
+            if noise_px * rr[a] * rr[a] >= min_noise:
+                need[a - m if a >= m else 0] += 1
+                need[min(a + 3 + max_gap, k)] -= 1
+        wanted = 0
         for s in range(k - m + 1):
+            wanted += need[s]
+            fit[s, _OK] = 0.0
+            if wanted == 0:
+                continue
             _run_fit(pre, s, m, grade, fit)
             if fit[s, _OK] != 0.0:
                 _ends(phi, cph, sph, s, m, fit)
