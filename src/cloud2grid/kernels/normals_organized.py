@@ -29,7 +29,7 @@ import numba as nb
 import numpy as np
 import numpy.typing as npt
 
-from cloud2grid.kernels.normals_pca import normal_from_moments
+from cloud2grid.kernels.normals_pca import centred_moments, normal_from_moments
 
 __all__ = ["estimate_pitch", "organized_normals", "organized_normals_spread", "pixel_blocks"]
 
@@ -288,16 +288,7 @@ def _normal_spread(
     """Standard deviation (rad) of the tilt of the normal (nx, ny, nz) of n points (moment sums about the
     sensor) from depth noise range_noise × range² along the rays: the noise across the plane (its component
     on the normal) over the points' spread in the plane's narrower direction, sd ≈ σ⊥ / √(n λ_min)."""
-    inv = 1.0 / n
-    mx = sx * inv
-    my = sy * inv
-    mz = sz * inv
-    cxx = sxx * inv - mx * mx
-    cxy = sxy * inv - mx * my
-    cxz = sxz * inv - mx * mz
-    cyy = syy * inv - my * my
-    cyz = syz * inv - my * mz
-    czz = szz * inv - mz * mz
+    mx, my, mz, cxx, cxy, cxz, cyy, cyz, czz = centred_moments(n, sx, sy, sz, sxx, sxy, sxz, syy, syz, szz)
     # an orthonormal basis (e1, e2) of the plane
     if abs(nx) < 0.9:
         ax, ay, az = 0.0, -nz, ny  # n x (1, 0, 0)

@@ -14,7 +14,7 @@ import math
 
 import numba as nb
 
-__all__ = ["DEGENERATE", "normal_from_moments", "smallest_eigenvector"]
+__all__ = ["DEGENERATE", "centred_moments", "normal_from_moments", "smallest_eigenvector"]
 
 #: a trace-normalized covariance whose second invariant (λ1λ2 + λ1λ3 + λ2λ3) is
 #: below this is degenerate (points coincident or collinear): no normal.
@@ -154,6 +154,23 @@ def smallest_eigenvector(
     return x * inv, y * inv, z * inv
 
 
+@nb.njit(cache=True, inline="always")
+def centred_moments(
+    n: float, sx: float, sy: float, sz: float, sxx: float, sxy: float, sxz: float, syy: float, syz: float,
+    szz: float,
+) -> tuple[float, float, float, float, float, float, float, float, float]:  # fmt: skip
+    """Mean (mx, my, mz) and covariance (xx, xy, xz, yy, yz, zz) of ``n`` points from their first and
+    second moment sums (any common origin; units of the coordinates and their squares)."""
+    inv = 1.0 / n
+    mx = sx * inv
+    my = sy * inv
+    mz = sz * inv
+    return (
+        mx, my, mz, sxx * inv - mx * mx, sxy * inv - mx * my, sxz * inv - mx * mz, syy * inv - my * my,
+        syz * inv - my * mz, szz * inv - mz * mz,
+    )  # fmt: skip
+
+
 @nb.njit(cache=True, nogil=True)
 def normal_from_moments(
     n: float,
@@ -171,15 +188,5 @@ def normal_from_moments(
     NaNs for fewer than 3 points or a degenerate covariance."""
     if n < 3.0:
         return math.nan, math.nan, math.nan
-    inv = 1.0 / n
-    mx = sx * inv
-    my = sy * inv
-    mz = sz * inv
-    return smallest_eigenvector(
-        sxx * inv - mx * mx,
-        sxy * inv - mx * my,
-        sxz * inv - mx * mz,
-        syy * inv - my * my,
-        syz * inv - my * mz,
-        szz * inv - mz * mz,
-    )
+    _mx, _my, _mz, cxx, cxy, cxz, cyy, cyz, czz = centred_moments(n, sx, sy, sz, sxx, sxy, sxz, syy, syz, szz)
+    return smallest_eigenvector(cxx, cxy, cxz, cyy, cyz, czz)
