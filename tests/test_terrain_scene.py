@@ -29,7 +29,7 @@ HELD_OUT = (1, 2, 3, 4, 5)
 
 #: (sensor, method, region, draw) → measured share of right cells, where it is below 95 %
 SHORTFALLS: dict[tuple[str, str, str, int], str] = {
-    ("camera", m, "rocks", 4): "draw 4: 0.917 (the terrain climbs a rock 7 m away: single-point cells)"
+    ("camera", m, "rocks", 4): "draw 4: 0.917 (rock returns 7 m away pushed into it by depth noise)"
     for m in ("height", "slope", "fogg")
 }
 
