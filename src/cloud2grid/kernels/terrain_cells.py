@@ -26,6 +26,16 @@ __all__ = [
 
 
 @nb.njit(cache=True, inline="always")
+def _depth_noise(range_noise: float, sensor: F64, x: float, y: float, z: float) -> float:
+    """Depth noise at (x, y, z), m: ``range_noise`` × the squared range from ``sensor`` (depth cameras:
+    it grows with the square of the range); 0 without a sensor (``sensor`` of shape (0,))."""
+    if sensor.shape[0] != 3:
+        return 0.0
+    d2: float = (x - sensor[0]) ** 2 + (y - sensor[1]) ** 2 + (z - sensor[2]) ** 2
+    return range_noise * d2
+
+
+@nb.njit(cache=True, inline="always")
 def _cell_of(
     x: float, y: float, z: float, ox: float, oy: float, inv_s: float, i0: int, j0: int, width: int,
     height: int,
@@ -578,9 +588,7 @@ def _off_plane_cells(
             centre[c, 0] = cx
             centre[c, 1] = cy
             z0 = zlow[c]
-            noise = 0.0
-            if sensor.shape[0] == 3:
-                noise = range_noise * ((cx - sensor[0]) ** 2 + (cy - sensor[1]) ** 2 + (z0 - sensor[2]) ** 2)
+            noise = _depth_noise(range_noise, sensor, cx, cy, z0)
             max_dev = max_dev0 + 3.0 * noise
             if not _on_plane(zc[c], gx[c], gy[c], z0, top[c], band, s, max_dev):  # else: no point to read
                 dev[c] = max_dev
@@ -695,13 +703,7 @@ def _patch_planes(
             row0 = j * width
         i = c - row0
         z0 = zlow[c]
-        noise = 0.0
-        if sensor.shape[0] == 3:  # range noise grows with the square of the range (depth cameras)
-            noise = range_noise * (
-                (ox + ((i + i0) + 0.5) * s - sensor[0]) ** 2
-                + (oy + ((j + j0) + 0.5) * s - sensor[1]) ** 2
-                + (z0 - sensor[2]) ** 2
-            )
+        noise = _depth_noise(range_noise, sensor, ox + ((i + i0) + 0.5) * s, oy + ((j + j0) + 0.5) * s, z0)
         max_rms = max_rms0 + noise
         max_dev = max_dev0 + 3.0 * noise
         k = 0
@@ -813,9 +815,7 @@ def _plane_outliers(
         cx = ox + ((c - row0 + i0) + 0.5) * s
         cy = oy + ((j + j0) + 0.5) * s
         z0 = zlow[c]
-        noise = 0.0
-        if sensor.shape[0] == 3:
-            noise = range_noise * ((cx - sensor[0]) ** 2 + (cy - sensor[1]) ** 2 + (z0 - sensor[2]) ** 2)
+        noise = _depth_noise(range_noise, sensor, cx, cy, z0)
         max_dev = max_dev0 + 3.0 * noise
         max_rms = max_rms0 + noise
         if top.shape[0] > 0 and _on_plane(z, gx[c], gy[c], z0, top[c], band, s, max_dev):
